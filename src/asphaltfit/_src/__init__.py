@@ -1,0 +1,1 @@
+"""Private implementation of asphaltfit; import the public names from ``asphaltfit``."""
