@@ -1,0 +1,325 @@
+"""Octave height fields: weighted sums of simplex-noise octaves on a pixel grid, and their normalization.
+
+Conventions:
+
+* A height field is an (H, W) array; row ``r`` is image row ``r`` (row 0 at the top), column ``c`` is
+  x. Pixel ``(r, c)`` of octave ``k`` samples noise at lattice coordinates
+  ``x = c * f_k * s + offset_x``, ``y = r * f_k * s + offset_y`` (and ``z = z_k`` for 3D octaves),
+  where ``f_k`` is the octave's **frequency in lattice cells per pixel at the base size** and
+  ``s = base_size / W`` rescales it when the field is rendered at another width (an export at twice the
+  base size shows the same texture with twice the pixels).
+* A periodic octave has period ``f_k * base_size`` lattice cells across the texture: it must be an
+  integer (even for 2D octaves) so that the texture tiles. Square textures tile exactly.
+* Raw fields are un-normalized sums; :func:`normalize_minmax` maps them to [0, 1] as the original did.
+
+Octaves of the same kind (2D, 3D) and periodicity are evaluated together as one batched (``vmap``)
+kernel per group, whatever the number of octaves; amplitudes enter afterwards through a tensordot.
+
+Aliasing: simplex noise of lattice frequency ``f`` has 99% of its power below ``1.85 f`` (2D GLM;
+3D: 1.71 f; measured from a 2048^2 field at 32 samples per cell), so above ``f = 0.5 / 1.85 = 0.27``
+cycles per pixel more than 1% of an octave's power lies past the Nyquist limit and folds back into
+low-frequency patterns: the "groove-like formations" the original saw above a fourth. Such octaves
+warn once (:func:`check_aliasing`); ``supersample`` averages ``s x s`` samples per pixel to suppress it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import warnings
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from asphaltfit._src import noise
+
+__all__ = [
+    "Octave",
+    "HeightSpec",
+    "HeightParams",
+    "height_spec",
+    "height_params",
+    "height_field",
+    "noise_basis",
+    "combine",
+    "normalize_minmax",
+    "standardize",
+    "quantize",
+    "check_aliasing",
+    "ALIAS_FREQUENCY",
+]
+
+#: lattice frequency (cycles per pixel) above which more than 1% of an octave's power aliases.
+ALIAS_FREQUENCY = 0.27
+
+
+@dataclasses.dataclass(frozen=True)
+class Octave:
+    """One noise octave, as a config describes it.
+
+    Attributes:
+      kind: ``"2d"`` (``simplex2``) or ``"3d"`` (a z-slice of ``simplex3``).
+      frequency: lattice cells per pixel at the base size.
+      amplitude: weight in the sum (>= 0).
+      z: slice position for 3D octaves (lattice units).
+      offset: (x, y) shift in lattice units.
+      periodic: periodic (tileable) noise with period ``frequency * base_size`` cells.
+    """
+
+    kind: str
+    frequency: float
+    amplitude: float
+    z: float = 0.0
+    offset: tuple[float, float] = (0.0, 0.0)
+    periodic: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class HeightSpec:
+    """The static structure of a height field (hashable: it is closed over at trace time).
+
+    Attributes:
+      kinds: per octave, ``"2d"`` or ``"3d"``.
+      periods: per octave, the period in lattice cells across the texture, or 0 (not periodic).
+      base_size: the width in pixels at which frequencies are given.
+      variant: the 3D kernel of non-periodic octaves, ``"glm"`` or ``"fixed"``.
+      supersample: samples per pixel along each axis (box-averaged).
+    """
+
+    kinds: tuple[str, ...]
+    periods: tuple[int, ...]
+    base_size: int
+    variant: str = "glm"
+    supersample: int = 1
+
+    @property
+    def groups(self) -> tuple[tuple[str, bool, tuple[int, ...]], ...]:
+        """Octave indices grouped by (kind, periodic), in first-appearance order."""
+        out: dict[tuple[str, bool], list[int]] = {}
+        for k, (kind, period) in enumerate(zip(self.kinds, self.periods, strict=True)):
+            out.setdefault((kind, period > 0), []).append(k)
+        return tuple((kind, per, tuple(ix)) for (kind, per), ix in out.items())
+
+
+class HeightParams(NamedTuple):
+    """Traced octave parameters (a pytree); K octaves."""
+
+    amplitude: jax.Array  # (K,) float, >= 0
+    frequency: jax.Array  # (K,) float, lattice cells per pixel at the base size
+    z: jax.Array  # (K,) float, 3D slice positions (ignored for 2D octaves)
+    offset: jax.Array  # (K, 2) float, (x, y) lattice offsets
+
+
+def height_spec(
+    octaves: Sequence[Octave], *, base_size: int, variant: str = "glm", supersample: int = 1
+) -> HeightSpec:
+    """Validates octaves and returns their static structure.
+
+    Raises:
+      ValueError: unknown kind or variant, non-positive frequency, negative amplitude, or a periodic
+        octave whose period ``frequency * base_size`` is not a whole number of cells (even for 2D).
+    """
+    if not octaves:
+        raise ValueError("a height field needs at least one octave")
+    if variant not in ("glm", "fixed"):
+        raise ValueError(f"variant must be 'glm' or 'fixed', got {variant!r}")
+    if int(supersample) != supersample or supersample < 1:
+        raise ValueError(f"supersample must be a positive integer, got {supersample!r}")
+    if int(base_size) != base_size or base_size < 1:
+        raise ValueError(f"base_size must be a positive integer, got {base_size!r}")
+    kinds, periods = [], []
+    for k, o in enumerate(octaves):
+        if o.kind not in ("2d", "3d"):
+            raise ValueError(f"octave {k}: kind must be '2d' or '3d', got {o.kind!r}")
+        if not (np.isfinite(o.frequency) and o.frequency > 0):
+            raise ValueError(f"octave {k}: frequency must be a positive number, got {o.frequency!r}")
+        if not (np.isfinite(o.amplitude) and o.amplitude >= 0):
+            raise ValueError(f"octave {k}: amplitude must be >= 0, got {o.amplitude!r}")
+        period = 0
+        if o.periodic:
+            cells = o.frequency * base_size
+            period = int(round(cells))
+            if period < 1 or abs(cells - period) > 1e-6 * max(1.0, cells):
+                raise ValueError(
+                    f"octave {k}: a periodic octave needs frequency * base_size to be a whole number of"
+                    f" cells, got {o.frequency!r} * {base_size} = {cells:g};"
+                    f" try frequency = {max(1, period)}/{base_size}"
+                )
+            if o.kind == "2d" and period % 2:
+                raise ValueError(
+                    f"octave {k}: a periodic 2D octave needs an even period (the hexagonal lattice"
+                    f" repeats every two rows), got {period} cells; try frequency = {period + 1}/{base_size}"
+                )
+        kinds.append(o.kind)
+        periods.append(period)
+    return HeightSpec(tuple(kinds), tuple(periods), int(base_size), variant, int(supersample))
+
+
+def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightParams:
+    """Stacks octave values into traced parameter arrays."""
+    return HeightParams(
+        amplitude=jnp.asarray([o.amplitude for o in octaves], dtype),
+        frequency=jnp.asarray([o.frequency for o in octaves], dtype),
+        z=jnp.asarray([o.z for o in octaves], dtype),
+        offset=jnp.asarray([tuple(o.offset) for o in octaves], dtype).reshape(len(octaves), 2),
+    )
+
+
+_warned: set[tuple] = set()
+
+
+def check_aliasing(spec: HeightSpec, frequencies: Sequence[float], width: int) -> list[int]:
+    """Warns once per octave whose effective frequency at ``width`` pixels aliases; returns their indices."""
+    scale = spec.base_size / width / spec.supersample
+    bad = []
+    for k, f in enumerate(frequencies):
+        eff = float(f) * scale
+        if eff > ALIAS_FREQUENCY:
+            bad.append(k)
+            key = (k, spec.kinds[k], round(eff, 6))
+            if key not in _warned:
+                _warned.add(key)
+                warnings.warn(
+                    f"octave {k} ({spec.kinds[k]}, {eff:.3g} cycles/pixel at {width} px) aliases: simplex"
+                    f" noise has 1% of its power above 1.85x its lattice frequency, past Nyquist above"
+                    f" {ALIAS_FREQUENCY} cycles/pixel; lower its frequency or raise supersample",
+                    stacklevel=2,
+                )
+    return bad
+
+
+def _octave_noise(kind: str, periodic: bool, variant: str, x, y, z, px, py):
+    if kind == "2d":
+        if periodic:
+            return noise._psrd2(x, y, px, py)
+        return noise._glm2(x, y)
+    if periodic:
+        return noise._psrd3(x, y, z, px, py, 0.0)
+    if variant == "glm":
+        return noise._glm3(x, y, z, radius2=0.6, scale=42.0)
+    return noise._glm3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
+
+
+def _wrap_traced(v, p):
+    safe = jnp.where(p > 0, p, 1.0)
+    return jnp.where(p > 0, v - safe * jnp.floor(v / safe), v)
+
+
+@functools.partial(jax.jit, static_argnames=("spec", "shape"))
+def _noise_basis(params: HeightParams, spec: HeightSpec, shape: tuple[int, int]):
+    h, w = shape
+    s = spec.supersample
+    dtype = params.frequency.dtype
+    scale = spec.base_size / w
+    sub = (jnp.arange(s, dtype=dtype) + 0.5) / s - 0.5  # sub-pixel sample positions
+    cols = (jnp.arange(w, dtype=dtype)[:, None] + sub[None, :]).reshape(-1)
+    rows = (jnp.arange(h, dtype=dtype)[:, None] + sub[None, :]).reshape(-1)
+    grid_shape = (h * s, w * s)
+    parts, order = [], []
+    for kind, periodic, idx in spec.groups:
+        ix = np.asarray(idx)
+        periods = jnp.asarray([spec.periods[k] for k in idx], dtype)
+        xs = (params.frequency[ix] * scale, params.z[ix], params.offset[ix, 0], params.offset[ix, 1], periods)
+
+        def one(freq, z, ox, oy, period, kind=kind, periodic=periodic):
+            if periodic:  # offsets wrapped by the period keep float32 coordinates small and exact
+                ox, oy = _wrap_traced(ox, period), _wrap_traced(oy, period)
+            x = jnp.broadcast_to((cols * freq + ox)[None, :], grid_shape)
+            y = jnp.broadcast_to((rows * freq + oy)[:, None], grid_shape)
+            n = _octave_noise(kind, periodic, spec.variant, x, y, z, period, period)
+            if s > 1:
+                n = n.reshape(h, s, w, s).mean(axis=(1, 3))
+            return n
+
+        ys = jax.vmap(one)(*xs)  # one batched kernel per group of octaves
+        parts.append(ys)
+        order.extend(idx)
+    basis = jnp.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]
+    inverse = np.argsort(np.asarray(order))
+    return basis[inverse] if not np.array_equal(inverse, np.arange(len(order))) else basis
+
+
+def noise_basis(params: HeightParams, spec: HeightSpec, shape: int | tuple[int, int]) -> jax.Array:
+    """Each octave's unit-amplitude noise on the pixel grid: a (K, H, W) array.
+
+    ``height_field`` is ``tensordot(amplitude, noise_basis)``: amplitudes enter linearly, so a fit whose
+    only free octave parameters are amplitudes differentiates a tensordot, never the noise, and can
+    compute the basis once for a fixed noise realization.
+    """
+    return _noise_basis(params, spec, _shape2(shape))
+
+
+def _shape2(shape) -> tuple[int, int]:
+    shape = (int(shape), int(shape)) if np.ndim(shape) == 0 else tuple(int(v) for v in shape)
+    if len(shape) != 2 or min(shape) < 1:
+        raise ValueError(f"shape must be N or (H, W) with positive sizes, got {shape!r}")
+    return shape
+
+
+def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int, int]) -> jax.Array:
+    """The raw weighted sum of octaves on an (H, W) pixel grid.
+
+    Args:
+      params: amplitudes, frequencies, z slices and offsets (traced; differentiable).
+      spec: static structure from :func:`height_spec`.
+      shape: ``N`` or ``(H, W)`` pixels.
+
+    Returns:
+      (H, W) array in the params' dtype (not normalized).
+
+    Example:
+      >>> octs = [Octave("3d", 1 / 64, 1.0, z=0.5), Octave("2d", 1 / 8, 0.3)]
+      >>> h = height_field(height_params(octs), height_spec(octs, base_size=256), 256)
+    """
+    return combine(params.amplitude, noise_basis(params, spec, shape))
+
+
+def combine(amplitude: jax.Array, basis: jax.Array) -> jax.Array:
+    """``sum_k amplitude[k] * basis[k]``: the height field from a precomputed noise basis."""
+    return jnp.tensordot(amplitude.astype(basis.dtype), basis, axes=1)
+
+
+def _safe_ratio(num, den, threshold):
+    ok = den > threshold
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.zeros_like(num))
+
+
+def normalize_minmax(h: jax.Array) -> jax.Array:
+    """Maps ``h`` to [0, 1] by its min and range, as the original did; a flat field maps to zeros.
+
+    The gradient reaches all pixels through ``h`` but only two pixels through the min and max, and the
+    result does not change when ``h`` is scaled: amplitudes are identifiable only up to a common factor.
+    The division is guarded (nested ``where``) so values and gradients stay finite for flat fields.
+    """
+    lo, hi = jnp.min(h), jnp.max(h)
+    tiny = jnp.sqrt(jnp.finfo(h.dtype).tiny)
+    return _safe_ratio(h - lo, hi - lo, tiny)
+
+
+def standardize(h: jax.Array) -> jax.Array:
+    """``(h - mean) / std`` with a guarded division (zeros for a flat field).
+
+    Every pixel contributes to the statistics, so gradients are spread over the whole field; used by
+    statistics that should not depend on the two extreme pixels.
+    """
+    m = jnp.mean(h)
+    d = h - m
+    sd = jnp.sqrt(jnp.mean(d * d))
+    tiny = jnp.sqrt(jnp.finfo(h.dtype).tiny)
+    return _safe_ratio(d, sd, tiny)
+
+
+def quantize(h: jax.Array, *, bits: int = 8) -> jax.Array:
+    """Rounds [0, 1] heights to ``bits``-bit levels (x255 or x65535) with a straight-through gradient.
+
+    The forward value is ``round(h * L) / L`` (``L = 2**bits - 1``), exactly what storing the height
+    as bytes does; the gradient is the identity, so a fit can see the terracing quantization causes.
+    """
+    if bits not in (8, 16):
+        raise ValueError(f"bits must be 8 or 16, got {bits!r}")
+    levels = float(2**bits - 1)
+    q = jnp.round(jnp.clip(h, 0.0, 1.0) * levels) / levels
+    return h + jax.lax.stop_gradient(q - h)

@@ -1,0 +1,218 @@
+"""Simplex noise against PyGLM (the original project's GLM), and its properties."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from asphaltfit import simplex2, simplex3
+
+glm = pytest.importorskip("glm", reason="PyGLM is the oracle for GLM's noise (pip install PyGLM)")
+
+RNG = np.random.default_rng(20160520)
+
+
+def _glm_ref(points, dim):
+    if dim == 2:
+        return np.array([glm.simplex(glm.vec2(float(a), float(b))) for a, b in points[:, :2]], np.float32)
+    return np.array([glm.simplex(glm.vec3(*map(float, p))) for p in points], np.float32)
+
+
+@pytest.fixture(scope="module")
+def points10():
+    return RNG.uniform(-10, 10, (12_000, 3)).astype(np.float32)
+
+
+def test_simplex2_matches_pyglm_float32(points10):
+    ours = np.asarray(simplex2(points10[:, 0], points10[:, 1]))
+    assert ours.dtype == np.float32
+    np.testing.assert_allclose(ours, _glm_ref(points10, 2), rtol=0, atol=1e-5)
+
+
+def test_simplex3_matches_pyglm_float32(points10):
+    ours = np.asarray(simplex3(points10[:, 0], points10[:, 1], points10[:, 2]))
+    np.testing.assert_allclose(ours, _glm_ref(points10, 3), rtol=0, atol=1e-5)
+
+
+def test_float32_far_from_origin_is_documented():
+    # README: at |x| <= 1000 float32 rounding of the cell position costs up to ~1e-3 against PyGLM.
+    pts = RNG.uniform(-1000, 1000, (4000, 3)).astype(np.float32)
+    d2 = np.abs(np.asarray(simplex2(pts[:, 0], pts[:, 1])) - _glm_ref(pts, 2)).max()
+    d3 = np.abs(np.asarray(simplex3(*pts.T)) - _glm_ref(pts, 3)).max()
+    assert d2 < 2e-3 and d3 < 2e-3
+
+
+def test_float64_evaluates_the_float32_function_more_precisely(points10):
+    with jax.enable_x64():
+        p64 = points10.astype(np.float64)
+        v64 = np.asarray(simplex3(p64[:, 0], p64[:, 1], p64[:, 2]))
+        assert v64.dtype == np.float64
+        assert np.abs(v64).max() < 1.05  # GLM's own double version reaches ~4 (see noise.py)
+    np.testing.assert_allclose(v64, _glm_ref(points10, 3), atol=1e-5)
+
+
+RANGE_CASES = {
+    "glm2": (lambda p: simplex2(p[:, 0], p[:, 1]), 1.0),
+    "fixed3": (lambda p: simplex3(*p.T, variant="fixed"), 1.0),
+    "periodic2": (lambda p: simplex2(p[:, 0], p[:, 1], period=(16, 16)), 1.0),
+    "periodic3": (lambda p: simplex3(*p.T, period=(16, 16, 16)), 1.0),
+    # GLM's own 3D function exceeds 1 (README: 1.034 over 10^6 samples, confirmed against PyGLM).
+    "glm3": (lambda p: simplex3(*p.T), 1.04),
+}
+
+
+@pytest.mark.parametrize("name", RANGE_CASES)
+def test_range(name):
+    f, bound = RANGE_CASES[name]
+    pts = RNG.uniform(-50, 50, (1_000_000, 3)).astype(np.float32)
+    v = np.asarray(f(pts))
+    assert np.all(np.isfinite(v))
+    assert np.abs(v).max() <= bound
+    assert v.std() > 0.25  # not trivially small
+
+
+def _glm2_vertices(n=200):
+    i = RNG.integers(-50, 50, (n, 2)).astype(np.float64)
+    g2 = (3 - np.sqrt(3)) / 6
+    return i - (i.sum(1, keepdims=True)) * g2
+
+
+def test_glm3_tie_quirk_is_glms_own():
+    # At exact 3D vertices (all three cell coordinates tie) GLM itself returns non-zero values; the
+    # "glm" variant reproduces them (float32), the "fixed" variant returns 0.
+    i = np.array([[-46, -50, -46], [29, 34, -39], [-44, 45, 5], [40, -23, -14]], np.float32)
+    v = (i - i.sum(1, keepdims=True) / np.float32(6)).astype(np.float32)
+    ref = _glm_ref(v, 3)
+    assert np.abs(ref).max() > 0.3
+    np.testing.assert_allclose(np.asarray(simplex3(*v.T)), ref, atol=1e-5)
+    assert np.abs(np.asarray(simplex3(*v.T, variant="fixed"))).max() < 1e-5
+
+
+def test_zero_at_lattice_vertices():
+    v2 = _glm2_vertices()
+    with jax.enable_x64():
+        assert np.abs(np.asarray(simplex2(v2[:, 0], v2[:, 1]))).max() < 1e-9
+        i = RNG.integers(-50, 50, (200, 3)).astype(np.float64)
+        v3 = i - i.sum(1, keepdims=True) / 6.0
+        assert np.abs(np.asarray(simplex3(*v3.T, variant="fixed"))).max() < 1e-9
+        # GLM: zero next to a vertex, but at the vertex itself its tie-breaking picks a wrong simplex
+        near = v3 + np.array([1e-9, 3e-9, -2e-9])
+        assert np.abs(np.asarray(simplex3(*near.T, variant="glm"))).max() < 1e-6
+        # periodic lattices: hexagonal (u + v/2... ) in 2D, body-centred cubic in 3D
+        iu, iv = RNG.integers(-20, 20, (2, 200)).astype(np.float64)
+        assert np.abs(np.asarray(simplex2(iu - iv * 0.5, iv, period=(8, 8)))).max() < 1e-9
+        a, b, c = RNG.integers(-20, 20, (3, 200)).astype(np.float64)
+        bcc = 0.5 * np.stack([-a + b + c, a - b + c, a + b - c], 1)
+        assert np.abs(np.asarray(simplex3(*bcc.T, period=(6, 6, 6)))).max() < 1e-9
+
+
+@pytest.mark.parametrize(
+    "f",
+    [
+        lambda x, y: simplex2(x, y),
+        lambda x, y: simplex3(x, y, 0.37),
+        lambda x, y: simplex3(x, y, 0.37, variant="fixed"),
+        lambda x, y: simplex2(x, y, period=(8, 8)),
+        lambda x, y: simplex3(x, y, 0.37, period=(8, 8)),
+    ],
+    ids=["glm2", "glm3", "fixed3", "periodic2", "periodic3"],
+)
+def test_continuity_and_finite_gradients(f):
+    with jax.enable_x64():
+        # Lipschitz: steps of 1e-6 change the value by at most ~1e-5 everywhere (GLM 3D's small jumps
+        # across simplex boundaries are ~1e-3 and are caught separately).
+        x = np.linspace(-3.3, 4.1, 20001)
+        v = np.asarray(f(x, 0.5 * x + 0.3))
+        assert np.abs(np.diff(v)).max() < 5e-3
+        grad = jax.vmap(jax.grad(lambda a, b: f(a, b), argnums=(0, 1)))
+        # on lattice points and simplex boundaries (x0.x == x0.y lines) too
+        v2 = _glm2_vertices(100)
+        diag = np.stack([np.linspace(-2, 2, 101), np.linspace(-2, 2, 101)], 1)
+        pts = np.concatenate([v2, diag, RNG.uniform(-9, 9, (200, 2))])
+        gx, gy = grad(jnp.asarray(pts[:, 0]), jnp.asarray(pts[:, 1]))
+        assert np.all(np.isfinite(gx)) and np.all(np.isfinite(gy))
+    gx32, gy32 = jax.vmap(jax.grad(f, argnums=(0, 1)))(jnp.asarray(pts[:, 0], jnp.float32), jnp.asarray(pts[:, 1], jnp.float32))
+    assert np.all(np.isfinite(gx32)) and np.all(np.isfinite(gy32))
+
+
+def _boundary_jumps(variant):
+    """Largest ratio of a finite-difference slope across a simplex boundary to the slopes beside it."""
+    with jax.enable_x64():
+        t = np.linspace(0.0, 20.0, 400_001)  # step 5e-5 along a generic line
+        x, y, z = 0.31 + t, 0.17 + 0.61 * t, 0.43 + 0.29 * t
+        v = np.asarray(simplex3(x, y, z, variant=variant))
+        # the simplex containing each point: skewed cell and corner ordering
+        s = (x + y + z) / 3.0
+        cell = np.stack([np.floor(x + s), np.floor(y + s), np.floor(z + s)], 1)
+        g = (cell.sum(1) / 6.0)[:, None]
+        x0 = np.stack([x, y, z], 1) - cell + g
+        order = np.argsort(-x0, axis=1)
+        key = np.concatenate([cell, order], 1)
+        crossing = np.flatnonzero(np.any(key[1:] != key[:-1], axis=1))
+        slope = np.abs(np.diff(v)) / (t[1] - t[0])
+        crossing = crossing[(crossing > 3) & (crossing < len(slope) - 4)]
+        beside = np.maximum.reduce([slope[crossing - 2], slope[crossing + 2], slope[crossing - 3], slope[crossing + 3]])
+        return (slope[crossing] / (beside + 1e-12)).max(), len(crossing)
+
+
+def test_glm_kernel_jumps_across_simplex_boundaries_fixed_does_not():
+    glm_ratio, n = _boundary_jumps("glm")
+    fixed_ratio, _ = _boundary_jumps("fixed")
+    assert n > 50
+    assert glm_ratio > 5.0  # a value jump shows as a spike of the finite-difference slope
+    assert fixed_ratio < 1.5  # continuous: the slope across a boundary is like the slopes beside it
+
+
+def test_periodicity_exact():
+    x = RNG.uniform(-40, 40, 5000).astype(np.float32)
+    y = RNG.uniform(-40, 40, 5000).astype(np.float32)
+    a = np.asarray(simplex2(x, y, period=(6, 4)))
+    for dx, dy in [(6, 0), (0, 4), (-12, 8)]:
+        np.testing.assert_allclose(np.asarray(simplex2(x + dx, y + dy, period=(6, 4))), a, atol=2e-5)
+    b = np.asarray(simplex3(x, y, 0.3, period=(5, 7)))
+    for dx, dy in [(5, 0), (0, 7), (-5, -7)]:
+        np.testing.assert_allclose(np.asarray(simplex3(x + dx, y + dy, 0.3, period=(5, 7))), b, atol=2e-5)
+
+
+def test_period_validation():
+    with pytest.raises(ValueError, match="even"):
+        simplex2(0.0, 0.0, period=(4, 3))
+    with pytest.raises(ValueError, match="integer"):
+        simplex2(0.0, 0.0, period=2.5)
+    with pytest.raises(ValueError, match="variant"):
+        simplex3(0.0, 0.0, 0.0, variant="perlin")
+    with pytest.raises(ValueError, match="periodic"):
+        simplex3(0.0, 0.0, 0.0, period=4, variant="fixed")
+
+
+def _seam_ratio(h):
+    inner = np.abs(np.diff(h, axis=1)).mean() + np.abs(np.diff(h, axis=0)).mean()
+    edge = np.abs(h[:, 0] - h[:, -1]).mean() + np.abs(h[0] - h[-1]).mean()
+    return edge / inner
+
+
+def test_tiling_seam():
+    n, cells = 128, 8  # 8 cells across 128 pixels
+    c = np.arange(n, dtype=np.float32) * (cells / n)
+    ratios_p, ratios_np = [], []
+    for k in range(12):  # average over noise realizations: one seam is a small, noisy sample
+        ox, oy = RNG.uniform(0, cells, 2)
+        X, Y = np.meshgrid(c + ox, c + oy)
+        ratios_p.append(_seam_ratio(np.asarray(simplex2(X, Y, period=(cells, cells)))))
+        ratios_p.append(_seam_ratio(np.asarray(simplex3(X, Y, 0.3 + k, period=(cells, cells)))))
+        ratios_np.append(_seam_ratio(np.asarray(simplex2(X, Y))))
+    assert np.mean(ratios_p) <= 1.2
+    assert np.mean(ratios_np) > 3.0 * np.mean(ratios_p)
+
+
+def test_jit_vmap_and_broadcasting_agree():
+    x = jnp.asarray(RNG.uniform(-5, 5, (4, 50)), jnp.float32)
+    y = jnp.asarray(RNG.uniform(-5, 5, (50,)), jnp.float32)
+    eager = simplex3(x, y, 0.5)
+    jitted = jax.jit(lambda a, b: simplex3(a, b, 0.5))(x, y)
+    mapped = jax.vmap(lambda a: simplex3(a, y, 0.5))(x)
+    assert eager.shape == (4, 50)
+    np.testing.assert_array_equal(np.asarray(eager), np.asarray(jitted))
+    np.testing.assert_allclose(np.asarray(eager), np.asarray(mapped), atol=1e-6)
+    e2 = simplex2(x, y, period=(8, 8))
+    np.testing.assert_allclose(np.asarray(e2), np.asarray(jax.vmap(lambda a: simplex2(a, y, period=(8, 8)))(x)), atol=1e-6)
