@@ -307,9 +307,10 @@ def standardize(h: jax.Array) -> jax.Array:
     """
     m = jnp.mean(h)
     d = h - m
-    sd = jnp.sqrt(jnp.mean(d * d))
+    var = jnp.mean(d * d)
     tiny = jnp.sqrt(jnp.finfo(h.dtype).tiny)
-    return _safe_ratio(d, sd, tiny)
+    sd = jnp.sqrt(jnp.where(var > tiny * tiny, var, 1.0))  # sqrt'(0) is infinite: guard it too
+    return _safe_ratio(d, jnp.where(var > tiny * tiny, sd, 0.0), tiny)
 
 
 def quantize(h: jax.Array, *, bits: int = 8) -> jax.Array:

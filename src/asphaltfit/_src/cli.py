@@ -1,0 +1,225 @@
+"""The ``asphaltfit`` command line: a thin layer over the Python API.
+
+User errors (a bad config key, a missing or corrupt image, NaN in a reference) print one line
+``asphaltfit: error: WHERE: WHAT`` and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import warnings
+from pathlib import Path
+
+from asphaltfit import __version__
+from asphaltfit._src.errors import ConfigErrors, UserError
+
+EPILOG = {
+    "fit": "example:\n  asphaltfit fit configs/asphalt.toml --out out/fit\n"
+    "  asphaltfit fit configs/asphalt.toml --reference scan.png --steps 400 --size 256 --out out/scan\n"
+    "  asphaltfit fit configs/asphalt.toml --out out/fit --resume   # continue after a kill",
+    "stats": "example:\n  asphaltfit stats ../shared/references/polyhaven_asphalt_02/asphalt_02_disp_1k.jpg"
+    " --kind height --out asphalt_02.json",
+    "export": "example:\n  asphaltfit export out/demo/fitted.toml --out out/textures --size 2048 --height-bits 16"
+    " --normal-convention directx --glsl out/textures/asphalt.glsl",
+    "preview": "example:\n  asphaltfit preview out/demo/fitted.toml --compare configs/seed.toml"
+    " --reference references/asphalt_02_height.json --history out/demo/history.csv --out preview.png",
+    "bench": "example:\n  asphaltfit bench --out out/bench          # Markdown tables + a plot, under 10 minutes",
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="asphaltfit",
+        description="Fit procedural simplex-noise asphalt textures to real scans, with JAX gradients.",
+        epilog="run 'asphaltfit VERB --help' for a verb's options and an example",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"asphaltfit {__version__}")
+    sub = p.add_subparsers(dest="verb", metavar="VERB")
+    sub.required = True
+
+    def verb(name, help):
+        return sub.add_parser(name, help=help, description=help, epilog=EPILOG[name], formatter_class=argparse.RawDescriptionHelpFormatter)
+
+    f = verb("fit", "fit a config's octave coefficients to a reference's statistics")
+    f.add_argument("config")
+    f.add_argument("--reference", help="an image or fingerprint JSON (overrides the config's first target)")
+    f.add_argument("--steps", type=int, help="optimizer steps (default: fit.steps)")
+    f.add_argument("--size", type=int, help="fitting resolution in pixels (default: fit.size)")
+    f.add_argument("--out", default="out/fit", help="output folder (default: out/fit)")
+    f.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    f.add_argument("--no-export", action="store_true", help="skip height/normal/render/preview images")
+    f.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    s = verb("stats", "measure an image's statistics and write them as a fingerprint JSON")
+    s.add_argument("image")
+    s.add_argument("--kind", choices=("height", "normal", "photo"), required=True)
+    s.add_argument("--out", required=True, help="the fingerprint JSON to write")
+    s.add_argument("--sizes", default="256,512,1024", help="pixel sizes to measure at (default 256,512,1024)")
+    s.add_argument("--licence", default="unknown")
+    s.add_argument("--author", default="unknown")
+    s.add_argument("--material", default="unknown")
+    s.add_argument("--tile-size-m", type=float, help="real-world size of the image, metres")
+    s.add_argument("--convention", choices=("opengl", "directx"), default="opengl", help="normal maps only")
+
+    e = verb("export", "write a config's height, normal and rendered textures")
+    e.add_argument("config")
+    e.add_argument("--out", required=True)
+    e.add_argument("--size", type=int)
+    e.add_argument("--height-bits", type=int, choices=(8, 16), default=8)
+    e.add_argument("--normal-convention", choices=("opengl", "directx"), default="opengl")
+    e.add_argument("--glsl", help="also write a GLSL function computing the tuned height and normal")
+    e.add_argument("--quiet", action="store_true")
+
+    v = verb("preview", "render a comparison sheet (reference / before / after) as one PNG")
+    v.add_argument("config")
+    v.add_argument("--reference")
+    v.add_argument("--compare", help="another config to show as 'before' (e.g. configs/seed.toml)")
+    v.add_argument("--history", help="a history.csv to plot the loss curve")
+    v.add_argument("--out", required=True)
+
+    b = verb("bench", "run the benchmarks: accuracy/time and peer throughput tables")
+    b.add_argument("--out", default="out/bench")
+    b.add_argument("--quick", action="store_true", help="fewer repeats and sizes (a smoke run)")
+    return p
+
+
+def _cmd_fit(a) -> int:
+    from asphaltfit._src.config import load_config
+    from asphaltfit._src.fit import run_fit
+
+    cfg = load_config(a.config)
+    if a.steps is not None and a.steps < 1:
+        raise UserError("--steps", f"expected a positive integer, got {a.steps}")
+    if a.size is not None and not 16 <= a.size <= 8192:
+        raise UserError("--size", f"expected 16..8192 pixels, got {a.size}")
+    if a.reference is not None and not Path(a.reference).exists():
+        raise UserError(a.reference, "reference not found")
+    result = run_fit(cfg, a.out, steps=a.steps, size=a.size, reference=a.reference, resume=a.resume, progress=not a.quiet)
+    out = Path(a.out)
+    h = result.history
+    if h:
+        first, last = h[0], h[-1]
+        names = [k for k in last if k not in ("step", "loss", "seconds")]
+        print(f"fit: {result.steps} steps in {result.seconds:.1f} s; loss {first['loss']:.4g} -> {last['loss']:.4g}")
+        for n in names:
+            print(f"  {n:32s} {first[n]:10.4g} -> {last[n]:10.4g}")
+    if result.stopped:
+        print(f"asphaltfit: {result.stopped}", file=sys.stderr)
+    if not a.no_export and not result.interrupted:
+        _export_after_fit(out, a)
+    print(f"wrote {out / 'fitted.toml'}")
+    if result.interrupted:
+        print("asphaltfit: interrupted; kept what was reached (continue with --resume)", file=sys.stderr)
+        return 130
+    return 1 if result.stopped else 0
+
+
+def _export_after_fit(out: Path, a):
+    from asphaltfit._src.config import load_config
+
+    fitted = load_config(out / "fitted.toml")
+    try:
+        from asphaltfit._src.export import export_textures
+    except ImportError:  # pragma: no cover - during development
+        return
+    export_textures(fitted, out, progress=not a.quiet)
+    try:
+        from asphaltfit._src.preview import write_preview
+    except ImportError:  # pragma: no cover
+        return
+    seed = None
+    base = fitted.raw.get("name")
+    seed_path = Path(a.config).resolve().parent / "seed.toml"
+    if seed_path.exists() and base != "seed":
+        seed = load_config(seed_path)
+    ref = a.reference
+    if ref is None and fitted.fit and fitted.fit.targets:
+        ref = fitted.fit.targets[0].reference
+    write_preview(out / "preview.png", fitted, reference=ref, compare=seed, history=out / "history.csv")
+
+
+def _cmd_stats(a) -> int:
+    from asphaltfit._src.fingerprint import fingerprint_from_image, write_fingerprint
+
+    try:
+        sizes = tuple(int(s) for s in a.sizes.split(",") if s.strip())
+    except ValueError:
+        raise UserError("--sizes", f"expected comma-separated integers, got {a.sizes!r}") from None
+    prov = {"source": os.path.basename(a.image), "licence": a.licence, "author": a.author, "material": a.material, "tile_size_m": a.tile_size_m}
+    fp = fingerprint_from_image(a.image, kind=a.kind, sizes=sizes, provenance=prov, convention=a.convention)
+    write_fingerprint(a.out, fp)
+    print(f"wrote {a.out} ({a.kind}, sizes {', '.join(map(str, sizes))})")
+    return 0
+
+
+def _cmd_export(a) -> int:
+    from asphaltfit._src.config import load_config
+    from asphaltfit._src.export import export_textures
+
+    cfg = load_config(a.config)
+    if a.size is not None and not 4 <= a.size <= 65536:
+        raise UserError("--size", f"expected 4..65536 pixels, got {a.size}")
+    paths = export_textures(cfg, a.out, size=a.size, height_bits=a.height_bits, normal_convention=a.normal_convention, glsl=a.glsl, progress=not a.quiet)
+    for p in paths.values():
+        print(f"wrote {p}")
+    return 0
+
+
+def _cmd_preview(a) -> int:
+    from asphaltfit._src.config import load_config
+    from asphaltfit._src.preview import write_preview
+
+    cfg = load_config(a.config)
+    compare = load_config(a.compare) if a.compare else None
+    if a.reference is not None and not Path(a.reference).exists():
+        raise UserError(a.reference, "reference not found")
+    if a.history is not None and not Path(a.history).exists():
+        raise UserError(a.history, "history not found")
+    write_preview(a.out, cfg, reference=a.reference, compare=compare, history=a.history)
+    print(f"wrote {a.out}")
+    return 0
+
+
+def _cmd_bench(a) -> int:
+    try:
+        from benchmarks.run import main as bench_main  # the repo's benchmarks/ folder
+    except ImportError:
+        root = Path(__file__).resolve().parents[3]
+        sys.path.insert(0, str(root))
+        try:
+            from benchmarks.run import main as bench_main
+        except ImportError:
+            raise UserError("bench", f"benchmarks/ not found beside the package (looked in {root})") from None
+    return bench_main(["--out", a.out] + (["--quick"] if a.quick else []))
+
+
+COMMANDS = {"fit": _cmd_fit, "stats": _cmd_stats, "export": _cmd_export, "preview": _cmd_preview, "bench": _cmd_bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    warnings.simplefilter("default")
+    warnings.formatwarning = lambda m, c, *rest: f"asphaltfit: warning: {m}\n"
+    try:
+        return COMMANDS[args.verb](args)
+    except ConfigErrors as e:
+        if len(e.problems) == 1:
+            print(f"asphaltfit: error: {e.where}: {e.problems[0]}", file=sys.stderr)
+            return 2
+        print(f"asphaltfit: error: {e.where}: {len(e.problems)} problems", file=sys.stderr)
+        for p in e.problems:
+            print(f"  {p}", file=sys.stderr)
+        return 2
+    except UserError as e:
+        print(f"asphaltfit: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("asphaltfit: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

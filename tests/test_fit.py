@@ -1,0 +1,212 @@
+"""The fit: compiles once, recovers known coefficients, survives degenerate starts, resumes after a kill."""
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from asphaltfit._src import config as config_lib
+from asphaltfit._src.fit import make_fit, run_fit
+from asphaltfit._src.stats import image_stats
+from asphaltfit._src.texture import texture_height
+
+ROOT = Path(__file__).resolve().parents[1]
+SIZE = 128
+
+DOC = {
+    "texture": {"size": SIZE},
+    "octaves": [
+        {"kind": "3d", "frequency": 1 / 32, "amplitude": 1.0, "z": 0.37, "periodic": True},
+        {"kind": "2d", "frequency": 1 / 64, "amplitude": 0.5, "periodic": True},
+        {"kind": "2d", "frequency": 1 / 16, "amplitude": 0.3, "periodic": True},
+        {"kind": "2d", "frequency": 1 / 8, "amplitude": 0.15, "periodic": True},
+    ],
+    "fit": {"steps": 150, "size": SIZE, "learning_rate": 0.1, "free": ["amplitudes"], "checkpoint_seconds": 0.2},
+}
+NAMES = ("band_power_db", "quantiles", "slope_quantiles")
+
+
+def _cfg(doc=None, **fit):
+    d = dataclasses.replace  # noqa: F841
+    doc = {k: (dict(v) if isinstance(v, dict) else list(v)) for k, v in (doc or DOC).items()}
+    doc["fit"] = {**doc["fit"], **fit}
+    return config_lib.parse_config(doc, path=ROOT / "tests" / "inline.toml")
+
+
+def _stats_of(cfg):
+    h = texture_height(cfg, SIZE)
+    return {k: np.asarray(v) for k, v in image_stats(h, kind="height", which=NAMES).items()}
+
+
+def _target():
+    return config_lib.Target("<known>", "height", tuple((n, 1.0 if n == "band_power_db" else 20.0) for n in NAMES))
+
+
+def _with_target(cfg):
+    return dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, targets=(_target(),)))
+
+
+def test_step_compiles_once():
+    cfg = _with_target(_cfg())
+    fit = make_fit(cfg, ref_stats=[_stats_of(cfg)])
+    state = fit.init()
+    for _ in range(5):
+        state, m = fit.step(state)
+    assert fit.step._cache_size() == 1
+    assert int(state.step) == 5 and bool(m["finite"])
+
+
+def test_recovers_known_coefficients():
+    truth = _cfg()
+    ref = _stats_of(truth)
+    start_doc = dict(DOC)
+    start_doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)]
+    start = _with_target(_cfg(start_doc))
+    fit = make_fit(start, ref_stats=[ref])
+    state = fit.init()
+    state, m0 = fit.step(state)
+    for _ in range(250):
+        state, m = fit.step(state)
+    assert float(m["loss"]) < 0.1 * float(m0["loss"])
+    assert float(m["height.band_power_db"]) < 0.5
+    amps = np.asarray(fit.decode(state.params)["amplitude"])
+    true = np.asarray([o["amplitude"] for o in DOC["octaves"]])
+    # amplitudes are identifiable up to the common factor the min/max normalization removes
+    np.testing.assert_allclose(amps / amps.sum(), true / true.sum(), atol=0.05)
+
+
+@pytest.mark.parametrize("amps", [(0.0, 0.0, 0.0, 0.0), (1e8, 1.0, 1.0, 1.0), (1e-30, 1e-30, 1e-30, 1e-30)])
+def test_degenerate_starts_stay_finite(amps):
+    doc = dict(DOC)
+    doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], amps, strict=True)]
+    cfg = _with_target(_cfg(doc, free=["amplitudes", "tone"]))
+    with pytest.warns(UserWarning, match="zero") if max(amps) == 0 else _nullcontext():
+        fit = make_fit(cfg, ref_stats=[_stats_of(_cfg())])
+    state = fit.init()
+    for _ in range(20):
+        state, m = fit.step(state)
+        assert bool(m["finite"])
+    assert all(np.isfinite(v).all() for v in jax.tree_util.tree_leaves(state.params))
+
+
+def test_constant_reference_and_huge_learning_rate_give_no_nan():
+    cfg = _with_target(_cfg(learning_rate=10.0, free=["amplitudes", "tone"]))
+    const = {k: np.zeros_like(v) for k, v in _stats_of(cfg).items()}
+    const["band_power_db"] = np.full_like(const["band_power_db"], -120.0)
+    const["quantiles"] = np.full_like(const["quantiles"], 0.5)
+    fit = make_fit(cfg, ref_stats=[const])
+    state = fit.init()
+    for _ in range(30):
+        state, m = fit.step(state)
+        assert np.isfinite(float(m["loss"]))
+
+
+def test_random_realizations_differ_per_step_but_compile_once():
+    cfg = _with_target(_cfg(realization="random"))
+    fit = make_fit(cfg, ref_stats=[_stats_of(cfg)])
+    state = fit.init()
+    k0, k1 = jax.random.split(state.key)
+    a = np.asarray(fit.texture(state.params, k0))
+    b = np.asarray(fit.texture(state.params, k1))
+    assert np.abs(a - b).mean() > 0.01
+    for _ in range(3):
+        state, _ = fit.step(state)
+    assert fit.step._cache_size() == 1
+
+
+def test_float32_and_float64_fits_agree():
+    # Short, gentle runs follow the same trajectory to float32 rounding; long runs reach the same
+    # statistics (two octaves of neighbouring frequency trade amplitude almost freely, so the statistic
+    # reached, not each amplitude, is what a fit determines).
+    ref = _stats_of(_cfg())
+    start_doc = dict(DOC)
+    start_doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)]
+    out = {}
+    for name, dtype in (("f32", np.float32), ("f64", np.float64)):
+        for lr, steps in ((0.01, 10), (0.1, 150)):
+            with jax.enable_x64(name == "f64"):
+                fit = make_fit(_with_target(_cfg(start_doc, learning_rate=lr)), ref_stats=[ref], dtype=dtype)
+                state = fit.init()
+                for _ in range(steps):
+                    state, m = fit.step(state)
+                out[name, lr] = (np.asarray(fit.decode(state.params)["amplitude"]), {k: float(v) for k, v in m.items()})
+    np.testing.assert_allclose(out["f32", 0.01][0], out["f64", 0.01][0], rtol=1e-3)
+    m32, m64 = out["f32", 0.1][1], out["f64", 0.1][1]
+    assert abs(m32["height.band_power_db"] - m64["height.band_power_db"]) < 0.15  # dB
+    assert abs(m32["height.quantiles"] - m64["height.quantiles"]) < 0.005
+    assert m32["loss"] < 0.5 and m64["loss"] < 0.5
+
+
+class _nullcontext:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
+
+
+def _write_cfg(tmp_path, steps):
+    ref = tmp_path / "ref.json"
+    from asphaltfit._src.fingerprint import write_fingerprint
+
+    stats = {k: [float(x) for x in v] for k, v in _stats_of(_cfg()).items()}
+    fp = {"format": "asphaltfit-fingerprint", "version": 1, "kind": "height", "source": "synthetic", "licence": "CC0 1.0",
+          "author": "test", "material": "synthetic", "image_size": [SIZE, SIZE], "window": False, "stats": {str(SIZE): stats}}
+    write_fingerprint(ref, fp)
+    doc = dict(DOC)
+    doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)]
+    doc["fit"] = dict(DOC["fit"], steps=steps, targets=[{"reference": "ref.json", "kind": "height", "weights": {"band_power_db": 1.0, "quantiles": 20.0}}])
+    path = tmp_path / "cfg.toml"
+    path.write_text(config_lib.dump_config(doc))
+    return path
+
+
+def test_run_fit_writes_outputs_and_resume_continues(tmp_path):
+    path = _write_cfg(tmp_path, 40)
+    cfg = config_lib.load_config(path)
+    straight = run_fit(cfg, tmp_path / "a", progress=False)
+    assert straight.steps == 40
+    for f in ("fitted.toml", "history.csv", "checkpoint.npz"):
+        assert (tmp_path / "a" / f).exists()
+    lines = (tmp_path / "a" / "history.csv").read_text().splitlines()
+    assert lines[0].startswith("step,loss,height.band_power_db,height.quantiles,seconds") and len(lines) == 41
+    # fitted.toml is a complete config that loads and reproduces the result
+    fitted = config_lib.load_config(tmp_path / "a" / "fitted.toml")
+    assert [o.amplitude for o in fitted.octaves] == pytest.approx(straight.fitted and [o["amplitude"] for o in straight.fitted["octaves"]])
+    assert fitted.fit.targets[0].reference == str((tmp_path / "ref.json").resolve())
+    # 20 steps, then resume to 40: the same parameters as 40 straight steps
+    half = run_fit(cfg, tmp_path / "b", steps=20, progress=False)
+    assert half.steps == 20
+    resumed = run_fit(cfg, tmp_path / "b", steps=40, resume=True, progress=False)
+    assert resumed.steps == 40 and len(resumed.history) == 40
+    a = [o["amplitude"] for o in straight.fitted["octaves"]]
+    b = [o["amplitude"] for o in resumed.fitted["octaves"]]
+    np.testing.assert_allclose(a, b, rtol=1e-5)
+
+
+def test_sigint_stops_cleanly_and_resume_finishes(tmp_path):
+    path = _write_cfg(tmp_path, 100000)
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "asphaltfit._src.cli", "fit", str(path), "--out", str(out), "--no-export"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "checkpoint.npz").exists():
+        time.sleep(0.2)
+    assert (out / "checkpoint.npz").exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "--resume" in err
+    done = len((out / "history.csv").read_text().splitlines()) - 1
+    assert done >= 1 and (out / "fitted.toml").exists()
+    cfg = config_lib.load_config(path)
+    res = run_fit(cfg, out, steps=done + 5, resume=True, progress=False)
+    assert res.steps == done + 5 and len(res.history) == done + 5
