@@ -1,0 +1,86 @@
+"""The command line through argv: user errors are one line and exit 2, never a traceback."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from asphaltfit._src.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_version_and_help_examples(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and "asphaltfit 0." in capsys.readouterr().out
+    for verb in ("fit", "stats", "export", "preview", "bench"):
+        with pytest.raises(SystemExit):
+            main([verb, "--help"])
+        assert f"asphaltfit {verb}" in capsys.readouterr().out.split("example:")[1]
+
+
+@pytest.mark.parametrize(
+    "doc, expect",
+    [
+        ("[texture]\nsize = 512\nvarient = 'glm'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n", "texture.varient: unknown key (did you mean 'variant'?)"),
+        ("[[octaves]]\nkind='4d'\nfrequency=0.1\namplitude=1\n", "octaves[0].kind: expected one of '2d', '3d'"),
+        ("[[octaves]]\nkind='2d'\nfrequency=-1\namplitude=1\n", "octaves[0].frequency: expected a value > 0"),
+        ("[[octaves]]\nkind='2d'\nfrequency=0.013\namplitude=1\nperiodic=true\n", "whole number of cells"),
+        ("this is = not toml [", "not valid TOML"),
+        ("[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n[fit]\nfree=['amplitudez']\n", "fit.free: unknown parameter 'amplitudez' (did you mean 'amplitudes'?)"),
+    ],
+)
+def test_config_errors_are_one_line_exit_2(tmp_path, capsys, doc, expect):
+    p = tmp_path / "bad.toml"
+    p.write_text(doc)
+    code, out, err = _run(["fit", str(p), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2
+    assert expect in err and str(p) in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_several_config_errors_reported_together(tmp_path, capsys):
+    p = tmp_path / "bad.toml"
+    p.write_text("[texture]\nsize='big'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=-3\n[normal]\nstencil='sobel4'\n")
+    code, _, err = _run(["fit", str(p)], capsys)
+    assert code == 2
+    assert "3 problems" in err and "texture.size" in err and "amplitude" in err and "normal.stencil" in err
+
+
+def test_missing_config_and_reference(tmp_path, capsys):
+    code, _, err = _run(["fit", str(tmp_path / "nope.toml")], capsys)
+    assert code == 2 and "config file not found" in err
+    code, _, err = _run(["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(tmp_path / "x.png")], capsys)
+    assert code == 2 and "reference not found" in err
+
+
+def test_corrupt_reference_image(tmp_path, capsys):
+    bad = tmp_path / "scan.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 20)
+    code, _, err = _run(["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(bad), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and str(bad) in err and "Traceback" not in err
+
+
+def test_fingerprint_with_nan_is_refused(tmp_path, capsys):
+    import json
+
+    fp = json.loads((ROOT / "references" / "asphalt_02_height.json").read_text())
+    fp["stats"]["512"]["quantiles"][3] = float("nan")
+    bad = tmp_path / "nan.json"
+    bad.write_text(json.dumps(fp).replace("NaN", "NaN"))
+    code, _, err = _run(["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(bad), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and str(bad) in err and "Traceback" not in err
+
+
+def test_console_script_is_installed():
+    exe = Path(sys.executable).with_name("asphaltfit")
+    r = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith("asphaltfit ")
