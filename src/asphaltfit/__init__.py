@@ -21,11 +21,48 @@ from asphaltfit._src.height import (
     standardize,
 )
 from asphaltfit._src.noise import simplex2, simplex3, wrap_offset
+from asphaltfit._src.normals import STENCILS, decode_normals, encode_normals, normal_map
+from asphaltfit._src.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
+from asphaltfit._src.shading import blinn_phong, road_tangent_frame, tangent_to_world
+from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS, image_stats, stat_distance
+from asphaltfit._src.images import read_image, resample
+from asphaltfit._src.fingerprint import fingerprint_from_image, read_fingerprint, stats_at, write_fingerprint
+from asphaltfit._src.config import Config, load_config
+from asphaltfit._src.fit import FitState, make_fit, run_fit
 
 __version__ = "0.1.0"
 
 __all__ = [
     "__version__",
+    "AVAILABLE_STATS",
+    "Camera",
+    "Config",
+    "DEFAULT_STATS",
+    "EFFECTS",
+    "FitState",
+    "Light",
+    "STENCILS",
+    "Scene",
+    "blinn_phong",
+    "decode_normals",
+    "default_scene",
+    "encode_normals",
+    "fingerprint_from_image",
+    "image_stats",
+    "load_config",
+    "make_fit",
+    "normal_map",
+    "parse_scene",
+    "read_fingerprint",
+    "read_image",
+    "render",
+    "resample",
+    "road_tangent_frame",
+    "run_fit",
+    "stat_distance",
+    "stats_at",
+    "tangent_to_world",
+    "write_fingerprint",
     "ALIAS_FREQUENCY",
     "HeightParams",
     "HeightSpec",

@@ -1,0 +1,77 @@
+"""Measures the shipped reference fingerprints from the CC0 Poly Haven scans.
+
+Usage::
+
+    python scripts/make_fingerprints.py [REFERENCES_DIR] [--out references]
+
+``REFERENCES_DIR`` defaults to ``../shared/references`` beside the checkout. The scans themselves are never
+copied: only their statistics (rounded to 6 significant digits) and their provenance go into the JSONs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from asphaltfit._src.errors import UserError
+from asphaltfit._src.fingerprint import fingerprint_from_image, write_fingerprint
+
+ROOT = Path(__file__).resolve().parents[1]
+SIZES = (256, 512, 1024)
+
+# Provenance from ../shared/references/README.md.
+SETS = {
+    "asphalt_02": {
+        "folder": "polyhaven_asphalt_02",
+        "material": "asphalt_02, cracked road asphalt (Poly Haven)",
+        "author": "Rob Tuytel",
+        "tile_size_m": 3.0,
+        "origin": "polyhaven.com (CC0, polyhaven.com/license); byte-identical copy from github "
+        "vipin018/3d-Game, public/textures/floor/ (md5 matches Poly Haven's)",
+    },
+    "asphalt_04": {
+        "folder": "polyhaven_asphalt_04",
+        "material": "asphalt_04, old worn asphalt with patches (Poly Haven)",
+        "author": "Jenelle van Heerden, Sergej Majboroda",
+        "tile_size_m": 4.04,
+        "origin": "polyhaven.com (CC0, polyhaven.com/license); byte-identical copy from github "
+        "eleonoradrykina/haunted-house-three-js, static/floor/asphalt_04_1k/",
+    },
+}
+MAPS = {"height": "disp", "normal": "nor_gl", "photo": "diff"}
+
+
+def jobs(references: Path):
+    """(image path, kind, provenance, output name) for each shipped fingerprint."""
+    for name, info in SETS.items():
+        for kind, suffix in MAPS.items():
+            image = references / info["folder"] / f"{name}_{suffix}_1k.jpg"
+            provenance = {
+                "source": f"{image.name}: Poly Haven {name} 1k, {info['origin']}",
+                "licence": "CC0 1.0",
+                "author": info["author"],
+                "material": info["material"],
+                "tile_size_m": info["tile_size_m"],
+            }
+            yield image, kind, provenance, f"{name}_{kind}.json"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("references", nargs="?", type=Path, default=ROOT.parent / "shared" / "references")
+    parser.add_argument("--out", type=Path, default=ROOT / "references")
+    args = parser.parse_args(argv)
+    try:
+        for image, kind, provenance, out_name in jobs(args.references):
+            fp = fingerprint_from_image(image, kind=kind, sizes=SIZES, provenance=provenance)
+            write_fingerprint(args.out / out_name, fp)
+            print(f"wrote {args.out / out_name}")
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,236 @@
+"""Fingerprints: the statistics of a reference scan at several pixel sizes, stored as small JSON files.
+
+A fit at ``--size 512`` must compare against the reference's statistics at 512 pixels (statistics are in
+per-pixel units and cannot be resampled), so a fingerprint holds every statistic of its kind
+(``stats.AVAILABLE_STATS``) at each size, the scan area-downsampled (``images.resample``) to that size.
+
+Format (version 1)::
+
+    {"format": "asphaltfit-fingerprint", "version": 1,
+     "kind": "height" | "normal" | "photo",
+     "source": "<file name and provenance>", "licence": "CC0 1.0", "author": "...", "material": "...",
+     "image_size": [H, W], "tile_size_m": 3.0,          # tile_size_m only when known
+     "window": false,                                   # the band-power window the stats were taken with
+     "stats": {"256": {name: [numbers]}, "512": {...}, "1024": {...}}}
+
+Conventions: numbers are rounded to ``SIGNIFICANT_DIGITS = 6`` significant digits (relative error at most
+5e-6), so a recomputation agrees to ``rtol = 5e-6``. Statistics are computed in float64. Normal maps are
+downsampled per component and renormalized (as mip-maps are); photos are averaged in linear luminance.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from asphaltfit._src import stats as stats_lib
+from asphaltfit._src.errors import UserError
+from asphaltfit._src.files import write_text
+from asphaltfit._src.images import read_image, resample
+
+FORMAT = "asphaltfit-fingerprint"
+VERSION = 1
+SIGNIFICANT_DIGITS = 6
+_TEXT_FIELDS = ("source", "licence", "author", "material")
+_REQUIRED = ("format", "version", "kind", "image_size", "stats", *_TEXT_FIELDS)
+_OPTIONAL = ("tile_size_m", "window")
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.{SIGNIFICANT_DIGITS}g}")
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a finite number")
+
+
+# ------------------------------------------------------------------------------------------- validation
+def _problems(fp: Any) -> list[str]:
+    """Every problem with a fingerprint dict, as short phrases (empty when valid)."""
+    if not isinstance(fp, dict):
+        return [f"expected a JSON object, got {type(fp).__name__}"]
+    if fp.get("format") != FORMAT:
+        return [f"not an asphaltfit fingerprint (format is {fp.get('format')!r}, expected {FORMAT!r})"]
+    if fp.get("version") != VERSION:
+        return [f"unknown fingerprint version {fp.get('version')!r} (this asphaltfit reads {VERSION})"]
+    problems = [f"missing key {k!r}" for k in _REQUIRED if k not in fp]
+    problems += [f"unknown key {k!r}" for k in fp if k not in _REQUIRED + _OPTIONAL]
+    if problems:
+        return problems
+    kind = fp["kind"]
+    if kind not in stats_lib.AVAILABLE_STATS:
+        return [f"kind {kind!r} is not one of {sorted(stats_lib.AVAILABLE_STATS)}"]
+    for k in _TEXT_FIELDS:
+        if not isinstance(fp[k], str):
+            problems.append(f"{k!r} must be a string")
+    size = fp["image_size"]
+    if not (isinstance(size, list) and len(size) == 2 and all(_is_int(v) and v > 0 for v in size)):
+        problems.append("'image_size' must be [H, W], two positive integers")
+    if "tile_size_m" in fp and not (_is_number(fp["tile_size_m"]) and fp["tile_size_m"] > 0):
+        problems.append("'tile_size_m' must be a positive number")
+    if "window" in fp and not isinstance(fp["window"], bool):
+        problems.append("'window' must be true or false")
+    table = fp["stats"]
+    if not isinstance(table, dict) or not table:
+        return problems + ["'stats' must be a non-empty object {size: {name: [numbers]}}"]
+    for key, entry in table.items():
+        if not (isinstance(key, str) and key.isdigit() and int(key) > 0 and str(int(key)) == key):
+            problems.append(f"stats size {key!r} is not a positive integer")
+            continue
+        if not isinstance(entry, dict):
+            problems.append(f"stats[{key!r}] must be an object")
+            continue
+        shapes = stats_lib.stat_shapes(kind, (int(key), int(key)))
+        for name, values in entry.items():
+            if name not in shapes:
+                problems.append(f"stats[{key!r}]: {name!r} is not a {kind} statistic at size {key}")
+            elif not (isinstance(values, list) and all(_is_number(v) for v in values)):
+                problems.append(f"stats[{key!r}][{name!r}] must be a list of finite numbers")
+            elif (len(values),) != shapes[name]:
+                problems.append(
+                    f"stats[{key!r}][{name!r}] has {len(values)} values, expected {shapes[name][0]}"
+                )
+    return problems
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+# -------------------------------------------------------------------------------------------- reading
+def read_fingerprint(path: str | os.PathLike) -> dict:
+    """Reads and validates a fingerprint JSON file.
+
+    Raises:
+      UserError: ``path: what`` for a missing, unreadable, non-JSON, foreign, wrong-version or malformed
+        file, or one holding NaN/Infinity.
+    """
+    where = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UserError(where, "fingerprint file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UserError(where, f"cannot read the fingerprint ({type(e).__name__}: {e})") from None
+    try:
+        fp = json.loads(text, parse_constant=_reject_constant)
+    except ValueError as e:  # json.JSONDecodeError is a ValueError; so is our NaN rejection
+        raise UserError(where, f"not valid fingerprint JSON ({str(e).splitlines()[0]})") from None
+    problems = _problems(fp)
+    if problems:
+        raise UserError(where, "; ".join(problems))
+    return fp
+
+
+def write_fingerprint(path: str | os.PathLike, fp: Mapping) -> None:
+    """Validates ``fp`` and writes it atomically as JSON (one line per statistic).
+
+    Raises:
+      ValueError: when ``fp`` is not a valid fingerprint (a programming error: build it with
+        ``fingerprint_from_image``).
+    """
+    fp = json.loads(json.dumps(fp, allow_nan=False))  # plain JSON types, NaN refused
+    problems = _problems(fp)
+    if problems:
+        raise ValueError("write_fingerprint: " + "; ".join(problems))
+    text = json.dumps(fp, indent=2, allow_nan=False)
+    # Keep each list of numbers on one line: a few hundred short lines instead of thousands.
+    text = re.sub(
+        r"\[\s*([-+0-9.eE,\s]*?)\s*\]", lambda m: "[" + ", ".join(m.group(1).split()).replace(",,", ",") + "]",
+        text,
+    )
+    write_text(path, text + "\n")
+
+
+def stats_at(fp: Mapping, size: int) -> dict[str, np.ndarray]:
+    """The statistics at ``size`` pixels as float64 arrays ``{name: [n]}``.
+
+    Raises:
+      UserError: naming the sizes the fingerprint has when ``size`` is not one of them.
+    """
+    table = fp["stats"]
+    if str(int(size)) not in table:
+        have = ", ".join(sorted(table, key=int))
+        raise UserError(
+            str(fp.get("source", "fingerprint")),
+            f"no statistics at size {size}; this fingerprint has sizes {have}",
+        )
+    return {name: np.asarray(values, dtype=np.float64) for name, values in table[str(int(size))].items()}
+
+
+# ----------------------------------------------------------------------------------------- computing
+def fingerprint_from_image(
+    path: str | os.PathLike,
+    *,
+    kind: str,
+    sizes: Sequence[int] = (256, 512, 1024),
+    provenance: Mapping[str, Any] | None = None,
+    convention: str = "opengl",
+) -> dict:
+    """Measures every statistic of ``kind`` on the image at each of ``sizes`` (float64), rounded.
+
+    Args:
+      path: the scan (any format ``read_image`` reads).
+      kind: "height", "normal" or "photo".
+      sizes: square pixel sizes, each at most the image's short side (no upsampling: it adds no detail).
+      provenance: ``source``, ``licence``, ``author``, ``material`` (strings) and optionally
+        ``tile_size_m``; ``source`` defaults to the file name, the others to "unknown".
+      convention: for normal maps, "opengl" or "directx".
+
+    Returns:
+      A fingerprint dict (module docstring), ready for ``write_fingerprint``.
+    """
+    image = read_image(path, kind=kind, convention=convention)
+    height, width = image.shape[:2]
+    too_big = [s for s in sizes if s > min(height, width)]
+    if too_big:
+        raise UserError(
+            str(path), f"sizes {too_big} exceed the image's short side {min(height, width)} (no upsampling)"
+        )
+    provenance = dict(provenance or {})
+    fp: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "kind": kind,
+        "source": str(provenance.pop("source", Path(path).name)),
+        "licence": str(provenance.pop("licence", "unknown")),
+        "author": str(provenance.pop("author", "unknown")),
+        "material": str(provenance.pop("material", "unknown")),
+        "image_size": [int(height), int(width)],
+    }
+    if provenance.get("tile_size_m") is not None:
+        fp["tile_size_m"] = float(provenance.pop("tile_size_m"))
+    provenance.pop("tile_size_m", None)
+    if provenance:
+        raise ValueError(f"fingerprint_from_image: unknown provenance keys {sorted(provenance)}")
+    fp["window"] = False
+    fp["stats"] = {str(s): _stats_at_size(image, kind, int(s)) for s in sorted(set(sizes))}
+    return fp
+
+
+def measure(image: np.ndarray, kind: str, size: int) -> dict[str, np.ndarray]:
+    """All statistics of ``kind`` of ``image`` resampled to ``size`` (float64, not rounded)."""
+    small = resample(image, size).astype(np.float64)
+    if kind == "normal":  # renormalize the averaged vectors; an exactly cancelled one becomes +z
+        length = np.linalg.norm(small, axis=-1, keepdims=True)
+        small = np.where(length > 0, small / np.where(length > 0, length, 1), np.asarray([0.0, 0, 1]))
+    which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
+    with jax.enable_x64():
+        out = stats_lib.image_stats(small, kind=kind, which=which, window=False)
+        return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+def _stats_at_size(image: np.ndarray, kind: str, size: int) -> dict[str, list[float]]:
+    return {k: [_round(float(x)) for x in v] for k, v in measure(image, kind, size).items()}

@@ -1,0 +1,314 @@
+"""Normal maps: analytic planes, a float64 NumPy oracle, jit/vmap, encoding, reference scans."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from asphaltfit._src.normals import (
+    STENCILS,
+    decode_normals,
+    encode_normals,
+    normal_map,
+    safe_normalize,
+)
+
+# Per-dtype tolerance on unit-normal components. float32: heights up to ~5 carry ~3e-7 rounding,
+# slopes are differences of them scaled by depth ~2, so components agree to ~1e-6; float64 the same
+# at ~1e-15.
+ATOL = {jnp.float32: 5e-6, jnp.float64: 1e-12}
+
+
+def _plane(a, b, shape=(12, 14), dtype=np.float64):
+    """h = a*x + b*y with x = column, y toward row 0: h[r, c] = a*c - b*r + const."""
+    r, c = np.mgrid[0 : shape[0], 0 : shape[1]]
+    return (a * c - b * r + 0.3).astype(dtype)
+
+
+def _expected_plane_normal(a, b, depth):
+    v = np.array([-a * depth, -b * depth, 1.0])
+    return v / np.linalg.norm(v)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+@pytest.mark.parametrize("wrap", [True, False])
+@pytest.mark.parametrize("stencil", STENCILS)
+def test_tilted_plane_every_stencil(stencil, wrap, dtype):
+    a, b, depth = 0.31, -0.17, 2.0
+    with jax.enable_x64(dtype == jnp.float64):
+        h = jnp.asarray(_plane(a, b), dtype)
+        n = normal_map(h, depth=depth, stencil=stencil, wrap=wrap)
+        assert n.dtype == dtype and n.shape == h.shape + (3,)
+        inner = np.asarray(n)[2:-2, 2:-2]  # the plane does not tile: edges excluded
+    np.testing.assert_allclose(
+        inner, np.broadcast_to(_expected_plane_normal(a, b, depth), inner.shape), atol=ATOL[dtype]
+    )
+
+
+def _reference_triangles8(h, depth, wrap):
+    """Independent float64 re-derivation: np.roll or clipped indexing, np.cross, no pixel loop."""
+    h = np.asarray(h, np.float64)
+    rows, cols = np.arange(h.shape[0]), np.arange(h.shape[1])
+
+    def neighbour(dx, dy):  # pixel at (x, y) offset (dx, dy): row r - dy, column c + dx
+        if wrap:
+            return np.roll(h, shift=(dy, -dx), axis=(0, 1))
+        r = np.clip(rows - dy, 0, h.shape[0] - 1)
+        c = np.clip(cols + dx, 0, h.shape[1] - 1)
+        return h[r[:, None], c[None, :]]
+
+    ring = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)]
+    centre = np.stack([np.zeros_like(h), np.zeros_like(h), depth * h], axis=-1)
+    pts = [
+        np.stack([np.full_like(h, dx), np.full_like(h, dy), depth * neighbour(dx, dy)], -1)
+        for dx, dy in ring
+    ]
+    total = np.zeros(h.shape + (3,))
+    for i in range(8):
+        face = np.cross(pts[i] - centre, pts[(i + 1) % 8] - centre)
+        total += face / np.linalg.norm(face, axis=-1, keepdims=True)
+    return total / np.linalg.norm(total, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("wrap", [True, False])
+def test_triangles8_matches_numpy_float64(wrap):
+    rng = np.random.default_rng(1)
+    h = rng.random((9, 11))
+    want = _reference_triangles8(h, 3.7, wrap)
+    with jax.enable_x64(True):
+        got64 = normal_map(jnp.asarray(h), depth=3.7, wrap=wrap)
+        assert got64.dtype == jnp.float64
+        np.testing.assert_allclose(np.asarray(got64), want, atol=1e-13)
+    got32 = normal_map(jnp.asarray(h, jnp.float32), depth=3.7, wrap=wrap)
+    assert got32.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(got32), want, atol=2e-6)
+
+
+def test_wrap_really_wraps_and_clamp_replicates():
+    rng = np.random.default_rng(2)
+    h = jnp.asarray(rng.random((8, 8)), jnp.float32)
+    rolled = jnp.roll(h, (3, 5), axis=(0, 1))
+    # A tiling texture's normals move with it; a clamped one's do not at the seam.
+    np.testing.assert_allclose(
+        normal_map(rolled), jnp.roll(normal_map(h), (3, 5), axis=(0, 1)), atol=1e-6
+    )
+    assert not np.allclose(normal_map(h, wrap=False)[0], normal_map(h, wrap=True)[0])
+
+
+def test_jit_nojit_and_vmap_agree():
+    rng = np.random.default_rng(3)
+    batch = jnp.asarray(rng.random((3, 10, 12)), jnp.float32)
+    depths = jnp.asarray([0.5, 2.0, 7.0], jnp.float32)
+    one = [normal_map(hgt, depth=dep) for hgt, dep in zip(batch, depths, strict=True)]
+    with jax.disable_jit():
+        eager = normal_map(batch[2], depth=depths[2])
+    np.testing.assert_allclose(eager, one[2], atol=1e-6)
+    jitted = jax.jit(lambda hgt, dep: normal_map(hgt, depth=dep))
+    np.testing.assert_allclose(jitted(batch[1], depths[1]), one[1], atol=1e-6)
+    mapped = jax.vmap(lambda hgt, dep: normal_map(hgt, depth=dep))(batch, depths)
+    np.testing.assert_allclose(mapped, jnp.stack(one), atol=1e-6)
+    sob = jax.jit(jax.vmap(lambda hgt: normal_map(hgt, depth=2.0, stencil="sobel5", wrap=False)))(
+        batch
+    )
+    np.testing.assert_allclose(
+        sob[1], normal_map(batch[1], depth=2.0, stencil="sobel5", wrap=False), atol=1e-6
+    )
+
+
+@pytest.mark.parametrize("stencil", ["triangles8", "sobel5"])
+def test_gradients_match_finite_differences(stencil):
+    rng = np.random.default_rng(4)
+    with jax.enable_x64(True):
+        h = jnp.asarray(rng.random((4, 5)))
+        w = jnp.asarray(rng.standard_normal((4, 5, 3)))
+
+        def f(hgt, depth):
+            return jnp.sum(normal_map(hgt, depth=depth, stencil=stencil) * w)
+
+        check_grads(jax.jit(f), (h, jnp.asarray(2.5)), order=1, modes=["rev"], atol=1e-6, rtol=1e-6)
+
+
+def _degenerate_heights():
+    """Flat, a 0-to-1 cliff along x and a diagonal cliff: [3, 8, 8]."""
+    flat = np.zeros((8, 8))
+    cliff_x = np.zeros((8, 8))
+    cliff_x[:, 4:] = 1.0
+    cliff_diag = (np.add.outer(np.arange(8), np.arange(8)) > 7).astype(float)
+    return np.stack([flat, cliff_x, cliff_diag])
+
+
+# triangles8 with both edge modes; the separable stencils share one code path (they differ only in
+# constant weights), so one 3x3 and one 5x5 of them, one per edge mode, cover it. Every stencil's
+# values are checked on planes above. (All 14 combinations would cost ~1 s of XLA compilation each,
+# per dtype.)
+_DEGENERATE_CASES = [
+    ("triangles8", True),
+    ("triangles8", False),
+    ("sobel3", True),
+    ("prewitt5", False),
+]
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_finite_values_and_gradients_at_degenerate_inputs(dtype):
+    """Flat maps, cliffs (0 to 1 in one pixel), depth 0, 1 and 1e4: finite normals and gradients."""
+    rng = np.random.default_rng(5)
+    with jax.enable_x64(dtype == jnp.float64):
+        w = jnp.asarray(rng.standard_normal((8, 8, 3)), dtype)
+        heights = jnp.asarray(_degenerate_heights(), dtype)
+        depths = jnp.asarray([0.0, 1.0, 1e4], dtype)
+        up = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], dtype), (8, 8, 3))
+        for stencil, wrap in _DEGENERATE_CASES:
+
+            def f(hgt, dep, stencil=stencil, wrap=wrap):
+                n = normal_map(hgt, depth=dep, stencil=stencil, wrap=wrap)
+                return jnp.sum(n * w), n
+
+            per_depth = jax.vmap(jax.value_and_grad(f, argnums=(0, 1), has_aux=True), (None, 0))
+            run = jax.jit(jax.vmap(per_depth, (0, None)))  # [height, depth, ...]
+            (_, n), (gh, gd) = run(heights, depths)
+            where = f"{stencil} wrap={wrap}"
+            assert bool(jnp.all(jnp.isfinite(n))), where
+            np.testing.assert_allclose(
+                jnp.linalg.norm(n, axis=-1), 1.0, atol=10 * ATOL[dtype], err_msg=where
+            )
+            assert bool(jnp.all(jnp.isfinite(gh))) and bool(jnp.all(jnp.isfinite(gd))), where
+            np.testing.assert_allclose(
+                n[0], jnp.broadcast_to(up, n[0].shape), atol=1e-12, err_msg=where
+            )
+            np.testing.assert_allclose(
+                n[:, 0], jnp.broadcast_to(up, n[:, 0].shape), atol=1e-12, err_msg=where
+            )
+            # Depth 1e4: at the foot of the x cliff (column 3, the step rises toward +x) normals
+            # lean to -x.
+            assert float(jnp.max(n[1, 2, :, 3, 0])) < -0.5, where
+
+
+def test_safe_normalize_zero_and_huge():
+    v = jnp.array(
+        [[0.0, 0.0, 0.0], [1e-30, 0.0, 0.0], [3e30, 4e30, 0.0], [3.0, 4.0, 0.0]], jnp.float32
+    )
+    n = safe_normalize(v, fallback=jnp.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(n, [[0, 0, 1], [0, 0, 1], [0.6, 0.8, 0], [0.6, 0.8, 0]], atol=1e-6)
+    g = jax.jit(jax.jacrev(lambda x: safe_normalize(x)))(v)
+    assert bool(jnp.all(jnp.isfinite(g)))
+
+
+def _unit_normals(seed, shape=(16, 16)):
+    v = np.random.default_rng(seed).standard_normal(shape + (3,))
+    v[..., 2] = np.abs(v[..., 2]) + 0.1
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_encode_decode_round_trip(bits):
+    n = _unit_normals(6)
+    top = 2**bits - 1
+    exact = np.round((n + 1) / 2 * top).astype(np.int64)
+    with jax.enable_x64(True):
+        np.testing.assert_array_equal(np.asarray(encode_normals(jnp.asarray(n), bits=bits)), exact)
+    rgb = encode_normals(jnp.asarray(n, jnp.float32), bits=bits)
+    assert rgb.dtype == (jnp.uint8 if bits == 8 else jnp.uint16)
+    # float32 carries (n + 1) / 2 * top to ~top * 6e-8 (0.004 at 16 bits): it may round the other
+    # way, by one step, only where the exact value is that close to a tie.
+    scaled = (np.asarray(jnp.asarray(n, jnp.float32), np.float64) + 1) / 2 * top
+    off = np.asarray(rgb, np.int64) != np.round(scaled)
+    assert np.all(np.abs(np.asarray(rgb, np.int64) - np.round(scaled)) <= 1)
+    assert np.all(np.abs(scaled[off] % 1.0 - 0.5) < top * 2e-7)
+    back = decode_normals(rgb)
+    assert back.dtype == jnp.float32
+    np.testing.assert_allclose(jnp.linalg.norm(back, axis=-1), 1.0, atol=1e-6)
+    # Each component is off by at most half a step (1 / top); renormalizing at most doubles the
+    # vector error.
+    err = np.linalg.norm(np.asarray(back, np.float64) - n, axis=-1)
+    assert err.max() <= 2 * np.sqrt(3) / top + 1e-6
+    assert err.max() > 0.1 / top  # the bound is not vacuous: there is quantization to see
+
+
+def test_directx_is_opengl_with_green_flipped():
+    rng = np.random.default_rng(7)
+    n = normal_map(jnp.asarray(rng.random((8, 8)), jnp.float32), depth=4.0)
+    flip = jnp.array([1.0, -1.0, 1.0])[None, None, :]
+    np.testing.assert_array_equal(encode_normals(n, convention="directx"), encode_normals(n * flip))
+    gl = encode_normals(n)
+    dx = encode_normals(n, convention="directx")
+    np.testing.assert_array_equal(gl[..., [0, 2]], dx[..., [0, 2]])
+    np.testing.assert_array_equal(
+        gl[..., 1].astype(int) + dx[..., 1].astype(int), 255
+    )  # no ties here
+    # g / 255 * 2 - 1 versus 1 - (255 - g) / 255 * 2 differ by float32 rounding (an ulp or two)
+    # only.
+    np.testing.assert_allclose(
+        decode_normals(dx, convention="directx"), decode_normals(gl), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        decode_normals(gl, convention="directx"), decode_normals(gl) * flip, atol=1e-6
+    )
+
+
+def test_decode_degenerate_inputs():
+    mid = jnp.full((2, 2, 3), 127.5)  # decodes to exactly (0, 0, 0)
+    np.testing.assert_array_equal(
+        decode_normals(mid, bits=8), jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), (2, 2, 3))
+    )
+    near = jnp.full((2, 2, 3), 128, jnp.uint8)  # decodes to a short (0.004, 0.004, 0.004)
+    np.testing.assert_allclose(decode_normals(near), jnp.full((2, 2, 3), 1 / np.sqrt(3)), atol=1e-6)
+    rgba = jnp.concatenate([near, jnp.zeros((2, 2, 1), jnp.uint8)], axis=-1)
+    np.testing.assert_array_equal(decode_normals(rgba), decode_normals(near))
+
+
+def test_python_errors():
+    with pytest.raises(ValueError, match="unknown stencil"):
+        normal_map(jnp.zeros((4, 4)), stencil="sobel7")
+    with pytest.raises(ValueError, match="float array"):
+        normal_map(jnp.zeros((4, 4), jnp.uint8))
+    with pytest.raises(ValueError, match=r"\[H, W\]"):
+        normal_map(jnp.zeros((4, 4, 3)))
+    with pytest.raises(ValueError, match="bits"):
+        encode_normals(jnp.zeros((2, 2, 3)), bits=12)
+    with pytest.raises(ValueError, match="convention"):
+        decode_normals(jnp.zeros((2, 2, 3), jnp.uint8), convention="vulkan")
+    with pytest.raises(ValueError, match="bits="):
+        decode_normals(jnp.zeros((2, 2, 3)))
+    with pytest.raises(TypeError):
+        normal_map(jnp.zeros((4, 4)), 2.0)  # options are keyword-only
+
+
+def _corr(a, b):
+    a = a - a.mean()
+    b = b - b.mean()
+    return float((a * b).sum() / np.sqrt((a * a).sum() * (b * b).sum()))
+
+
+def test_matches_polyhaven_normal_map(references_dir):
+    """Our normals from Poly Haven's height map correlate with Poly Haven's own OpenGL normal map.
+
+    Measured (Pillow 13 JPEG decoding, triangles8): x / y correlation 0.789 / 0.815 at depth 3,
+    0.794 / 0.817 at depth 10 (where our normals' spread, std 0.15 / 0.17, also matches theirs, 0.16
+    / 0.17) and 0.780 / 0.802 at depth 30. Poly Haven bakes its normal map from the scan, not from
+    this 8-bit JPEG height map, so ~0.8 is the ceiling. Threshold 0.75: well above anything a wrong
+    axis gives (a flipped y scores -0.8, swapped x and y score 0.016), with margin for JPEG decoder
+    differences.
+    """
+    from PIL import Image
+
+    folder = references_dir / "polyhaven_asphalt_02"
+    height = (
+        np.asarray(Image.open(folder / "asphalt_02_disp_1k.jpg").convert("L"), np.float32) / 255.0
+    )
+    rgb = np.asarray(Image.open(folder / "asphalt_02_nor_gl_1k.jpg").convert("RGB"))
+    ref = np.asarray(decode_normals(rgb))
+    h = jnp.asarray(height)
+    scores, normals = {}, {}
+    for depth in (3.0, 10.0, 30.0):
+        n = normals[depth] = np.asarray(normal_map(h, depth=depth))
+        scores[depth] = (_corr(n[..., 0], ref[..., 0]), _corr(n[..., 1], ref[..., 1]))
+    best = max(scores, key=lambda d: sum(scores[d]))
+    cx, cy = scores[best]
+    assert cx > 0.75 and cy > 0.75, scores
+    assert best == 10.0, scores
+    # Axes not swapped: our x against their y and our y against their x are unrelated.
+    n = normals[best]
+    cross = (_corr(n[..., 0], ref[..., 1]), _corr(n[..., 1], ref[..., 0]))
+    assert max(abs(c) for c in cross) < 0.1, cross

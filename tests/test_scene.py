@@ -1,0 +1,577 @@
+"""Scenes: a float64 NumPy oracle (rays through GLM's lookAt), jaxpr contents, stability, TOML."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from asphaltfit._src.normals import normal_map
+from asphaltfit._src.scene import (
+    EFFECTS,
+    Camera,
+    Light,
+    Scene,
+    default_scene,
+    mip_pyramid,
+    parse_scene,
+    render,
+)
+
+W, H = 64, 48  # output image
+TEX = 32  # texture side
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _textures(seed=0, depth=4.0, dtype=jnp.float32):
+    rng = np.random.default_rng(seed)
+    n = normal_map(jnp.asarray(rng.random((TEX, TEX)), dtype), depth=depth)
+    return {"normal": n, "albedo": jnp.asarray(0.5 + rng.random((TEX, TEX)), dtype)}
+
+
+def _scene(effects=EFFECTS, **kw):
+    base = dict(
+        effects=effects,
+        width=W,
+        height=H,
+        camera=Camera(position=(0.3, 1.6, 0.2), look_at=(0.5, 0.0, -6.0), fov_deg=60.0),
+        lights=(
+            Light((0.25, 0.45, -0.86), (1.0, 0.96, 0.9)),
+            Light((-0.6, 0.3, 0.2), (0.2, 0.25, 0.4)),
+        ),
+        specular=0.5,
+        shininess=24.0,
+    )
+    base.update(kw)
+    return Scene(**base)
+
+
+# --------------------------------------------------------------------------------------------------
+# The float64 oracle: rays un-projected through GLM's lookAt and a textbook OpenGL perspective
+# matrix.
+
+
+def _perspective(fov_deg, aspect, near, far):
+    f = 1.0 / np.tan(np.deg2rad(fov_deg) / 2)
+    return np.array(
+        [
+            [f / aspect, 0, 0, 0],
+            [0, f, 0, 0],
+            [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+            [0, 0, -1, 0],
+        ]
+    )
+
+
+def _oracle_uv(scene, row, col):
+    """(u, v, to_view) of the ray through pixel position (row, col) (centres at +0.5), or None."""
+    glm = pytest.importorskip("glm")
+    cam = scene.camera
+    view = np.array(
+        glm.lookAt(glm.dvec3(*cam.position), glm.dvec3(*cam.look_at), glm.dvec3(0, 1, 0))
+    )
+    proj = _perspective(cam.fov_deg, scene.width / scene.height, 0.5, 2.0)  # well conditioned
+    inv = np.linalg.inv(proj @ view)
+    ndc_x = 2 * col / scene.width - 1
+    ndc_y = 1 - 2 * row / scene.height  # image row 0 is the top; NDC y points up
+    ends = []
+    for z in (-1.0, 1.0):
+        p = inv @ np.array([ndc_x, ndc_y, z, 1.0])
+        ends.append(p[:3] / p[3])
+    origin, d = ends[0], ends[1] - ends[0]
+    if d[1] >= 0:
+        return None
+    t = -origin[1] / d[1]
+    hit = origin + t * d
+    return hit[0] * scene.repeat, hit[2] * scene.repeat, _unit(np.asarray(cam.position) - hit)
+
+
+def _oracle_bilinear(tex, u, v):
+    rows, cols = tex.shape[:2]
+    s = (u % 1.0) * cols - 0.5
+    t = (v % 1.0) * rows - 0.5
+    x0, y0 = int(np.floor(s)), int(np.floor(t))
+    fx, fy = s - x0, t - y0
+    out = 0.0
+    for dy, wy in ((0, 1 - fy), (1, fy)):
+        for dx, wx in ((0, 1 - fx), (1, fx)):
+            out = out + wy * wx * tex[(y0 + dy) % rows, (x0 + dx) % cols]
+    return out
+
+
+def _oracle_levels(tex):
+    levels = [tex]
+    while levels[-1].shape[0] > 1:
+        a = levels[-1]
+        levels.append(a.reshape(a.shape[0] // 2, 2, a.shape[1] // 2, 2, -1).mean(axis=(1, 3)))
+    return levels
+
+
+def _oracle_lookup(scene, tex, row, col, mipmap):
+    u, v, _ = _oracle_uv(scene, row, col)
+    if not mipmap:
+        return _oracle_bilinear(tex, u, v)
+    # Footprint by central differences of the un-projected UVs (independent of the analytic
+    # formula).
+    step = 1e-4
+    du = [
+        (
+            np.array(_oracle_uv(scene, row + dr, col + dc)[:2])
+            - np.array(_oracle_uv(scene, row - dr, col - dc)[:2])
+        )
+        / (2 * step)
+        for dr, dc in ((0, step), (step, 0))
+    ]
+    size = np.array([tex.shape[1], tex.shape[0]])
+    rho = max(np.linalg.norm(du[0] * size), np.linalg.norm(du[1] * size))
+    levels = _oracle_levels(tex)
+    lod = np.clip(np.log2(rho), 0, len(levels) - 1)
+    k = int(np.floor(lod))
+    f = lod - k
+    a = _oracle_bilinear(levels[k], u, v)
+    b = _oracle_bilinear(levels[min(k + 1, len(levels) - 1)], u, v)
+    return a * (1 - f) + b * f
+
+
+def _oracle_pixel(scene, textures, i, j):
+    """Float64 colour of output pixel (i, j)."""
+    hit = _oracle_uv(scene, i + 0.5, j + 0.5)
+    if hit is None:
+        return np.asarray(scene.background, float)
+    _, _, to_view = hit
+    mip = "mipmap" in scene.effects
+    if "normal_map" in scene.effects:
+        nt = _unit(_oracle_lookup(scene, textures["normal"], i + 0.5, j + 0.5, mip))
+        n = np.array([nt[0], nt[2], -nt[1]])  # T = +x, B = -z, N = +y
+    else:
+        n = np.array([0.0, 1.0, 0.0])
+    base = np.asarray(scene.base_color, float)
+    if "albedo" in textures:
+        base = base * _oracle_lookup(scene, textures["albedo"][..., None], i + 0.5, j + 0.5, mip)
+    color = base * scene.ambient
+    for light in scene.lights:
+        ll = _unit(np.asarray(light.direction, float))
+        ndl = n @ ll
+        if "diffuse" in scene.effects:
+            color = color + base * np.asarray(light.color) * max(ndl, 0.0)
+        if "specular" in scene.effects and ndl > 0:
+            hh = _unit(ll + to_view)
+            color = (
+                color
+                + scene.specular * np.asarray(light.color) * max(n @ hh, 0.0) ** scene.shininess
+            )
+    return color
+
+
+def _sample_pixels(seed, count):
+    rng = np.random.default_rng(seed)
+    return list(zip(rng.integers(0, H, count), rng.integers(0, W, count), strict=True))
+
+
+@pytest.mark.parametrize(
+    "effects",
+    [
+        EFFECTS,
+        ("normal_map", "diffuse", "specular"),
+        ("diffuse", "specular"),
+        ("normal_map", "diffuse", "mipmap"),
+    ],
+)
+def test_render_matches_float64_oracle(effects):
+    scene = _scene(effects)
+    with jax.enable_x64(True):
+        tex = _textures(dtype=jnp.float64)
+        img = np.asarray(render(scene, tex))
+        assert img.dtype == np.float64 and img.shape == (H, W, 3)
+    tex = {k: np.asarray(v) for k, v in tex.items()}
+    pixels = _sample_pixels(1, 40) + [(0, 0), (H - 1, W // 2), (H // 2 - 3, 5)]
+    hits = 0
+    for i, j in pixels:
+        want = _oracle_pixel(scene, tex, i, j)
+        hits += _oracle_uv(scene, i + 0.5, j + 0.5) is not None
+        # Without mipmapping both sides are exact float64 (~1e-13). The oracle's footprint is a
+        # central difference with step 1e-4 px, accurate to ~1e-8 in rho, hence in the trilinear
+        # blend.
+        atol = 1e-7 if "mipmap" in effects else 1e-11
+        np.testing.assert_allclose(img[i, j], want, rtol=0, atol=atol, err_msg=f"pixel {(i, j)}")
+    assert 10 < hits < len(pixels)  # both road and sky were checked
+
+
+def test_render_float32_close_to_float64():
+    scene = _scene()
+    with jax.enable_x64(True):
+        tex64 = _textures(dtype=jnp.float64)
+        ref = np.asarray(render(scene, tex64))
+    tex32 = {k: jnp.asarray(v, jnp.float32) for k, v in tex64.items()}
+    img = render(scene, tex32)
+    assert img.dtype == jnp.float32
+    # Measured: at most 4.3e-6 (bottom rows, where the magnified texture's bilinear slopes and the
+    # shininess-24 highlight amplify float32 rounding most). With mipmapping even the horizon is
+    # well conditioned (2e-8 in the sky, ~1e-6 at the horizon), so the whole image is compared.
+    np.testing.assert_allclose(np.asarray(img), ref, rtol=0, atol=1e-5)
+
+
+# --------------------------------------------------------------------------------------------------
+# Top-down camera: analytic colours.
+
+
+def test_topdown_flat_normal_map_is_analytic_n_dot_l():
+    flat = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), (TEX, TEX, 3))
+    lights = (Light((0.3, 0.8, -0.2), (1.0, 0.9, 0.8)), Light((0.0, -1.0, 0.0), (5.0, 5.0, 5.0)))
+    scene = Scene(effects=("normal_map", "diffuse"), camera=Camera(kind="topdown"), lights=lights)
+    img = render(scene, {"normal": flat})
+    assert img.shape == (TEX, TEX, 3)
+    cos = 0.8 / np.linalg.norm([0.3, 0.8, -0.2])  # the light below the road adds nothing
+    want = np.asarray(scene.base_color) * (scene.ambient + np.array([1.0, 0.9, 0.8]) * cos)
+    np.testing.assert_allclose(img, np.broadcast_to(want, img.shape), rtol=1e-6)
+    # With specular and the orthographic view straight down: H = normalize(L + up).
+    spec_scene = dataclasses.replace(
+        scene, effects=("normal_map", "diffuse", "specular"), lights=lights[:1]
+    )
+    l_unit = _unit(np.array([0.3, 0.8, -0.2]))
+    hh = _unit(l_unit + [0, 1, 0])
+    want = want + scene.specular * np.array([1.0, 0.9, 0.8]) * hh[1] ** scene.shininess
+    np.testing.assert_allclose(render(spec_scene, {"normal": flat})[3, 5], want, rtol=1e-6)
+
+
+def test_topdown_orientation_texture_up_faces_world_minus_z():
+    # Tangent normals leaning toward texture row 0 (+y, green) face world -z, so a light from -z
+    # finds them.
+    tilt = jnp.asarray(_unit(np.array([0.0, 0.6, 0.8])), jnp.float32)
+    tex = {"normal": jnp.broadcast_to(tilt, (4, 6, 3))}
+    lit = Scene(
+        effects=("normal_map", "diffuse"),
+        camera=Camera(kind="topdown"),
+        ambient=0.0,
+        base_color=(1.0, 1.0, 1.0),
+        lights=(Light((0.0, 0.0, -1.0), (1.0, 1.0, 1.0)),),
+    )
+    np.testing.assert_allclose(render(lit, tex), 0.6, rtol=1e-6)
+    dark = dataclasses.replace(lit, lights=(Light((0.0, 0.0, 1.0), (1.0, 1.0, 1.0)),))
+    np.testing.assert_array_equal(render(dark, tex), 0.0)
+    right = dataclasses.replace(lit, lights=(Light((1.0, 0.0, 0.0), (1.0, 1.0, 1.0)),))
+    x_tilt = {
+        "normal": jnp.broadcast_to(jnp.array([0.6, 0.0, 0.8]), (4, 6, 3))
+    }  # +x tangent = +x world
+    np.testing.assert_allclose(render(right, x_tilt), 0.6, rtol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------------
+# Mipmapping.
+
+
+def test_mip_pyramid_box_filters():
+    rng = np.random.default_rng(3)
+    tex = rng.random((16, 8, 3))
+    levels = mip_pyramid(jnp.asarray(tex))
+    want = [
+        tex,
+        tex.reshape(8, 2, 4, 2, 3).mean((1, 3)),
+        tex.reshape(4, 4, 2, 4, 3).mean((1, 3)),
+        tex.reshape(2, 8, 1, 8, 3).mean((1, 3)),
+    ]
+    assert [lv.shape for lv in levels] == [w.shape for w in want]  # stops when the width is 1
+    for got, exp in zip(levels, want, strict=True):
+        np.testing.assert_allclose(got, exp, rtol=1e-6)
+    assert len(mip_pyramid(jnp.asarray(tex), levels=2)) == 2
+
+
+def test_mipmap_keeps_constant_textures_and_calms_the_far_road():
+    plain, mip = _scene(("normal_map", "diffuse", "specular")), _scene(EFFECTS)
+    with jax.enable_x64(
+        True
+    ):  # float64: float32 ulps in the filtered normal, times shininess 24, show
+        const = {
+            "normal": jnp.broadcast_to(
+                jnp.asarray(_unit(np.array([0.2, -0.1, 1.0]))), (TEX, TEX, 3)
+            ),
+            "albedo": jnp.full((TEX, TEX), 0.8),
+        }
+        np.testing.assert_allclose(render(mip, const), render(plain, const), rtol=0, atol=1e-13)
+    # Shimmer: move the camera by a fraction of a texel; far pixels (many texels each) flicker
+    # without mipmapping, and hardly at all with it.
+    tex = _textures(5, depth=8.0)
+    far = slice(H // 2 - 6, H // 2)  # rows just below the horizon
+    flicker = {}
+    for name, scene in (("plain", plain), ("mip", mip)):
+        moved = dataclasses.replace(
+            scene, camera=dataclasses.replace(scene.camera, position=(0.337, 1.6, 0.2))
+        )
+        flicker[name] = float(jnp.mean(jnp.abs(render(scene, tex)[far] - render(moved, tex)[far])))
+    assert flicker["mip"] < 0.25 * flicker["plain"], flicker
+
+
+# --------------------------------------------------------------------------------------------------
+# What is traced.
+
+
+def _primitive_counts(fn, *args):
+    counts = {}
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            counts[eqn.primitive.name] = counts.get(eqn.primitive.name, 0) + 1
+            for p in eqn.params.values():
+                for sub in p if isinstance(p, list | tuple) else [p]:
+                    if hasattr(sub, "eqns"):
+                        walk(sub)
+                    elif hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
+                        walk(sub.jaxpr)
+
+    walk(jax.make_jaxpr(fn)(*args).jaxpr)
+    return counts
+
+
+def test_jaxpr_holds_only_the_effects_asked_for():
+    tex = _textures()
+    normal_only = {"normal": tex["normal"]}
+
+    def prims(effects, textures=normal_only):
+        c = _primitive_counts(lambda t: render(_scene(effects), t), textures)
+        return {k: c.get(k, 0) for k in ("gather", "exp", "log", "pow")}
+
+    flat = prims(("diffuse",))
+    assert flat == {"gather": 0, "exp": 0, "log": 0, "pow": 0}
+    flat_spec = prims(("diffuse", "specular"))
+    assert flat_spec == {
+        "gather": 0,
+        "exp": 1,
+        "log": 1,
+        "pow": 0,
+    }  # the highlight's exp(s * log(N.H))
+    mapped = prims(("normal_map", "diffuse"))
+    assert mapped["gather"] >= 1 and mapped["exp"] == mapped["log"] == 0
+    mip = prims(("normal_map", "diffuse", "mipmap"))
+    assert (
+        mip["gather"] > mapped["gather"] and mip["log"] == 1 and mip["exp"] == 0
+    )  # log2 of the footprint
+    everything = prims(EFFECTS)
+    assert everything["log"] == mip["log"] + 1 and everything["exp"] == 1 and everything["pow"] == 0
+    with_albedo = prims(("normal_map", "diffuse"), tex)
+    assert with_albedo["gather"] > mapped["gather"]
+
+
+def test_normal_texture_unused_without_normal_map():
+    tex = _textures()
+    scene = _scene(("diffuse", "specular"))
+    other = dict(tex, normal=_textures(9)["normal"])
+    np.testing.assert_array_equal(render(scene, tex), render(scene, other))
+    jaxpr = jax.make_jaxpr(lambda n: render(scene, dict(tex, normal=n)))(tex["normal"]).jaxpr
+    assert not [
+        e for e in jaxpr.eqns if jaxpr.invars[0] in e.invars
+    ]  # the normal texture feeds nothing
+
+
+def test_render_with_and_without_jit_and_no_retrace_for_numbers():
+    tex = _textures()
+    scene = _scene()
+    eager = render(scene, tex)
+    traces = []
+
+    def counted(s, t):
+        traces.append(1)
+        return render(s, t)
+
+    jitted = jax.jit(counted)
+    np.testing.assert_allclose(jitted(scene, tex), eager, atol=1e-6)
+    brighter = dataclasses.replace(scene, ambient=0.3, shininess=50.0)
+    np.testing.assert_allclose(jitted(brighter, tex), render(brighter, tex), atol=1e-6)
+    assert len(traces) == 1  # numbers are pytree leaves: no retrace
+    # A static scene (numbers folded into the program as constants) and op-by-op execution (no XLA
+    # program at all) round differently: near the horizon a pixel's UV is ~1e3 and one float32 ulp
+    # there moves the look-up by ~1e-3 texel (differences up to 1e-3 measured without mipmapping).
+    # So compare them on a small top-down scene: well conditioned everywhere, cheap op by op.
+    top = Scene(effects=("normal_map", "diffuse", "specular"), camera=Camera(kind="topdown"))
+    small = {"normal": tex["normal"][:4, :4], "albedo": tex["albedo"][:4, :4]}
+    # The highlight N.H ** 32 turns one float32 ulp of N.H (1.2e-7) into 32 ulps (4e-6) of the value.
+    ref = render(top, small)
+    np.testing.assert_allclose(jax.jit(render, static_argnums=0)(top, small), ref, rtol=1e-5)
+    with jax.disable_jit():
+        slow = render(top, small)
+    np.testing.assert_allclose(slow, ref, rtol=1e-5)
+
+
+# --------------------------------------------------------------------------------------------------
+# Stability and gradients.
+
+
+def test_gradient_with_respect_to_scene_numbers():
+    flat = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), (4, 4, 3))
+    scene = Scene(effects=("normal_map", "diffuse"), camera=Camera(kind="topdown"))
+    g = jax.grad(lambda s: jnp.sum(render(s, {"normal": flat})))(scene)
+    assert isinstance(g, Scene) and g.effects == scene.effects
+    np.testing.assert_allclose(
+        g.ambient, 16 * sum(scene.base_color), rtol=1e-6
+    )  # d/d ambient = base per pixel
+
+
+def _stability_scenes():
+    """Degenerate variants of one scene, all with its two lights: one pytree structure."""
+    s = _scene(EFFECTS)
+    cam, second = s.camera, s.lights[1]
+
+    def light(direction):
+        return dataclasses.replace(s, lights=(Light(direction, (1.0, 1.0, 1.0)), second))
+
+    def camera(**kw):
+        return dataclasses.replace(s, camera=dataclasses.replace(cam, **kw))
+
+    yield "grazing light", light((1.0, 1e-7, 0.0))
+    yield "light below horizon", light((0.2, -1.0, -0.3))
+    yield "zero-length light", light((0.0, 0.0, 0.0))
+    yield "light opposite the view", light((-0.3, 1.6, 6.2))  # at the image centre, L = -V
+    yield "grazing camera", camera(position=(0.0, 1e-3, 0.0), look_at=(0.0, 1e-3, -5.0))
+    yield "camera below road", camera(position=(0.0, -1.0, 0.0))
+    yield "camera on the road", camera(position=(0.0, 0.0, 0.0))
+    yield "look_at = position", camera(look_at=cam.position)
+    yield "straight down", camera(look_at=(0.3, 0.0, 0.2))
+    yield "shininess 1", dataclasses.replace(s, shininess=1.0)
+    yield "shininess 1e4", dataclasses.replace(s, shininess=1e4)
+
+
+def test_degenerate_scenes_give_finite_values_and_gradients():
+    tex = _textures()
+
+    def loss(scene, textures):
+        img = render(scene, textures)
+        return jnp.sum(img * jnp.linspace(0.5, 1.5, img.size).reshape(img.shape)), img
+
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1), has_aux=True))  # one compile: only numbers change
+    for name, scene in _stability_scenes():
+        (g_scene, g_tex), img = grad(scene, tex)
+        assert bool(jnp.all(jnp.isfinite(img))), name
+        for leaf in jax.tree_util.tree_leaves((g_scene, g_tex)):
+            assert bool(jnp.all(jnp.isfinite(leaf))), name
+    assert grad._cache_size() == 1
+    below = dict(_stability_scenes())["camera below road"]
+    np.testing.assert_allclose(render(below, tex), np.broadcast_to(below.background, (H, W, 3)))
+
+
+# --------------------------------------------------------------------------------------------------
+# Scene objects and TOML tables.
+
+
+def test_scene_is_hashable_with_canonical_effects():
+    a = Scene(effects=("specular", "normal_map"))
+    b = Scene(effects=["normal_map", "specular"], base_color=[0.22, 0.22, 0.23])
+    assert a == b and hash(a) == hash(b) and a.effects == ("normal_map", "specular")
+    assert {default_scene(): 1}[default_scene()] == 1
+    d = default_scene()
+    assert (
+        d.effects == EFFECTS and d.camera.position[1] == pytest.approx(1.6) and len(d.lights) == 1
+    )
+    with pytest.raises(ValueError, match="effects"):
+        Scene(effects=("bloom",))
+    with pytest.raises(ValueError, match="width"):
+        Scene(width=0)
+    with pytest.raises(ValueError, match="kind"):
+        Camera(kind="fisheye")
+
+
+def test_render_rejects_bad_textures():
+    with pytest.raises(ValueError, match="no 'normal'"):
+        render(_scene(), {})
+    with pytest.raises(ValueError, match=r"\[H, W, 3\]"):
+        render(_scene(), {"normal": jnp.zeros((4, 4))})
+    with pytest.raises(ValueError, match="unknown texture"):
+        render(_scene(), {"normal": jnp.zeros((4, 4, 3)), "roughness": jnp.zeros((4, 4))})
+    with pytest.raises(ValueError, match="float"):
+        render(_scene(), {"normal": jnp.zeros((4, 4, 3), jnp.uint8)})
+
+
+FULL_TABLE = {
+    "effects": ["normal_map", "diffuse", "specular", "mipmap"],
+    "repeat": 0.25,
+    "width": 320,
+    "height": 240,
+    "ambient": 0.08,
+    "background": [0.6, 0.7, 0.8],
+    "base_color": [0.22, 0.22, 0.23],
+    "specular": 0.25,
+    "shininess": 32.0,
+    "camera": {"kind": "pinhole", "position": [0, 1.6, 0], "look_at": [0, 0, -8], "fov_deg": 60},
+    "lights": [{"direction": [0.3, 0.5, -1.0], "color": [1, 1, 1]}, {"direction": [0, 1, 0]}],
+}
+
+
+def test_parse_scene_full_table_and_defaults():
+    problems = []
+    scene = parse_scene(FULL_TABLE, "scene", problems)
+    assert problems == []
+    assert (
+        scene.width == 320
+        and scene.camera.fov_deg == 60.0
+        and scene.camera.position == (0.0, 1.6, 0.0)
+    )
+    assert scene.lights[0] == Light((0.3, 0.5, -1.0), (1.0, 1.0, 1.0))
+    assert scene.lights[1].color == default_scene().lights[0].color  # missing key: default
+    assert parse_scene({}, "scene", problems) == default_scene() and problems == []
+    assert parse_scene({"lights": []}, "scene", problems).lights == ()
+    hash(scene)
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        (
+            {"camera": {"fov_deg": "wide"}},
+            "scene.camera.fov_deg: expected a number in (0, 180), got 'wide'",
+        ),
+        ({"efects": ["diffuse"]}, "scene: unknown key 'efects' (did you mean 'effects'?)"),
+        (
+            {"effects": ["difuse"]},
+            "scene.effects: expected effect names from 'normal_map', 'diffuse', "
+            "'specular', 'mipmap' (did you mean 'diffuse'?), got ['difuse']",
+        ),
+        (
+            {"effects": ["diffuse", "diffuse"]},
+            "scene.effects: expected a list of distinct effect names",
+        ),
+        ({"width": 320.5}, "scene.width: expected an integer >= 1, got 320.5"),
+        ({"height": True}, "scene.height: expected an integer >= 1, got True"),
+        ({"shininess": 0}, "scene.shininess: expected a number in (0, 10000], got 0"),
+        ({"repeat": -1}, "scene.repeat: expected a number > 0, got -1"),
+        ({"base_color": [1, 2]}, "scene.base_color: expected a list of 3 numbers >= 0, got [1, 2]"),
+        (
+            {"camera": {"kind": "fisheye"}},
+            "scene.camera.kind: expected one of 'pinhole', 'topdown', got 'fisheye'",
+        ),
+        (
+            {"camera": {"postion": [0, 1, 0]}},
+            "scene.camera: unknown key 'postion' (did you mean 'position'?)",
+        ),
+        ({"camera": 3}, "scene.camera: expected a table, got 3"),
+        ({"lights": {"direction": [0, 1, 0]}}, "scene.lights: expected an array of tables"),
+        (
+            {"lights": [{"direction": [0, 0, 0]}]},
+            "scene.lights[0].direction: expected a list of 3 numbers, not all 0",
+        ),
+        (
+            {"lights": [{"colour": [1, 1, 1]}]},
+            "scene.lights[0]: unknown key 'colour' (did you mean 'color'?)",
+        ),
+        ({"ambient": float("nan")}, "scene.ambient: expected a number >= 0, got nan"),
+    ],
+)
+def test_parse_scene_reports_readable_problems(table, message):
+    problems = []
+    assert parse_scene(table, "scene", problems) is None
+    assert len(problems) == 1
+    assert problems[0].startswith(message), problems
+
+
+def test_parse_scene_collects_every_problem():
+    problems = ["an earlier problem"]
+    table = {
+        "efects": [],
+        "width": "big",
+        "camera": {"fov_deg": 180},
+        "lights": [{"color": [-1, 0, 0]}],
+    }
+    assert parse_scene(table, "scene", problems) is None
+    assert len(problems) == 5 and problems[0] == "an earlier problem"
+    assert parse_scene("nope", "scene", []) is None

@@ -1,0 +1,397 @@
+"""stats.py against independent float64 NumPy re-derivations, analytic cases, jit/vmap variants and
+gradients at degenerate inputs."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+
+from asphaltfit._src import stats as S
+
+# Per-dtype tolerances for a comparison with the float64 NumPy oracle: (rtol, atol in the stat's units).
+TOL = {
+    np.float32: dict(db=2e-3, value=2e-6, moment=2e-4),
+    np.float64: dict(db=1e-9, value=1e-12, moment=1e-9),
+}
+
+
+# --------------------------------------------------------------------------------- float64 NumPy oracles
+def ref_band_power_db(h, window=False):
+    """np.fft.fft2 on the full plane, float radii, masks from the band definition."""
+    h = np.asarray(h, np.float64)
+    height, width = h.shape
+    x = h - h.mean()
+    w = np.ones_like(x)
+    if window:
+        w = np.outer(np.hanning(height + 1)[:-1], np.hanning(width + 1)[:-1])  # periodic Hann
+    power = np.abs(np.fft.fft2(w * x)) ** 2 / np.sum(w**2)
+    iy = np.rint(np.fft.fftfreq(height) * height)[:, None]
+    jx = np.rint(np.fft.fftfreq(width) * width)[None, :]
+    r = np.sqrt((iy / height) ** 2 + (jx / width) ** 2)
+    k_count = int(np.floor(np.log2(min(height, width)))) - 1
+    out = []
+    for k in range(k_count):
+        mask = (r >= 2.0 ** -(k + 1)) & (r < 2.0**-k)
+        out.append(10 * np.log10(power[mask].mean() + 1e-12))
+    return np.array(out)
+
+
+def ref_quantiles(x, count=64):
+    return np.quantile(np.asarray(x, np.float64).ravel(), (np.arange(count) + 0.5) / count, method="hazen")
+
+
+def ref_slope(h):
+    h = np.asarray(h, np.float64)
+    gx = (np.roll(h, -1, 1) - np.roll(h, 1, 1)) / 2
+    gy = (np.roll(h, -1, 0) - np.roll(h, 1, 0)) / 2
+    return np.hypot(gx, gy)
+
+
+def ref_pyramid(h):
+    h = np.asarray(h, np.float64)
+    taps = np.array([1, 4, 6, 4, 1]) / 16
+
+    def blur(a):
+        for axis in (0, 1):
+            a = sum(t * np.roll(a, s, axis) for t, s in zip(taps, (2, 1, 0, -1, -2)))
+        return a
+
+    var, skew, kurt = [], [], []
+    for _ in range(int(np.floor(np.log2(min(h.shape)))) - 3):
+        b = blur(h)
+        c = (h - b) - (h - b).mean()
+        m2, m3, m4 = (c**2).mean(), (c**3).mean(), (c**4).mean()
+        var.append(10 * np.log10(m2 + 1e-12))
+        skew.append(m3 / (m2 + 1e-12) ** 1.5)
+        kurt.append(m4 / (m2 + 1e-12) ** 2)
+        h = b[::2, ::2]
+    return np.array(var), np.array(skew), np.array(kurt)
+
+
+def ref_stats(image, kind, window=False):
+    image = np.asarray(image, np.float64)
+    if kind == "normal":
+        nx, ny, nz = image[..., 0], image[..., 1], image[..., 2]
+        bx = 10 ** (ref_band_power_db(nx, window) / 10) - 1e-12
+        by = 10 ** (ref_band_power_db(ny, window) / 10) - 1e-12
+        return {
+            "normal_band_power_db": 10 * np.log10((bx + by) / 2 + 1e-12),
+            "tilt_quantiles": ref_quantiles(np.arctan2(np.hypot(nx, ny), nz)),
+            "nx_quantiles": ref_quantiles(nx),
+            "ny_quantiles": ref_quantiles(ny),
+        }
+    var, skew, kurt = ref_pyramid(image)
+    return {
+        "band_power_db": ref_band_power_db(image, window),
+        "quantiles": ref_quantiles(image),
+        "slope_quantiles": ref_quantiles(ref_slope(image)),
+        "pyramid_var_db": var,
+        "pyramid_skew": skew,
+        "pyramid_kurt": kurt,
+    }
+
+
+def assert_matches_reference(got, want, dtype):
+    tol = TOL[dtype]
+    for name, value in got.items():
+        value = np.asarray(value)
+        assert value.dtype == dtype, name
+        if name.endswith("_db"):
+            np.testing.assert_allclose(value, want[name], rtol=0, atol=tol["db"], err_msg=name)
+        elif name.endswith("quantiles"):
+            np.testing.assert_allclose(value, want[name], rtol=tol["value"], atol=tol["value"], err_msg=name)
+        else:  # skew and kurt: float32 roundoff in m3, m4 relative to m2^1.5, m2^2
+            np.testing.assert_allclose(value, want[name], rtol=tol["moment"], atol=tol["moment"], err_msg=name)
+
+
+# ------------------------------------------------------------------------------------------- test images
+def smooth_random(rng, shape, dtype=np.float32):
+    """A correlated random field in [0, 1] (like a height map: not white)."""
+    white = rng.standard_normal(shape)
+    fy = np.fft.fftfreq(shape[0])[:, None]
+    fx = np.fft.fftfreq(shape[1])[None, :]
+    field = np.real(np.fft.ifft2(np.fft.fft2(white) / (1 + 400 * (fx**2 + fy**2))))
+    field = (field - field.min()) / (field.max() - field.min())
+    return field.astype(dtype)
+
+
+def random_normals(rng, shape, dtype=np.float32):
+    v = rng.standard_normal((*shape, 3)) * [0.3, 0.3, 1.0] + [0, 0, 2.0]
+    return (v / np.linalg.norm(v, axis=-1, keepdims=True)).astype(dtype)
+
+
+def x64(dtype):
+    return jax.enable_x64(True) if dtype == np.float64 else jax.enable_x64(False)
+
+
+# ----------------------------------------------------------------------------------- oracle comparisons
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape", [(64, 64), (48, 40)])
+@pytest.mark.parametrize("window", [False, True])
+def test_height_stats_match_numpy(dtype, shape, window):
+    rng = np.random.default_rng(1)
+    h = smooth_random(rng, shape, dtype)
+    with x64(dtype):
+        got = S.image_stats(jnp.asarray(h), kind="height", which=S.AVAILABLE_STATS["height"], window=window)
+    assert list(got) == list(S.AVAILABLE_STATS["height"])  # the order of `which`
+    assert_matches_reference(got, ref_stats(h, "height", window), dtype)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_normal_stats_match_numpy(dtype):
+    n = random_normals(np.random.default_rng(2), (32, 64), dtype)
+    with x64(dtype):
+        got = S.image_stats(jnp.asarray(n), kind="normal", which=S.AVAILABLE_STATS["normal"])
+    assert_matches_reference(got, ref_stats(n, "normal"), dtype)
+
+
+def test_photo_stats_are_the_height_definitions():
+    p = smooth_random(np.random.default_rng(3), (32, 32))
+    a = S.image_stats(p, kind="photo", which=S.AVAILABLE_STATS["photo"])
+    b = S.image_stats(p, kind="height", which=S.AVAILABLE_STATS["photo"])
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_quantiles_of_few_values_and_ties():
+    x = jnp.asarray([3.0, 1.0, 2.0, 2.0, 2.0])
+    np.testing.assert_allclose(S.quantiles(x, count=7), ref_quantiles([3, 1, 2, 2, 2], 7), rtol=1e-6)
+    np.testing.assert_allclose(S.quantiles(jnp.asarray([0.25]), count=4), [0.25] * 4)
+    with pytest.raises(ValueError):
+        S.quantiles(jnp.zeros((0,)))
+
+
+# ------------------------------------------------------------------------------------------ analytic cases
+@pytest.mark.parametrize("window", [False, True])
+@pytest.mark.parametrize("cycles", [(0, 1 * 3), (5, 12), (40, 20), (64, 64), (0, 64)])
+def test_sinusoid_power_lands_in_its_band(cycles, window):
+    n = 128
+    cy, cx = cycles
+    y, x = np.mgrid[0:n, 0:n]
+    amplitude = 0.25
+    h = amplitude * np.cos(2 * np.pi * (cy * y + cx * x) / n + 0.3) + 0.5  # phase: Nyquist ones too
+    bands = np.asarray(S.band_power_db(jnp.asarray(h, jnp.float32), window=window))
+    f = np.hypot(cy, cx) / n
+    k = int(np.ceil(-np.log2(f))) - 1  # 2^-(k+1) <= f < 2^-k
+    assert 2.0 ** -(k + 1) <= f < 2.0**-k
+    assert int(np.argmax(bands)) == k
+    if not window:  # all of the power in one band: the others at the -120 dB floor
+        others = np.delete(bands, k)
+        assert np.all(others < -100), bands
+        # Parseval: sum_f P(f) = H W var(h), all in band k: band mean = H W var(h) / (frequencies in k).
+        ids, weight, _ = S._band_layout(n, n)
+        count = weight[ids == k].sum()
+        np.testing.assert_allclose(bands[k], 10 * np.log10(np.var(h) * n * n / count), atol=1e-3)
+
+
+@pytest.mark.parametrize("window", [False, True])
+def test_white_noise_gives_flat_bands_at_its_variance(window):
+    sigma, n, count = 0.1, 128, 32
+    rng = np.random.default_rng(4)
+    images = jnp.asarray(sigma * rng.standard_normal((count, n, n)), jnp.float32)
+    db = jax.vmap(functools.partial(S.band_power_db, window=window))(images)
+    mean_power = np.mean(10 ** (np.asarray(db, np.float64) / 10), axis=0)
+    # E P(f) = s^2 in every band. Each conjugate pair of frequencies gives an exponential (chi^2_2 / 2)
+    # value; a band of m pairs over `count` images has relative std 1 / sqrt(m count), times sqrt(3.75)
+    # with the Hann window (neighbouring bins correlate: power correlation 0.44 at one bin, 0.03 at two,
+    # (1 + 2 * 0.44 + 2 * 0.03)^2 = 3.75 in 2-D). Allow 5 standard deviations in dB (4.34 per unit).
+    ids, weight, k_count = S._band_layout(n, n)
+    pairs = np.array([weight[ids == k].sum() / 2 for k in range(k_count)])
+    sigma_db = 10 / np.log(10) * np.sqrt((3.75 if window else 1.0) / (pairs * count))
+    deviation = 10 * np.log10(mean_power) - 10 * np.log10(sigma**2)
+    assert np.all(np.abs(deviation) < 5 * sigma_db), (deviation, sigma_db)
+
+
+def test_constant_and_binary_images_give_finite_values():
+    for image in (jnp.full((16, 16), 0.3), jnp.zeros((16, 16)), (jnp.arange(16 * 16).reshape(16, 16) % 7 < 3) * 1.0):
+        out = S.image_stats(image, kind="height", which=S.AVAILABLE_STATS["height"], window=True)
+        assert all(bool(jnp.all(jnp.isfinite(v))) for v in out.values())
+    flat = S.image_stats(jnp.full((16, 16), 0.3), kind="height", which=S.AVAILABLE_STATS["height"])
+    np.testing.assert_allclose(flat["band_power_db"], -120, atol=1e-3)
+    np.testing.assert_array_equal(flat["pyramid_skew"], 0)
+    np.testing.assert_array_equal(flat["slope_quantiles"], 0)
+    normals = S.image_stats(jnp.zeros((16, 16, 3)), kind="normal", which=S.AVAILABLE_STATS["normal"])
+    assert all(bool(jnp.all(jnp.isfinite(v))) for v in normals.values())
+
+
+def test_tilt_of_known_normals():
+    angle = 0.3
+    n = jnp.broadcast_to(jnp.asarray([np.sin(angle), 0.0, np.cos(angle)], jnp.float32), (4, 4, 3))
+    np.testing.assert_allclose(S.tilt(n), angle, rtol=1e-6)
+    np.testing.assert_allclose(S.tilt(-n), np.pi - angle, rtol=1e-6)
+    np.testing.assert_allclose(S.tilt(jnp.zeros((2, 2, 3))), 0)
+
+
+def test_wasserstein_of_identical_and_shifted():
+    x = jnp.asarray(smooth_random(np.random.default_rng(5), (64, 64)))
+    q = S.quantiles(x)
+    assert float(S.stat_distance("quantiles", q, S.quantiles(x))) == 0.0
+    np.testing.assert_allclose(S.stat_distance("quantiles", S.quantiles(x + 0.125), q), 0.125, rtol=1e-6)
+    np.testing.assert_allclose(S.wasserstein1(q - 0.25, q), 0.25, rtol=1e-6)
+
+
+def test_distances_are_in_their_units():
+    a, b = jnp.zeros(4), jnp.asarray([3.0, -3.0, 3.0, -3.0])
+    assert float(S.stat_distance("band_power_db", a, b)) == pytest.approx(3.0)
+    assert float(S.stat_distance("pyramid_kurt", a, b)) == pytest.approx(3.0)
+    assert float(S.stat_distance("slope_quantiles", a, b)) == pytest.approx(3.0)
+    with pytest.raises(ValueError, match="unknown statistic"):
+        S.stat_distance("nope", a, b)
+    with pytest.raises(ValueError, match="shapes differ"):
+        S.stat_distance("quantiles", a, jnp.zeros(3))
+
+
+# ------------------------------------------------------------------------------------ jit, vmap, no jit
+@pytest.mark.parametrize("kind", ["height", "normal"])
+def test_same_with_and_without_jit_and_under_vmap(kind):
+    rng = np.random.default_rng(6)
+    make = random_normals if kind == "normal" else smooth_random
+    batch = np.stack([make(rng, (16, 16)) for _ in range(2)])
+    which = S.AVAILABLE_STATS[kind]
+    stats = functools.partial(S.image_stats, kind=kind, which=which)
+    jitted = [stats(jnp.asarray(b)) for b in batch]
+    with jax.disable_jit():
+        eager = [stats(jnp.asarray(b)) for b in batch]
+    outer_jit = jax.jit(stats)(jnp.asarray(batch[0]))
+    vmapped = jax.vmap(stats)(jnp.asarray(batch))
+    for i in range(len(batch)):
+        for name in which:
+            np.testing.assert_allclose(eager[i][name], jitted[i][name], rtol=2e-6, atol=2e-5, err_msg=name)
+            np.testing.assert_allclose(vmapped[name][i], jitted[i][name], rtol=2e-6, atol=2e-5, err_msg=name)
+    for name in which:
+        np.testing.assert_allclose(outer_jit[name], jitted[0][name], rtol=2e-6, atol=2e-5)
+
+
+def test_compiles_once_per_shape():
+    h = jnp.asarray(smooth_random(np.random.default_rng(7), (32, 32)))
+    which = S.DEFAULT_STATS["height"]
+    S.image_stats(h, kind="height", which=which)
+    before = S._image_stats._cache_size()
+    for scale in (0.5, 0.7, 0.9):
+        S.image_stats(h * scale, kind="height", which=list(which))
+    assert S._image_stats._cache_size() == before
+
+
+# -------------------------------------------------------------------------------------------- gradients
+def _images(dtype):
+    rng = np.random.default_rng(8)
+    return {
+        "constant": np.full((16, 16), 0.5, dtype),
+        "zeros": np.zeros((16, 16), dtype),
+        "binary": (rng.random((16, 16)) < 0.5).astype(dtype),
+        "random": rng.random((16, 16)).astype(dtype),
+    }
+
+
+def _distance_jacobian(kind, window, which=None):
+    """x -> d/dx of every distance of each statistic in ``which`` to three targets (the image's own
+    statistics, those + 1, zeros): one jitted ``jacrev`` whose rows are the individual gradients."""
+    which = S.AVAILABLE_STATS[kind] if which is None else which
+
+    def distances(x):
+        stats = S.image_stats(x, kind=kind, which=which, window=window)
+        out = []
+        for name in which:
+            here = jax.lax.stop_gradient(stats[name])
+            for target in (here, here + 1, jnp.zeros_like(here)):
+                out.append(S.stat_distance(name, stats[name], target))
+        return jnp.stack(out)
+
+    return jax.jit(lambda x: (distances(x), jax.jacrev(distances)(x))), which
+
+
+# "photo" runs the very same functions as "height" (test_photo_stats_are_the_height_definitions) and
+# window=True changes only the band powers, so those are the cases that need their own gradients.
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize(
+    "kind, window, which",
+    [
+        ("height", False, None),
+        ("normal", False, None),
+        ("height", True, ("band_power_db",)),
+        ("normal", True, ("normal_band_power_db",)),
+    ],
+)
+def test_gradients_of_every_distance_are_finite(dtype, kind, window, which):
+    with x64(dtype):
+        fn, which = _distance_jacobian(kind, window, which)
+        for label, image in _images(dtype).items():
+            if kind == "normal":  # flat, degenerate (zero) and random normal maps
+                image = np.stack([image - 0.5, 0.5 - image, np.ones_like(image) * (label != "zeros")], -1)
+            values, jacobian = fn(jnp.asarray(image))
+            assert jacobian.dtype == dtype
+            assert bool(jnp.all(jnp.isfinite(values))), label
+            bad = np.flatnonzero(~np.isfinite(np.asarray(jacobian)).reshape(len(values), -1).all(axis=1))
+            assert bad.size == 0, (label, [which[i // 3] for i in bad])
+
+
+def test_gradient_at_equality_is_zero():
+    h = jnp.asarray(smooth_random(np.random.default_rng(9), (32, 32)))
+    fn, _ = _distance_jacobian("height", False)
+    _, jacobian = fn(h)
+    np.testing.assert_array_equal(jacobian[0::3], 0)  # rows 0, 3, ...: distance to its own statistics
+    assert bool(jnp.all(jnp.any(jacobian[1::3] != 0, axis=(1, 2))))  # and the others do pull
+
+
+def test_gradients_match_finite_differences():
+    # Quantile statistics are piecewise linear in the pixels (kinks where two ranks swap); among 256 random
+    # tilts two lie within 1e-6 of each other, so their difference quotient uses eps = 1e-8 (float64
+    # roundoff ~1e-8 stays well inside atol). The smooth statistics use eps = 1e-6.
+    with jax.enable_x64(True):
+        h = jnp.asarray(smooth_random(np.random.default_rng(10), (16, 16), np.float64))
+        n = jnp.asarray(random_normals(np.random.default_rng(11), (16, 16), np.float64))
+        for kind, image in (("height", h), ("normal", n)):
+            names = S.AVAILABLE_STATS[kind]
+            piecewise = tuple(k for k in names if k.endswith("quantiles"))
+            smooth = tuple(k for k in names if k not in piecewise)
+            bands = tuple(k for k in names if k.endswith("band_power_db"))
+            for which, window, eps in ((smooth, False, 1e-6), (bands, True, 1e-6), (piecewise, False, 1e-8)):
+                f = functools.partial(S.image_stats, kind=kind, which=which, window=window)
+                check_grads(f, (image,), order=1, modes=("rev",), eps=eps, atol=1e-5, rtol=1e-5)
+
+
+# ---------------------------------------------------------------------------------- sizes and validation
+def test_small_images_allowed_where_the_statistic_allows():
+    tiny = jnp.asarray([[0.5]])
+    assert S.image_stats(tiny, kind="height", which=("quantiles",))["quantiles"].shape == (64,)
+    g = jax.grad(lambda x: S.stat_distance("quantiles", S.quantiles(x), jnp.zeros(64)))(tiny)
+    assert bool(jnp.all(jnp.isfinite(g)))
+    three = jnp.asarray(np.random.default_rng(12).random((3, 3)), jnp.float32)
+    assert S.image_stats(three, kind="height", which=("slope_quantiles",))["slope_quantiles"].shape == (64,)
+    assert S.band_power_db(jnp.ones((4, 4))).shape == (1,)
+    for shape, name in [((3, 3), "band_power_db"), ((2, 2), "slope_quantiles"), ((15, 40), "pyramid_skew")]:
+        with pytest.raises(ValueError, match="at least"):
+            S.image_stats(jnp.zeros(shape), kind="height", which=(name,))
+
+
+def test_validation_errors():
+    h = jnp.zeros((32, 32))
+    with pytest.raises(ValueError, match="kind"):
+        S.image_stats(h, kind="depth", which=("quantiles",))
+    with pytest.raises(ValueError, match="not statistics"):
+        S.image_stats(h, kind="height", which=("tilt_quantiles",))
+    with pytest.raises(ValueError, match=r"\[H, W, 3\]"):
+        S.image_stats(h, kind="normal", which=("tilt_quantiles",))
+    with pytest.raises(ValueError, match="float"):
+        S.image_stats(jnp.zeros((32, 32), jnp.int32), kind="height", which=("quantiles",))
+    with pytest.raises(TypeError):
+        S.image_stats(h, "height", ("quantiles",))  # options are keyword-only
+
+
+def test_shapes_and_defaults():
+    assert S.stat_shapes("height", (512, 512)) == {
+        "band_power_db": (8,),
+        "quantiles": (64,),
+        "slope_quantiles": (64,),
+        "pyramid_var_db": (6,),
+        "pyramid_skew": (6,),
+        "pyramid_kurt": (6,),
+    }
+    assert S.stat_shapes("normal", (1024, 1024))["normal_band_power_db"] == (9,)
+    for kind, names in S.DEFAULT_STATS.items():
+        assert set(names) <= set(S.AVAILABLE_STATS[kind])
