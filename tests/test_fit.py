@@ -122,9 +122,9 @@ def test_random_realizations_differ_per_step_but_compile_once():
 
 
 def test_float32_and_float64_fits_agree():
-    # Short, gentle runs follow the same trajectory to float32 rounding; long runs reach the same
-    # statistics (two octaves of neighbouring frequency trade amplitude almost freely, so the statistic
-    # reached, not each amplitude, is what a fit determines).
+    # Short, gentle runs follow the same trajectory to float32 rounding. Long runs with a decaying
+    # learning rate settle at the same optimum (with a constant rate Adam keeps oscillating around it by
+    # ~0.1 dB step to step in either precision, which says nothing about precision).
     ref = _stats_of(_cfg())
     start_doc = dict(DOC)
     start_doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)]
@@ -132,16 +132,18 @@ def test_float32_and_float64_fits_agree():
     for name, dtype in (("f32", np.float32), ("f64", np.float64)):
         for lr, steps in ((0.01, 10), (0.1, 150)):
             with jax.enable_x64(name == "f64"):
-                fit = make_fit(_with_target(_cfg(start_doc, learning_rate=lr)), ref_stats=[ref], dtype=dtype)
+                sched = "constant" if steps < 50 else "cosine"
+                cfg = _with_target(_cfg(start_doc, learning_rate=lr, schedule=sched))
+                fit = make_fit(cfg, ref_stats=[ref], dtype=dtype, steps=steps)
                 state = fit.init()
                 for _ in range(steps):
                     state, m = fit.step(state)
                 out[name, lr] = (np.asarray(fit.decode(state.params)["amplitude"]), {k: float(v) for k, v in m.items()})
     np.testing.assert_allclose(out["f32", 0.01][0], out["f64", 0.01][0], rtol=1e-3)
+    np.testing.assert_allclose(out["f32", 0.1][0], out["f64", 0.1][0], atol=5e-3)
     m32, m64 = out["f32", 0.1][1], out["f64", 0.1][1]
-    assert abs(m32["height.band_power_db"] - m64["height.band_power_db"]) < 0.15  # dB
-    assert abs(m32["height.quantiles"] - m64["height.quantiles"]) < 0.005
-    assert m32["loss"] < 0.5 and m64["loss"] < 0.5
+    assert m32["height.band_power_db"] < 0.05 and m64["height.band_power_db"] < 0.05  # dB
+    assert abs(m32["height.quantiles"] - m64["height.quantiles"]) < 1e-3
 
 
 class _nullcontext:

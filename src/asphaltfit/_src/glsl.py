@@ -1,0 +1,566 @@
+"""GLSL ports: the tuned height and normal functions of a config, and the road scene's fragment
+shader.
+
+``glsl_source(cfg)`` generates GLSL (3.30 core or later, 4.x, no extensions) defining::
+
+    float asphalt_height(vec2 uv);   // the config's [0, 1] height (toned), uv in texture units
+    vec3  asphalt_normal(vec2 uv);   // its tangent-space unit normal (OpenGL: +x = +u, +y = toward
+    v = 0)
+
+with every coefficient baked in as a constant: per octave its kind, frequency (lattice cells per
+texel at the export size), amplitude, z slice and offset; the min/max normalization constants of a
+measured pass (the raw octave sum's extremes over the texel grid at ``cfg.size``, or at the export
+size when written by ``export_textures``); the tone curve; the normal map's depth and stencil. The
+noise functions are line-by-line ports of ``noise.py``: GLM 0.9.9's ``simplex(vec2)`` /
+``simplex(vec3)`` (kernel 0.6 / scale 42, or the ``"fixed"`` 0.5 / 105 variant), and the periodic
+psrdnoise-style 2D/3D noise, so a periodic config tiles in the shader exactly as its exported
+textures do.
+
+Texture coordinates: ``uv`` = (u, v) with texel ``(row r, column c)`` of the exported images
+covering ``u in [c, c + 1) / N`` and ``v in [r, r + 1) / N`` (row 0 = top of the PNG = v = 0, which
+is where OpenGL puts the first row of uploaded data). At texel centres ``uv = (c + 0.5, r + 0.5) /
+N`` the function returns the exported float height (before 8/16-bit quantization) up to float32
+rounding. Between texel centres it is the continuous noise (not a bilinear interpolation of texels);
+outside [0, 1) it continues the noise, which for periodic octaves is the tiled texture.
+
+``road_shader_source(scene, texture_size)`` is the fragment shader of ``scene.render``'s pinhole
+camera and Blinn-Phong shading (``shading.py``), sampling a normal-map texture with the scene's
+wrapping bilinear filter; mipmapping is not reproduced. The tests render both in Mesa's software
+OpenGL and compare.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from asphaltfit._src.config import Config
+from asphaltfit._src.normals import _RING8, _SEPARABLE, _Stencil
+
+__all__ = ["glsl_source", "road_shader_source"]
+
+
+def _f(v) -> str:
+    """A GLSL float literal that parses to exactly float32(v)."""
+    v32 = np.float32(v)
+    if not np.isfinite(v32):
+        raise ValueError(f"cannot write {v!r} as a GLSL float")
+    return np.format_float_scientific(v32, unique=True)
+
+
+_NOISE = """\
+// ---- noise: ports of asphaltfit/_src/noise.py (float32, same operations in the same order) ----
+// GLM 0.9.9 simplex(vec2): Gustavson & McEwan simplex noise,
+// permutation polynomial mod289((34x + 1) x).
+const float ASPHALT_G2 = 2.1132487e-01;     // (3 - sqrt(3)) / 6: unskew factor
+const float ASPHALT_F2 = 3.660254e-01;      // (sqrt(3) - 1) / 2: skew factor
+const float ASPHALT_G2X2M1 = -5.7735026e-01; // -1 + 2 * G2
+const float ASPHALT_INV41 = 2.4390243e-02;  // 1 / 41: 41 gradients on a line, folded onto a diamond
+const float ASPHALT_TIS_A = 1.7928429e+00;  // taylorInvSqrt(r) = A - B r: 1/sqrt(r) around r = 0.7
+const float ASPHALT_TIS_B = 8.537347e-01;
+// GLM's n_ = 0.142857142857 rounded to float32 (just above 1/7)
+const float ASPHALT_INV7 = 1.4285715e-01;
+
+float asphalt_mod289(float x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
+vec3 asphalt_mod289(vec3 x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
+vec4 asphalt_mod289(vec4 x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
+vec3 asphalt_permute(vec3 x) { return asphalt_mod289((x * 34.0 + 1.0) * x); }
+vec4 asphalt_permute(vec4 x) { return asphalt_mod289((x * 34.0 + 1.0) * x); }
+
+float asphalt_glm2(vec2 v) {  // in [-1, 1]
+    float s = v.x * ASPHALT_F2 + v.y * ASPHALT_F2;
+    vec2 i = floor(v + s);
+    float t = i.x * ASPHALT_G2 + i.y * ASPHALT_G2;
+    vec2 x0 = v - i + t;
+    vec2 i1 = (x0.x > x0.y) ? vec2(1.0, 0.0) : vec2(0.0, 1.0);
+    vec2 x1 = x0 + ASPHALT_G2 - i1;
+    vec2 x2 = x0 + ASPHALT_G2X2M1;
+    i = i - 289.0 * floor(i / 289.0);  // glm::mod(i, 289)
+    vec3 p = asphalt_permute(asphalt_permute(i.y + vec3(0.0, i1.y, 1.0))
+                             + i.x + vec3(0.0, i1.x, 1.0));
+    vec3 m = max(0.5 - vec3(x0.x * x0.x + x0.y * x0.y, x1.x * x1.x + x1.y * x1.y,
+                            x2.x * x2.x + x2.y * x2.y), 0.0);
+    m = m * m;
+    m = m * m;
+    vec3 gx = 2.0 * fract(p * ASPHALT_INV41) - 1.0;
+    vec3 h = abs(gx) - 0.5;
+    vec3 a0 = gx - floor(gx + 0.5);
+    m = m * (ASPHALT_TIS_A - ASPHALT_TIS_B * (a0 * a0 + h * h));
+    vec3 g = vec3(a0.x * x0.x + h.x * x0.y, a0.y * x1.x + h.y * x1.y, a0.z * x2.x + h.z * x2.y);
+    return 130.0 * (m.x * g.x + m.y * g.y + m.z * g.z);
+}
+
+// GLM 0.9.9 simplex(vec3) with kernel (radius2 - r^2)^4 and output scale: GLM is (0.6, 42, false);
+// the "fixed" variant (webgl-noise 2020) is (0.5, 105, true), with a strict third comparison.
+float asphalt_glm3(vec3 v, float radius2, float scale, bool strict_ties) {  // in [-1, 1]
+    const float G3 = 1.0 / 6.0;
+    const float F3 = 1.0 / 3.0;
+    float s = v.x * F3 + v.y * F3 + v.z * F3;
+    vec3 i = floor(v + s);
+    float t = i.x * G3 + i.y * G3 + i.z * G3;
+    vec3 x0 = v - i + t;
+    vec3 g = step(x0.yzx, x0);  // 1 where x0 >= its cyclic successor
+    if (strict_ties) g.z = (x0.z > x0.x) ? 1.0 : 0.0;
+    vec3 l = 1.0 - g;
+    vec3 i1 = min(g, l.zxy);
+    vec3 i2 = max(g, l.zxy);
+    vec3 x1 = x0 - i1 + G3;
+    vec3 x2 = x0 - i2 + F3;
+    vec3 x3 = x0 - 0.5;
+    i = asphalt_mod289(i);
+    vec4 p = asphalt_permute(asphalt_permute(asphalt_permute(
+        i.z + vec4(0.0, i1.z, i2.z, 1.0)) + i.y + vec4(0.0, i1.y, i2.y, 1.0))
+        + i.x + vec4(0.0, i1.x, i2.x, 1.0));
+    float ns_z = ASPHALT_INV7;
+    float ns_x = ns_z * 2.0;
+    float ns_y = ns_z * 0.5 - 1.0;
+    vec4 j = p - 49.0 * floor(p * ns_z * ns_z);  // mod(p, 7 * 7)
+    vec4 x_ = floor(j * ns_z);
+    vec4 y_ = floor(j - 7.0 * x_);  // mod(j, 7)
+    vec4 gx = x_ * ns_x + ns_y;
+    vec4 gy = y_ * ns_x + ns_y;
+    vec4 gz = 1.0 - abs(gx) - abs(gy);
+    vec4 sh = -step(gz, vec4(0.0));
+    gx = gx + (floor(gx) * 2.0 + 1.0) * sh;
+    gy = gy + (floor(gy) * 2.0 + 1.0) * sh;
+    vec4 norm = ASPHALT_TIS_A - ASPHALT_TIS_B * (gx * gx + gy * gy + gz * gz);
+    gx *= norm;
+    gy *= norm;
+    gz *= norm;
+    vec4 m = max(radius2 - vec4(dot(x0, x0), dot(x1, x1), dot(x2, x2), dot(x3, x3)), 0.0);
+    m = m * m;
+    vec4 d = vec4(gx.x * x0.x + gy.x * x0.y + gz.x * x0.z, gx.y * x1.x + gy.y * x1.y + gz.y * x1.z,
+                  gx.z * x2.x + gy.z * x2.y + gz.z * x2.z, gx.w * x3.x + gy.w * x3.y + gz.w * x3.z);
+    m = m * m;
+    return scale * (m.x * d.x + m.y * d.y + m.z * d.z + m.w * d.w);
+}
+
+// v mod period (period > 0), corrected into [0, period): lattice vertices must wrap exactly.
+float asphalt_wrap(float v, float period) {
+    float r = v - period * floor(v / period);
+    if (r >= period) r -= period;
+    if (r < 0.0) r += period;
+    return r;
+}
+
+float asphalt_hash289(float i) { return i - 289.0 * floor(i / 289.0); }
+
+// psrdnoise2 (alpha = 0): periodic simplex noise on an axis-aligned hexagonal lattice;
+// f(x + px, y) = f(x, y + py) = f(x, y) (py even). In [-1, 1].
+float asphalt_psrd2(vec2 x, vec2 period) {
+    float u = x.x + x.y * 0.5;
+    float i0u = floor(u);
+    float i0v = floor(x.y);
+    float o1u = (u - i0u >= x.y - i0v) ? 1.0 : 0.0;
+    float o1v = 1.0 - o1u;
+    vec2 v0 = vec2(i0u - i0v * 0.5, i0v);
+    vec2 corner[3] = vec2[3](v0, vec2(v0.x + o1u - o1v * 0.5, v0.y + o1v),
+                             vec2(v0.x + 0.5, v0.y + 1.0));
+    float total = 0.0;
+    for (int k = 0; k < 3; ++k) {
+        vec2 v = corner[k];
+        float xw = asphalt_wrap(v.x, period.x);
+        float yw = asphalt_wrap(v.y, period.y);
+        float iu = floor(xw + 0.5 * yw + 0.5);  // back to lattice space, rounding away wrap errors
+        float iv = floor(yw + 0.5);
+        float h = asphalt_hash289(iu);
+        h = asphalt_hash289((h * 51.0 + 2.0) * h + iv);
+        h = asphalt_hash289((h * 34.0 + 10.0) * h);
+        float psi = h * 0.07482;
+        vec2 d = x - v;
+        float w = max(0.8 - (d.x * d.x + d.y * d.y), 0.0);
+        float w2 = w * w;
+        total += (w2 * w2) * (cos(psi) * d.x + sin(psi) * d.y);
+    }
+    return 10.9 * total;
+}
+
+float asphalt_psrd_permute(float i) {
+    float im = asphalt_hash289(i);
+    return asphalt_hash289((im * 34.0 + 10.0) * im);
+}
+
+// psrdnoise3 (alpha = 0) on the body-centred cubic lattice, periodic in x and y (not z).
+// Scale 37.8 = 39.5 / 1.045 keeps it inside [-1, 1].
+float asphalt_psrd3(vec3 x, vec2 period) {
+    vec3 uvw = vec3(x.y + x.z, x.x + x.z, x.x + x.y);
+    vec3 i0 = floor(uvw);
+    vec3 f0 = uvw - i0;
+    vec3 g_ = vec3(f0.y >= f0.x ? 1.0 : 0.0, f0.z >= f0.y ? 1.0 : 0.0, f0.z >= f0.x ? 1.0 : 0.0);
+    vec3 l_ = 1.0 - g_;
+    vec3 g = vec3(l_.z, g_.x, g_.y);
+    vec3 l = vec3(l_.x, l_.y, g_.z);
+    vec3 o1 = min(g, l);
+    vec3 o2 = max(g, l);
+    vec3 lattice[4] = vec3[4](i0, i0 + o1, i0 + o2, i0 + 1.0);
+    float total = 0.0;
+    for (int k = 0; k < 4; ++k) {
+        vec3 i = lattice[k];
+        vec3 v = vec3(0.5 * (-i.x + i.y + i.z), 0.5 * (i.x - i.y + i.z), 0.5 * (i.x + i.y - i.z));
+        vec3 d = x - v;
+        vec3 vw = vec3(asphalt_wrap(v.x, period.x), asphalt_wrap(v.y, period.y), v.z);
+        vec3 iw = vec3(floor(vw.y + vw.z + 0.5), floor(vw.x + vw.z + 0.5),
+                       floor(vw.x + vw.y + 0.5));
+        float h = asphalt_psrd_permute(
+            asphalt_psrd_permute(asphalt_psrd_permute(iw.z) + iw.y) + iw.x);
+        float theta = h * 3.883222077;
+        float sz = h * -0.006920415 + 0.996539792;
+        float szp = sqrt(1.0 - sz * sz);
+        vec3 gr = vec3(cos(theta) * szp, sin(theta) * szp, sz);
+        float w = max(0.5 - (d.x * d.x + d.y * d.y + d.z * d.z), 0.0);
+        total += (w * w * w) * (gr.x * d.x + gr.y * d.y + gr.z * d.z);
+    }
+    return 37.8 * total;
+}
+"""
+
+
+def _octave_call(
+    o, k: int, size: int, base_size: int, variant: str, period: int
+) -> tuple[str, str]:
+    """(constant declarations, expression) of octave ``k``'s unit noise at lattice point ``p``."""
+    freq = np.float32(np.float32(o.frequency) * np.float32(base_size / size))
+    ox, oy = np.float32(o.offset[0]), np.float32(o.offset[1])
+    if period:
+        p32 = np.float32(period)
+        ox = np.float32(ox - p32 * np.floor(ox / p32))
+        oy = np.float32(oy - p32 * np.floor(oy / p32))
+    decl = (
+        f"// octave {k}: {o.frequency:.9g} cells/pixel at {base_size} px, per texel here\n"
+        f"const float ASPHALT_FREQ{k} = {_f(freq)};\n"
+        f"const vec2 ASPHALT_OFFSET{k} = vec2({_f(ox)}, {_f(oy)});\n"
+    )
+    xy = f"(px * ASPHALT_FREQ{k} + ASPHALT_OFFSET{k})"
+    if o.kind == "2d":
+        if period:
+            expr = f"asphalt_psrd2({xy}, vec2({_f(period)}))"
+        else:
+            expr = f"asphalt_glm2({xy})"
+    else:
+        z = _f(o.z)
+        if period:
+            expr = f"asphalt_psrd3(vec3({xy}, {z}), vec2({_f(period)}))"
+        elif variant == "glm":
+            expr = f"asphalt_glm3(vec3({xy}, {z}), 0.6, 42.0, false)"
+        else:
+            expr = f"asphalt_glm3(vec3({xy}, {z}), 0.5, 105.0, true)"
+    return decl, expr
+
+
+def _normal_source(cfg: Config, size: int) -> str:
+    depth = _f(cfg.depth)
+    head = (
+        f"// Tangent-space normal ({cfg.stencil} stencil, depth {cfg.depth:g} texel spacings per\n"
+        "// unit height) from heights at neighbouring texels: x = +u, y = toward v = 0 (texture\n"
+        "// row 0), z = out (OpenGL). Neighbours are exact integer steps in texel coordinates.\n"
+        "vec3 asphalt_normal(vec2 uv) {\n"
+        + ("    uv = fract(uv);\n" if all(p > 0 for p in cfg.spec.periods) else "")
+        + "    vec2 p = uv * ASPHALT_SIZE - 0.5;\n"
+        f"    const float DEPTH = {depth};\n"
+    )
+    # tangent (x, y) offset (dx, dy) is texel (row - dy, column + dx): p + (dx, -dy)
+    if cfg.stencil == _Stencil.TRIANGLES8.value:
+        lines = ["    float h0 = asphalt_height_texel(p);", "    vec3 e[8];"]
+        for i, (dx, dy) in enumerate(_RING8):
+            lines.append(
+                f"    e[{i}] = vec3({dx:.1f}, {dy:.1f},"
+                f" DEPTH * (asphalt_height_texel(p + vec2({dx:.1f}, {-dy:.1f})) - h0));"
+            )
+        lines += [
+            "    vec3 n = vec3(0.0);",
+            "    // the sum of the 8 triangles' unit face normals",
+            "    for (int i = 0; i < 8; ++i) n += normalize(cross(e[i], e[(i + 1) % 8]));",
+            "    return normalize(n);",
+            "}",
+        ]
+        return head + "\n".join(lines) + "\n"
+    deriv, smooth = _SEPARABLE[_Stencil(cfg.stencil)]
+    radius = len(deriv) // 2
+    offsets = range(-radius, radius + 1)
+    scale = sum(k * d for k, d in zip(offsets, deriv, strict=True)) * sum(smooth)
+    lines = ["    float gx = 0.0, gy = 0.0, h;"]
+    for a, wa_d, wa_s in zip(offsets, deriv, smooth, strict=True):
+        for b, wb_d, wb_s in zip(offsets, deriv, smooth, strict=True):
+            wx, wy = (
+                wa_d * wb_s,
+                wa_s * wb_d,
+            )  # d/dx: derivative along x, smoothing along y; d/dy: the reverse
+            if wx == 0 and wy == 0:
+                continue
+            lines.append(f"    h = asphalt_height_texel(p + vec2({a:.1f}, {-b:.1f}));")
+            if wx:
+                lines.append(f"    gx += {wx:.1f} * h;")
+            if wy:
+                lines.append(f"    gy += {wy:.1f} * h;")
+    lines += [
+        f"    gx /= {scale:.1f};",
+        f"    gy /= {scale:.1f};",
+        "    return normalize(vec3(-DEPTH * gx, -DEPTH * gy, 1.0));",
+        "}",
+    ]
+    return head + "\n".join(lines) + "\n"
+
+
+def glsl_source(
+    cfg: Config, *, size: int | None = None, raw_range: tuple[float, float] | None = None
+) -> str:
+    """GLSL source of ``asphalt_height(vec2 uv)`` and ``asphalt_normal(vec2 uv)`` for a config.
+
+    Args:
+      cfg: the (fitted) config.
+      size: the texel grid the function is aligned to (pixels per texture side; ``cfg.size`` when
+        ``None``): at ``uv = (c + 0.5, r + 0.5) / size`` it returns texel ``(r, c)`` of an export at
+        that size.
+      raw_range: ``(min, max)`` of the raw octave sum used to normalize; when ``None`` it is
+      measured
+        over the texel grid at ``cfg.size`` (tiled, ``export.raw_height_tiled``).
+
+    Returns:
+      GLSL 3.30+ source (no ``#version`` line: paste or include it), starting with a comment block
+      on how to use it.
+
+    Example:
+      >>> src = glsl_source(load_config("out/fit/fitted.toml"))
+      >>> Path("asphalt.glsl").write_text(src)
+    """
+    size = int(cfg.size if size is None else size)
+    if size < 1:
+        raise ValueError(f"glsl_source: size must be positive, got {size}")
+    if raw_range is None:
+        from asphaltfit._src.export import raw_height_tiled
+
+        raw = raw_height_tiled(cfg, cfg.size)
+        raw_range = (float(raw.min()), float(raw.max()))
+        measured = f"measured over the {cfg.size} x {cfg.size} texel grid of texture.size"
+    else:
+        measured = f"measured over the {size} x {size} texel grid of the export"
+    lo, hi = (float(v) for v in raw_range)
+    spec = cfg.spec
+    periodic = all(p > 0 for p in spec.periods)
+    name = cfg.raw.get("name", "")
+    octave_lines, decls, terms = [], [], []
+    for k, (o, period) in enumerate(zip(cfg.octaves, spec.periods, strict=True)):
+        decl, expr = _octave_call(o, k, size, spec.base_size, spec.variant, period)
+        decls.append(decl)
+        terms.append(f"    raw += {_f(o.amplitude)} * {expr};")
+        octave_lines.append(
+            f"//   {k}: {o.kind} "
+            f"{f'periodic ({period} cells)' if period else 'GLM ' + spec.variant:<20s}"
+            f" frequency {o.frequency:.6g}, amplitude {o.amplitude:.6g}"
+            + (f", z {o.z:.6g}" if o.kind == "3d" else "")
+        )
+    s = spec.supersample
+    if s == 1:
+        sum_code = "    vec2 px = p;\n    float raw = 0.0;\n" + "\n".join(terms)
+    else:  # box average of s x s samples per texel, as height.py's supersampling
+        sub_list = ", ".join(_f((i + 0.5) / s - 0.5) for i in range(s))
+        sum_code = (
+            f"    const float SUB[{s}] = float[{s}]({sub_list});\n"
+            "    float raw = 0.0;\n"
+            f"    for (int a = 0; a < {s}; ++a) for (int b = 0; b < {s}; ++b) {{\n"
+            "        vec2 px = p + vec2(SUB[b], SUB[a]);\n"
+            "        float r = 0.0;\n"
+            + "\n".join("    " + t.replace("raw +=", "r +=") for t in terms)
+            + f"\n        raw += r * {_f(1.0 / (s * s))};\n    }}"
+        )
+    tone = ""
+    tone_call = "h"
+    if cfg.tone:
+        kn = len(cfg.tone)
+        knots = ", ".join(_f(c) for c in cfg.tone)
+        tone = (
+            f"// Tone curve: {kn} knots at evenly spaced inputs, linear between them.\n"
+            f"const float ASPHALT_TONE[{kn}] = float[{kn}]({knots});\n"
+            "float asphalt_tone(float h) {\n"
+            f"    float x = clamp(h, 0.0, 1.0) * {_f(kn - 1)};\n"
+            f"    int i = clamp(int(floor(x)), 0, {kn - 2});\n"
+            "    float t = x - float(i);\n"
+            "    return ASPHALT_TONE[i] * (1.0 - t) + ASPHALT_TONE[i + 1] * t;\n"
+            "}\n\n"
+        )
+        tone_call = "asphalt_tone(h)"
+    wrap_uv = (
+        "    uv = fract(uv);  // all octaves periodic: keeps float32 lattice coordinates small\n"
+        if periodic
+        else ""
+    )
+    title = f' "{name}"' if name else ""
+    tiles = (
+        "Every octave is periodic: the texture tiles seamlessly for any uv."
+        if periodic
+        else "Not every octave is periodic: the texture has a seam at integer uv, and\n"
+        "// non-periodic lattice coordinates lose float32 precision for |uv| in the hundreds."
+    )
+    samples = f" x {s * s} samples" if s > 1 else ""
+    calls = "9" if cfg.stencil == "triangles8" else "up to 25"
+    tone_note = f" ({len(cfg.tone)} knots)" if cfg.tone else ": none"
+    header = "\n".join(
+        [
+            f"// asphaltfit procedural asphalt{title}: made by asphaltfit.glsl_source from",
+            f"// {cfg.path}",
+            "//",
+            "// Use: paste (or #include) this after your #version line (GLSL 3.30 core",
+            "// or later, 4.x works too) and call",
+            "//   float h = asphalt_height(uv);  // [0, 1] height, brighter = higher",
+            "//   vec3  n = asphalt_normal(uv);  // unit tangent-space normal, OpenGL (+y green)",
+            f"// uv is in texture units, one tile per unit: (u, v) = (column, row) / {size},",
+            "// v = 0 at the top row of the exported PNGs (= the first row uploaded to OpenGL).",
+            "// For the original's road, uv = world.xz * repeat (global UVs), and the normal",
+            "// goes to world space with T = +x, B = -z, N = +y:",
+            "//   vec3 n_world = vec3(n.x, n.z, -n.y);  // n.x T + n.y B + n.z N",
+            f"// At texel centres uv = (c + 0.5, r + 0.5) / {size} the height equals the exported",
+            f"// height at {size} x {size} pixels (before 8/16-bit storage) to float32 rounding;",
+            "// between them it is the continuous noise, not an interpolation of texels.",
+            f"// {tiles}",
+            f"// asphalt_height evaluates {len(cfg.octaves)} noise octave(s){samples};",
+            f"// asphalt_normal evaluates asphalt_height {calls} times. For speed, bake them into",
+            "// textures (asphaltfit export) and sample those instead.",
+            "//",
+            "// Octaves (noise in [-1, 1], summed with these amplitudes):",
+            *octave_lines,
+            f"// Normalization: h = (raw - {lo:.9g}) / ({hi:.9g} - {lo:.9g}),",
+            f"// the raw sum's min and max {measured}; then the tone curve{tone_note}.",
+            "",
+            "",
+        ]
+    )
+    consts = (
+        f"const float ASPHALT_SIZE = {_f(size)};  // texels per texture side\n"
+        f"const float ASPHALT_RAW_MIN = {_f(lo)};\n"
+        f"const float ASPHALT_RAW_MAX = {_f(hi)};\n" + "".join(decls)
+    )
+    height_fn = (
+        "// The config's height: octave sum at texel coordinates (texel centres at integers),\n"
+        "// min/max normalized, toned.\n"
+        "// p: texel coordinates, texel (r, c) centre at (c, r)\n"
+        "float asphalt_height_texel(vec2 p) {\n"
+        + sum_code
+        + "\n    float h = (raw - ASPHALT_RAW_MIN) / (ASPHALT_RAW_MAX - ASPHALT_RAW_MIN);\n"
+        + f"    return {tone_call};\n}}\n\n"
+        "float asphalt_height(vec2 uv) {\n"
+        + wrap_uv
+        + "    return asphalt_height_texel(uv * ASPHALT_SIZE - 0.5);\n}\n\n"
+    )
+    return header + _NOISE + "\n" + consts + "\n" + tone + height_fn + _normal_source(cfg, size)
+
+
+def _scene_vec(v) -> str:
+    return "vec3(" + ", ".join(_f(x) for x in np.asarray(v, np.float64).reshape(3)) + ")"
+
+
+def road_shader_source(scene, texture_size: int) -> str:
+    """A GLSL 3.30 fragment shader rendering ``scene`` (pinhole camera) like ``scene.render``,
+    mipmaps aside.
+
+    Uniform ``sampler2D normal_map`` holds the RGB8 normal map (row 0 of the PNG uploaded first,
+    OpenGL convention); the shader decodes and renormalizes each of the four nearest texels, filters
+    them bilinearly with wrap-around (as ``scene._bilinear``), renormalizes, and shades with
+    Blinn-Phong. The output ``frag`` is linear RGB (not clipped) for a ``scene.width x
+    scene.height`` viewport; image row 0 is the top (gl_FragCoord.y = height - 0.5).
+
+    Args:
+      scene: a pinhole-camera :class:`Scene`.
+      texture_size: side of the (square) normal texture in texels.
+    """
+    from asphaltfit._src.shading import view_matrix
+
+    if scene.camera.kind != "pinhole":
+        raise ValueError("road_shader_source: only the pinhole camera is ported")
+    cam = scene.camera
+    view = np.asarray(
+        view_matrix(np.asarray(cam.position, np.float32), np.asarray(cam.look_at, np.float32))
+    )
+    right, up, back = view[0, :3], view[1, :3], view[2, :3]
+    tan_half = math.tan(math.radians(float(cam.fov_deg)) * 0.5)
+    effects = scene.effects
+    lights = []
+    for light in scene.lights:
+        d = np.asarray(light.direction, np.float64)
+        lights.append((d / np.linalg.norm(d), np.asarray(light.color, np.float64)))
+    light_code = []
+    for k, (d, c) in enumerate(lights):
+        light_code.append(
+            f"    {{  // light {k}\n"
+            f"        vec3 L = {_scene_vec(d)};\n"
+            f"        vec3 C = {_scene_vec(c)};\n"
+            "        float cos_l = dot(N, L);\n"
+            + ("        diffuse += C * max(cos_l, 0.0);\n" if "diffuse" in effects else "")
+            + (
+                "        vec3 Hv = L + V;\n"
+                "        float hl = length(Hv);\n"
+                "        if (cos_l > 0.0 && hl > 0.0) {\n"
+                "            float c_h = max(dot(N, Hv / hl), 0.0);\n"
+                f"            if (c_h > 1e-19) spec += C * exp({_f(scene.shininess)} * log(c_h));\n"
+                "        }\n"
+                if "specular" in effects
+                else ""
+            )
+            + "    }\n"
+        )
+    normal_code = (
+        "    vec3 n_tan = fetch_normal(vec2(u, v));\n"
+        "    vec3 N = n_tan.x * vec3(1.0, 0.0, 0.0) + n_tan.y * vec3(0.0, 0.0, -1.0)\n"
+        "           + n_tan.z * vec3(0.0, 1.0, 0.0);\n"
+        if "normal_map" in effects
+        else "    vec3 N = vec3(0.0, 1.0, 0.0);\n"
+    )
+    return f"""#version 330 core
+// The road scene of asphaltfit's scene.render: pinhole camera, Blinn-Phong shading,
+// wrapping bilinear normal map.
+uniform sampler2D normal_map;
+out vec4 frag;
+const float W = {_f(scene.width)};
+const float H = {_f(scene.height)};
+const int TEX = {int(texture_size)};
+const vec3 POS = {_scene_vec(cam.position)};
+const vec3 RIGHT = {_scene_vec(right)};
+const vec3 UP = {_scene_vec(up)};
+const vec3 BACK = {_scene_vec(back)};
+const float SY = {_f(tan_half)};
+const float SX = {_f(tan_half * scene.width / scene.height)};
+const float REPEAT = {_f(scene.repeat)};
+const vec3 BASE = {_scene_vec(scene.base_color)};
+const float AMBIENT = {_f(scene.ambient)};
+const float SPECULAR = {_f(scene.specular)};
+
+vec3 texel(int r, int c) {{
+    vec3 n = texelFetch(normal_map, ivec2(c, r), 0).rgb * 2.0 - 1.0;  // coded c / 255 -> [-1, 1]
+    return normalize(n);
+}}
+
+vec3 fetch_normal(vec2 uv) {{
+    uv = uv - floor(uv);
+    vec2 st = uv * float(TEX) - 0.5;  // texel centres at half-integers
+    vec2 s0 = floor(st);
+    vec2 f = st - s0;
+    int x0 = int(s0.x), y0 = int(s0.y);
+    int x1 = (x0 + 1 + TEX) % TEX, y1 = (y0 + 1 + TEX) % TEX;
+    x0 = (x0 + TEX) % TEX;
+    y0 = (y0 + TEX) % TEX;
+    vec3 n = (1.0 - f.x) * (1.0 - f.y) * texel(y0, x0) + f.x * (1.0 - f.y) * texel(y0, x1)
+           + (1.0 - f.x) * f.y * texel(y1, x0) + f.x * f.y * texel(y1, x1);
+    return normalize(n);
+}}
+
+void main() {{
+    float cx = (2.0 * gl_FragCoord.x / W - 1.0) * SX;
+    // image row r has gl_FragCoord.y = H - r - 0.5
+    float cy = (2.0 * gl_FragCoord.y / H - 1.0) * SY;
+    vec3 d = -BACK + cx * RIGHT + cy * UP;
+    bool hit = d.y / length(d) < -1e-6 && POS.y > 0.0;
+    if (!hit) {{
+        frag = vec4({_scene_vec(scene.background)}, 1.0);
+        return;
+    }}
+    float dist = -POS.y / d.y;
+    float u = (POS.x + dist * d.x) * REPEAT;
+    float v = (POS.z + dist * d.z) * REPEAT;
+{normal_code}    vec3 V = normalize(-d);
+    vec3 diffuse = vec3(0.0);
+    vec3 spec = vec3(0.0);
+{"".join(light_code)}    vec3 color = BASE * (AMBIENT + diffuse)
+               + SPECULAR * spec;
+    frag = vec4(color, 1.0);
+}}
+"""

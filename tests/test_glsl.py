@@ -1,0 +1,175 @@
+"""The generated GLSL, run in a real OpenGL (Mesa llvmpipe through EGL, via moderngl), against the
+exports.
+
+Tolerances, measured on Mesa llvmpipe (LLVM 15) with the bundled configs at 128 texels, height units
+in [0, 1]:
+
+* Height, one fragment per texel centre into an R32F target, vs the float height ``texture_height``
+  (what the export quantizes). Periodic config (psrdnoise): measured max 2.4e-7 (2 float32 ulps at
+  1), mean 4e-8; asserted max <= 1e-6. GLM config (seed.toml): measured max 3.0e-6, mean 1.4e-7;
+  asserted max <= 1e-5, mean <= 5e-7. Both sides run the same float32 operations, but the GPU
+  compiler contracts multiply-adds into FMAs, has its own ``sin``/``cos`` (psrdnoise's gradient
+  angles reach ~1100 rad) and sums octaves in its own order: a few ulps of a lattice coordinate or
+  noise value, times 1 / (raw max - raw min). GLM's 3D kernel (radius 0.6) is cut off while still
+  non-zero, so an ulp that moves a point across a simplex boundary picks up a small jump: hence the
+  larger GLM maximum.
+* Normal (``asphalt_normal``) vs ``normal_map`` of the float height, max component difference:
+  measured 6e-7 (periodic) and 7.4e-6 (GLM); asserted 5e-6 and 1e-4 (depth 6 amplifies height
+  differences ~6x per step). The GLM config is not periodic: the shader continues the noise past the
+  edges where the export wraps, so its border texels are left out.
+* Road scene from the exported normal.png through ``road_shader_source`` vs render.png (RGB8 sRGB):
+  at most 1 level in any channel (sRGB rounding of values that differ by float32 noise), in fewer
+  than 1% of the pixels. The comparison scene has mipmapping off (not ported).
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from asphaltfit._src.config import load_config, parse_config
+from asphaltfit._src.export import export_textures, srgb_encode
+from asphaltfit._src.glsl import glsl_source, road_shader_source
+from asphaltfit._src.normals import normal_map
+from asphaltfit._src.texture import texture_height
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_VERTEX = """#version 330 core
+in vec2 pos;
+void main() { gl_Position = vec4(pos, 0.0, 1.0); }
+"""
+
+
+@pytest.fixture(scope="module")
+def gl():
+    moderngl = pytest.importorskip(
+        "moderngl", reason="moderngl is not installed (pip install moderngl)"
+    )
+    try:
+        ctx = moderngl.create_standalone_context(backend="egl", require=330)
+    except Exception as e:  # noqa: BLE001 - any failure to make a context means: no OpenGL here
+        pytest.skip(f"no OpenGL context: {e}")
+    yield ctx
+    ctx.release()
+
+
+def _draw(ctx, fragment: str, width: int, height: int, *, components: int, textures=()):
+    """Runs ``fragment`` once per pixel of a float32 target; returns [height, width, components],
+    row 0 = GL's bottom row (gl_FragCoord.y = 0.5)."""
+    prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=fragment)
+    vbo = ctx.buffer(
+        np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes()
+    )  # one covering triangle
+    vao = ctx.vertex_array(prog, [(vbo, "2f", "pos")])
+    target = ctx.texture((width, height), components, dtype="f4")
+    fbo = ctx.framebuffer(color_attachments=[target])
+    for unit, (name, tex) in enumerate(textures):
+        tex.use(unit)
+        prog[name].value = unit
+    fbo.use()
+    ctx.viewport = (0, 0, width, height)
+    vao.render()
+    data = np.frombuffer(fbo.read(components=components, dtype="f4"), np.float32)
+    for obj in (fbo, target, vao, vbo, prog):
+        obj.release()
+    return data.reshape(height, width, components)
+
+
+def _height_shader(source: str, size: int, what: str) -> str:
+    out = "float" if what == "height" else "vec3"
+    call = "asphalt_height(uv)" if what == "height" else "asphalt_normal(uv)"
+    return f"""#version 330 core
+out {out} frag;
+{source}
+void main() {{
+    // texel centre (c + 0.5, r + 0.5) / N; GL row r = image row r
+    vec2 uv = gl_FragCoord.xy / {float(size)!r};
+    frag = {call};
+}}
+"""
+
+
+# (height max, height mean, normal max) per config; see the module docstring
+_TOL = {"configs/asphalt.toml": (1e-6, 1e-7, 5e-6), "configs/seed.toml": (1e-5, 5e-7, 1e-4)}
+
+
+@pytest.mark.filterwarnings("ignore:octave .* aliases")
+@pytest.mark.parametrize("path", sorted(_TOL))
+def test_height_and_normal_match_export(gl, path):
+    size = 128
+    tol_max, tol_mean, tol_normal = _TOL[path]
+    cfg = load_config(ROOT / path)
+    source = glsl_source(cfg, size=size, raw_range=_raw_range(cfg, size))
+    got = _draw(gl, _height_shader(source, size, "height"), size, size, components=1)[..., 0]
+    want = np.asarray(texture_height(cfg, size))
+    err = np.abs(got.astype(np.float64) - want)
+    assert err.mean() <= tol_mean, err.mean()
+    assert err.max() <= tol_max, err.max()
+
+    normals = _draw(gl, _height_shader(source, size, "normal"), size, size, components=3)
+    want_n = np.asarray(normal_map(want, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap))
+    if not all(
+        p > 0 for p in cfg.spec.periods
+    ):  # the shader continues the noise past the edges; the
+        normals, want_n = (
+            normals[1:-1, 1:-1],
+            want_n[1:-1, 1:-1],
+        )  # export wraps: compare the interior
+    assert np.abs(normals - want_n).max() <= tol_normal
+    assert np.allclose(np.linalg.norm(normals, axis=-1), 1.0, atol=1e-5)
+
+
+def _raw_range(cfg, size):
+    from asphaltfit._src.export import raw_height_tiled
+
+    raw = raw_height_tiled(cfg, size)
+    return float(raw.min()), float(raw.max())
+
+
+def test_default_constants_are_measured_at_texture_size():
+    cfg = load_config(ROOT / "configs/asphalt.toml")
+    src = glsl_source(cfg)
+    raw = _raw_range(cfg, cfg.size)
+    assert (
+        f"ASPHALT_RAW_MIN = {np.format_float_scientific(np.float32(raw[0]), unique=True)};" in src
+    )
+    assert "float asphalt_height(vec2 uv)" in src and "vec3 asphalt_normal(vec2 uv)" in src
+    assert src.startswith("// asphaltfit procedural asphalt")
+
+
+@pytest.mark.filterwarnings("ignore:octave .* aliases")
+def test_road_scene_matches_render_png(gl, tmp_path):
+    doc = copy.deepcopy(load_config(ROOT / "configs/asphalt.toml").raw)
+    # no mipmapping (not ported); camera pitched down 36 degrees (half the 60-degree field of view
+    # is 30) so the horizon, where float32 UVs of rays grazing the road lose all precision, is out
+    # of view
+    doc["scene"] = {
+        "effects": ["normal_map", "diffuse", "specular"],
+        "width": 160,
+        "height": 120,
+        "camera": {"position": [0.3, 1.6, 0.2], "look_at": [0.0, 0.0, -2.0]},
+    }
+    cfg = parse_config(doc, path=ROOT / "configs" / "test_scene.toml")
+    size = 128
+    paths = export_textures(cfg, tmp_path, size=size, progress=False)
+    rgb = np.asarray(Image.open(paths["normal"]).convert("RGB"))
+    tex = gl.texture((size, size), 3, rgb.tobytes())  # PNG row 0 uploaded first: t = 0
+    got = _draw(
+        gl,
+        road_shader_source(cfg.scene, size),
+        160,
+        120,
+        components=3,
+        textures=[("normal_map", tex)],
+    )[::-1]
+    tex.release()
+    got8 = srgb_encode(got).astype(int)
+    want8 = np.asarray(Image.open(paths["render"]).convert("RGB")).astype(int)
+    diff = np.abs(got8 - want8)
+    assert diff.max() <= 1, diff.max()
+    assert np.mean(diff.any(axis=-1)) < 0.01, np.mean(diff.any(axis=-1))
