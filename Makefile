@@ -19,7 +19,7 @@ demo: $(VENV)/.installed
 	$(BIN)/asphaltfit fit configs/asphalt.toml --out out/demo
 
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 bench: $(VENV)/.installed
 	$(BIN)/asphaltfit bench --out out/bench

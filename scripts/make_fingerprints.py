@@ -4,8 +4,10 @@ Usage::
 
     python scripts/make_fingerprints.py [REFERENCES_DIR] [--out references]
 
-``REFERENCES_DIR`` defaults to ``../shared/references`` beside the checkout. The scans themselves are never
-copied: only their statistics (rounded to 6 significant digits) and their provenance go into the JSONs.
+``REFERENCES_DIR`` defaults to ``../shared/references`` beside the checkout. The scans themselves
+are never
+copied: only their statistics (rounded to 6 significant digits) and their provenance go into the
+  JSONs.
 """
 
 from __future__ import annotations
@@ -59,7 +61,9 @@ def jobs(references: Path):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("references", nargs="?", type=Path, default=ROOT.parent / "shared" / "references")
+    parser.add_argument(
+        "references", nargs="?", type=Path, default=ROOT.parent / "shared" / "references"
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "references")
     args = parser.parse_args(argv)
     try:

@@ -16,13 +16,15 @@ from asphaltfit._src.errors import UserError
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "references"
 NAMES = [f"asphalt_{m}_{k}.json" for m in ("02", "04") for k in ("height", "normal", "photo")]
-# Rounding to 6 significant digits moves a value by at most 5e-6 of itself; the float64 recomputation
-# itself agrees to ~1e-12, which the atol covers for values near 0.
+# Rounding to 6 significant digits moves a value by at most 5e-6 of itself; the float64
+# recomputation itself agrees to ~1e-12, which the atol covers for values near 0.
 RTOL, ATOL = 5e-6, 1e-10
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("make_fingerprints", ROOT / "scripts" / "make_fingerprints.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_fingerprints", ROOT / "scripts" / "make_fingerprints.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -40,7 +42,9 @@ def test_shipped_fingerprints_are_valid_and_small(name):
 
 
 def test_no_scan_is_shipped():
-    assert sorted(p.name for p in SHIPPED.iterdir()) == sorted(NAMES)
+    """Only statistics ship: the CC0 scans stay in ../shared/references."""
+    assert set(NAMES) <= {p.name for p in SHIPPED.iterdir()}
+    assert all(p.suffix == ".json" for p in SHIPPED.iterdir())
 
 
 def test_shipped_fingerprints_match_the_scans(references_dir):
@@ -54,10 +58,12 @@ def test_shipped_fingerprints_match_the_scans(references_dir):
             stored = F.stats_at(shipped, size)
             assert sorted(fresh) == sorted(stored)
             for stat, values in fresh.items():
-                np.testing.assert_allclose(stored[stat], values, rtol=RTOL, atol=ATOL, err_msg=f"{out_name} {size} {stat}")
+                np.testing.assert_allclose(
+                    stored[stat], values, rtol=RTOL, atol=ATOL, err_msg=f"{out_name} {size} {stat}"
+                )
 
 
-# ---------------------------------------------------------------------------------- round trip, errors
+# ------------------------------------------------------------------------------- round trip, errors
 @pytest.fixture(scope="module")
 def small_fp(tmp_path_factory):
     rng = np.random.default_rng(0)
@@ -81,8 +87,12 @@ def test_fingerprint_from_image_and_round_trip(small_fp, tmp_path):
 
 
 def test_stats_at_names_the_sizes(small_fp):
-    with pytest.raises(UserError, match="no statistics at size 512; this fingerprint has sizes 16, 32"):
+    with pytest.raises(
+        UserError, match="no statistics at size 512; this fingerprint has sizes 16, 32"
+    ):
         F.stats_at(small_fp, 512)
+    with pytest.raises(UserError, match=r"^ref\.json: no statistics at size 8;"):
+        F.stats_at(small_fp, 8, where="ref.json")
 
 
 def test_sizes_larger_than_the_image_are_refused(tmp_path):
@@ -143,7 +153,9 @@ def test_nan_and_missing_file(tmp_path, small_fp):
     with pytest.raises(UserError, match="not found"):
         F.read_fingerprint(tmp_path / "nope.json")
     with pytest.raises(ValueError):
-        F.write_fingerprint(tmp_path / "x.json", _broken(small_fp, lambda fp: fp.update(tile_size_m=float("nan"))))
+        F.write_fingerprint(
+            tmp_path / "x.json", _broken(small_fp, lambda fp: fp.update(tile_size_m=float("nan")))
+        )
     (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00")
     with pytest.raises(UserError, match="cannot read"):
         F.read_fingerprint(tmp_path / "bin.json")

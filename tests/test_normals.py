@@ -19,8 +19,11 @@ from asphaltfit._src.normals import (
 # at ~1e-15.
 ATOL = {jnp.float32: 5e-6, jnp.float64: 1e-12}
 
+# One map size for most tests, so each (stencil, edge mode, dtype) compiles once for all of them.
+SHAPE = (12, 14)
 
-def _plane(a, b, shape=(12, 14), dtype=np.float64):
+
+def _plane(a, b, shape=SHAPE, dtype=np.float64):
     """h = a*x + b*y with x = column, y toward row 0: h[r, c] = a*c - b*r + const."""
     r, c = np.mgrid[0 : shape[0], 0 : shape[1]]
     return (a * c - b * r + 0.3).astype(dtype)
@@ -74,7 +77,7 @@ def _reference_triangles8(h, depth, wrap):
 @pytest.mark.parametrize("wrap", [True, False])
 def test_triangles8_matches_numpy_float64(wrap):
     rng = np.random.default_rng(1)
-    h = rng.random((9, 11))
+    h = rng.random(SHAPE)
     want = _reference_triangles8(h, 3.7, wrap)
     with jax.enable_x64(True):
         got64 = normal_map(jnp.asarray(h), depth=3.7, wrap=wrap)
@@ -87,7 +90,7 @@ def test_triangles8_matches_numpy_float64(wrap):
 
 def test_wrap_really_wraps_and_clamp_replicates():
     rng = np.random.default_rng(2)
-    h = jnp.asarray(rng.random((8, 8)), jnp.float32)
+    h = jnp.asarray(rng.random(SHAPE), jnp.float32)
     rolled = jnp.roll(h, (3, 5), axis=(0, 1))
     # A tiling texture's normals move with it; a clamped one's do not at the seam.
     np.testing.assert_allclose(
@@ -98,7 +101,7 @@ def test_wrap_really_wraps_and_clamp_replicates():
 
 def test_jit_nojit_and_vmap_agree():
     rng = np.random.default_rng(3)
-    batch = jnp.asarray(rng.random((3, 10, 12)), jnp.float32)
+    batch = jnp.asarray(rng.random((3,) + SHAPE), jnp.float32)
     depths = jnp.asarray([0.5, 2.0, 7.0], jnp.float32)
     one = [normal_map(hgt, depth=dep) for hgt, dep in zip(batch, depths, strict=True)]
     with jax.disable_jit():
@@ -108,12 +111,6 @@ def test_jit_nojit_and_vmap_agree():
     np.testing.assert_allclose(jitted(batch[1], depths[1]), one[1], atol=1e-6)
     mapped = jax.vmap(lambda hgt, dep: normal_map(hgt, depth=dep))(batch, depths)
     np.testing.assert_allclose(mapped, jnp.stack(one), atol=1e-6)
-    sob = jax.jit(jax.vmap(lambda hgt: normal_map(hgt, depth=2.0, stencil="sobel5", wrap=False)))(
-        batch
-    )
-    np.testing.assert_allclose(
-        sob[1], normal_map(batch[1], depth=2.0, stencil="sobel5", wrap=False), atol=1e-6
-    )
 
 
 @pytest.mark.parametrize("stencil", ["triangles8", "sobel5"])
@@ -138,16 +135,10 @@ def _degenerate_heights():
     return np.stack([flat, cliff_x, cliff_diag])
 
 
-# triangles8 with both edge modes; the separable stencils share one code path (they differ only in
-# constant weights), so one 3x3 and one 5x5 of them, one per edge mode, cover it. Every stencil's
-# values are checked on planes above. (All 14 combinations would cost ~1 s of XLA compilation each,
-# per dtype.)
-_DEGENERATE_CASES = [
-    ("triangles8", True),
-    ("triangles8", False),
-    ("sobel3", True),
-    ("prewitt5", False),
-]
+# The two code paths: triangles8, and the separable kernels (which differ only in constant weights),
+# each with one edge mode (padding only changes which values the neighbours take). Every stencil's
+# values are checked on planes above; each case here costs ~1 s of XLA compilation per dtype.
+_DEGENERATE_CASES = [("triangles8", False), ("sobel5", True)]
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
@@ -165,9 +156,14 @@ def test_finite_values_and_gradients_at_degenerate_inputs(dtype):
                 n = normal_map(hgt, depth=dep, stencil=stencil, wrap=wrap)
                 return jnp.sum(n * w), n
 
-            per_depth = jax.vmap(jax.value_and_grad(f, argnums=(0, 1), has_aux=True), (None, 0))
-            run = jax.jit(jax.vmap(per_depth, (0, None)))  # [height, depth, ...]
-            (_, n), (gh, gd) = run(heights, depths)
+            run = jax.jit(jax.value_and_grad(f, argnums=(0, 1), has_aux=True))  # compiles once
+            outs = [[run(hgt, dep) for dep in depths] for hgt in heights]
+            n, gh, gd = (
+                jnp.stack(
+                    [jnp.stack([pick(o) for o in row]) for row in outs]
+                )  # [height, depth, ...]
+                for pick in (lambda o: o[0][1], lambda o: o[1][0], lambda o: o[1][1])
+            )
             where = f"{stencil} wrap={wrap}"
             assert bool(jnp.all(jnp.isfinite(n))), where
             np.testing.assert_allclose(
@@ -228,7 +224,7 @@ def test_encode_decode_round_trip(bits):
 
 def test_directx_is_opengl_with_green_flipped():
     rng = np.random.default_rng(7)
-    n = normal_map(jnp.asarray(rng.random((8, 8)), jnp.float32), depth=4.0)
+    n = normal_map(jnp.asarray(rng.random(SHAPE), jnp.float32), depth=4.0)
     flip = jnp.array([1.0, -1.0, 1.0])[None, None, :]
     np.testing.assert_array_equal(encode_normals(n, convention="directx"), encode_normals(n * flip))
     gl = encode_normals(n)

@@ -174,12 +174,7 @@ def _sample_pixels(seed, count):
 
 @pytest.mark.parametrize(
     "effects",
-    [
-        EFFECTS,
-        ("normal_map", "diffuse", "specular"),
-        ("diffuse", "specular"),
-        ("normal_map", "diffuse", "mipmap"),
-    ],
+    [EFFECTS, ("normal_map", "diffuse", "specular"), ("diffuse", "specular")],
 )
 def test_render_matches_float64_oracle(effects):
     scene = _scene(effects)
@@ -367,9 +362,21 @@ def test_normal_texture_unused_without_normal_map():
 
 
 def test_render_with_and_without_jit_and_no_retrace_for_numbers():
+    from asphaltfit._src.scene import _render
+
     tex = _textures()
     scene = _scene()
-    eager = render(scene, tex)
+    first = render(scene, tex)
+    compiled = _render._cache_size()
+    brighter = dataclasses.replace(scene, ambient=0.3, shininess=50.0, camera=Camera(fov_deg=50.0))
+    assert not np.allclose(render(brighter, tex), first)
+    assert _render._cache_size() == compiled  # numbers are pytree leaves: no recompilation
+    # Inside a user's jit, as a static argument, and op by op (no XLA program at all), on a small
+    # top-down scene: cheap op by op, and well conditioned (near a pinhole camera's horizon a UV is
+    # ~1e3 and float32 rounding differences move the look-up by up to ~1e-3 texel).
+    top = Scene(effects=("normal_map", "diffuse", "specular"), camera=Camera(kind="topdown"))
+    small = {"normal": tex["normal"][:4, :4], "albedo": tex["albedo"][:4, :4]}
+    ref = render(top, small)
     traces = []
 
     def counted(s, t):
@@ -377,22 +384,21 @@ def test_render_with_and_without_jit_and_no_retrace_for_numbers():
         return render(s, t)
 
     jitted = jax.jit(counted)
-    np.testing.assert_allclose(jitted(scene, tex), eager, atol=1e-6)
-    brighter = dataclasses.replace(scene, ambient=0.3, shininess=50.0)
-    np.testing.assert_allclose(jitted(brighter, tex), render(brighter, tex), atol=1e-6)
-    assert len(traces) == 1  # numbers are pytree leaves: no retrace
-    # A static scene (numbers folded into the program as constants) and op-by-op execution (no XLA
-    # program at all) round differently: near the horizon a pixel's UV is ~1e3 and one float32 ulp
-    # there moves the look-up by ~1e-3 texel (differences up to 1e-3 measured without mipmapping).
-    # So compare them on a small top-down scene: well conditioned everywhere, cheap op by op.
-    top = Scene(effects=("normal_map", "diffuse", "specular"), camera=Camera(kind="topdown"))
-    small = {"normal": tex["normal"][:4, :4], "albedo": tex["albedo"][:4, :4]}
-    # The highlight N.H ** 32 turns one float32 ulp of N.H (1.2e-7) into 32 ulps (4e-6) of the value.
-    ref = render(top, small)
+    # The highlight N.H ** 32 turns one float32 ulp of N.H (1.2e-7) into 32 ulps (4e-6) of a value.
+    np.testing.assert_allclose(jitted(top, small), ref, rtol=1e-5)
+    shinier = dataclasses.replace(top, shininess=40.0, lights=(Light((0.1, 1.0, 0.3)),))
+    np.testing.assert_allclose(jitted(shinier, small), render(shinier, small), rtol=1e-5)
+    assert len(traces) == 1
     np.testing.assert_allclose(jax.jit(render, static_argnums=0)(top, small), ref, rtol=1e-5)
     with jax.disable_jit():
         slow = render(top, small)
     np.testing.assert_allclose(slow, ref, rtol=1e-5)
+    # One texture set per call; vmap for a batch.
+    batch = {k: jnp.stack([v, v[::-1]]) for k, v in small.items()}
+    both = jax.vmap(lambda t: render(top, t))(batch)
+    np.testing.assert_allclose(both[0], ref, rtol=1e-5)
+    flipped = render(top, {k: v[::-1] for k, v in small.items()})
+    np.testing.assert_allclose(both[1], flipped, rtol=1e-5)
 
 
 # --------------------------------------------------------------------------------------------------

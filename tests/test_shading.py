@@ -124,11 +124,20 @@ def test_shading_is_the_same_in_camera_space():
     n, v, lights, colors, base = _random_shading_inputs(2)
     with jax.enable_x64(True):
         view = view_matrix(jnp.array([1.0, 2.0, 3.0]), jnp.array([0.0, 0.0, -5.0]))
-        kw = dict(base_color=base, ambient=0.1, specular_strength=0.3, shininess=16.0)
-        world = blinn_phong(n, v, lights, colors, **kw)
-        cam = blinn_phong(
-            to_camera(n, view), to_camera(v, view), to_camera(lights, view), colors, **kw
+        shade = jax.jit(
+            lambda n, v, ld: blinn_phong(
+                n,
+                v,
+                ld,
+                colors,
+                base_color=base,
+                ambient=0.1,
+                specular_strength=0.3,
+                shininess=16.0,
+            )
         )
+        world = shade(n, v, lights)
+        cam = shade(to_camera(n, view), to_camera(v, view), to_camera(lights, view))
     np.testing.assert_allclose(cam, world, rtol=1e-12, atol=1e-14)
 
 
@@ -183,26 +192,28 @@ def test_degenerate_directions_give_finite_values_and_gradients(dtype):
                 assert bool(jnp.all(jnp.isfinite(g))), shininess
     # Below the horizon and zero-length lights light nothing on the flat road; N.H <= 0 gives no
     # highlight.
-    lone = blinn_phong(
+    shade = jax.jit(
+        lambda n, v, ld, lc, base: blinn_phong(
+            n, v, ld, lc, base_color=base, ambient=0.0, specular_strength=1.0, shininess=1.0
+        )
+    )
+    below_and_zero = jnp.asarray([[0.0, -1.0, 0.0], [0.0, 0.0, 0.0]])
+    lone = shade(
         jnp.asarray([up]),
         jnp.asarray([[0.0, 1.0, 1.0]]),
-        jnp.asarray([[0.0, -1.0, 0.0], [0.0, 0.0, 0.0]]),
+        below_and_zero,
         jnp.ones((2, 3)),
-        base_color=jnp.ones(3),
-        ambient=0.0,
-        specular_strength=1.0,
-        shininess=1.0,
+        jnp.ones(3),
     )
     np.testing.assert_array_equal(lone, 0.0)
-    behind = blinn_phong(  # view from below: H = normalize(L + V) points down, N.H < 0
+    # View from below: H = normalize(L + V) points down, N.H < 0 (and a black base: no diffuse).
+    from_below = jnp.asarray([[0.0, -1.0, 0.0]])
+    behind = shade(
         jnp.asarray([up]),
-        jnp.asarray([[0.0, -1.0, 0.0]]),
+        from_below,
         jnp.asarray([[0.1, 0.2, 0.0]]),
         jnp.ones((1, 3)),
-        base_color=jnp.zeros(3),
-        ambient=0.0,
-        specular_strength=1.0,
-        shininess=1.0,
+        jnp.zeros(3),
     )
     np.testing.assert_array_equal(behind, 0.0)
 

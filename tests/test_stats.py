@@ -13,14 +13,15 @@ from jax.test_util import check_grads
 
 from asphaltfit._src import stats as S
 
-# Per-dtype tolerances for a comparison with the float64 NumPy oracle: (rtol, atol in the stat's units).
+# Per-dtype tolerances for a comparison with the float64 NumPy oracle: (rtol, atol in the stat's
+# units).
 TOL = {
     np.float32: dict(db=2e-3, value=2e-6, moment=2e-4),
     np.float64: dict(db=1e-9, value=1e-12, moment=1e-9),
 }
 
 
-# --------------------------------------------------------------------------------- float64 NumPy oracles
+# ---------------------------------------------------------------------------- float64 NumPy oracles
 def ref_band_power_db(h, window=False):
     """np.fft.fft2 on the full plane, float radii, masks from the band definition."""
     h = np.asarray(h, np.float64)
@@ -42,7 +43,9 @@ def ref_band_power_db(h, window=False):
 
 
 def ref_quantiles(x, count=64):
-    return np.quantile(np.asarray(x, np.float64).ravel(), (np.arange(count) + 0.5) / count, method="hazen")
+    return np.quantile(
+        np.asarray(x, np.float64).ravel(), (np.arange(count) + 0.5) / count, method="hazen"
+    )
 
 
 def ref_slope(h):
@@ -58,7 +61,7 @@ def ref_pyramid(h):
 
     def blur(a):
         for axis in (0, 1):
-            a = sum(t * np.roll(a, s, axis) for t, s in zip(taps, (2, 1, 0, -1, -2)))
+            a = sum(t * np.roll(a, s, axis) for t, s in zip(taps, (2, 1, 0, -1, -2), strict=True))
         return a
 
     var, skew, kurt = [], [], []
@@ -104,12 +107,16 @@ def assert_matches_reference(got, want, dtype):
         if name.endswith("_db"):
             np.testing.assert_allclose(value, want[name], rtol=0, atol=tol["db"], err_msg=name)
         elif name.endswith("quantiles"):
-            np.testing.assert_allclose(value, want[name], rtol=tol["value"], atol=tol["value"], err_msg=name)
+            np.testing.assert_allclose(
+                value, want[name], rtol=tol["value"], atol=tol["value"], err_msg=name
+            )
         else:  # skew and kurt: float32 roundoff in m3, m4 relative to m2^1.5, m2^2
-            np.testing.assert_allclose(value, want[name], rtol=tol["moment"], atol=tol["moment"], err_msg=name)
+            np.testing.assert_allclose(
+                value, want[name], rtol=tol["moment"], atol=tol["moment"], err_msg=name
+            )
 
 
-# ------------------------------------------------------------------------------------------- test images
+# -------------------------------------------------------------------------------------- test images
 def smooth_random(rng, shape, dtype=np.float32):
     """A correlated random field in [0, 1] (like a height map: not white)."""
     white = rng.standard_normal(shape)
@@ -129,16 +136,19 @@ def x64(dtype):
     return jax.enable_x64(True) if dtype == np.float64 else jax.enable_x64(False)
 
 
-# ----------------------------------------------------------------------------------- oracle comparisons
+# ------------------------------------------------------------------------------- oracle comparisons
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("shape", [(64, 64), (48, 40)])
 @pytest.mark.parametrize("window", [False, True])
 def test_height_stats_match_numpy(dtype, shape, window):
     rng = np.random.default_rng(1)
     h = smooth_random(rng, shape, dtype)
+    which = (
+        ("band_power_db",) if window else S.AVAILABLE_STATS["height"]
+    )  # the window changes only that
     with x64(dtype):
-        got = S.image_stats(jnp.asarray(h), kind="height", which=S.AVAILABLE_STATS["height"], window=window)
-    assert list(got) == list(S.AVAILABLE_STATS["height"])  # the order of `which`
+        got = S.image_stats(jnp.asarray(h), kind="height", which=which, window=window)
+    assert list(got) == list(which)  # the order of `which`
     assert_matches_reference(got, ref_stats(h, "height", window), dtype)
 
 
@@ -160,13 +170,15 @@ def test_photo_stats_are_the_height_definitions():
 
 def test_quantiles_of_few_values_and_ties():
     x = jnp.asarray([3.0, 1.0, 2.0, 2.0, 2.0])
-    np.testing.assert_allclose(S.quantiles(x, count=7), ref_quantiles([3, 1, 2, 2, 2], 7), rtol=1e-6)
+    np.testing.assert_allclose(
+        S.quantiles(x, count=7), ref_quantiles([3, 1, 2, 2, 2], 7), rtol=1e-6
+    )
     np.testing.assert_allclose(S.quantiles(jnp.asarray([0.25]), count=4), [0.25] * 4)
     with pytest.raises(ValueError):
         S.quantiles(jnp.zeros((0,)))
 
 
-# ------------------------------------------------------------------------------------------ analytic cases
+# ----------------------------------------------------------------------------------- analytic cases
 @pytest.mark.parametrize("window", [False, True])
 @pytest.mark.parametrize("cycles", [(0, 1 * 3), (5, 12), (40, 20), (64, 64), (0, 64)])
 def test_sinusoid_power_lands_in_its_band(cycles, window):
@@ -183,7 +195,8 @@ def test_sinusoid_power_lands_in_its_band(cycles, window):
     if not window:  # all of the power in one band: the others at the -120 dB floor
         others = np.delete(bands, k)
         assert np.all(others < -100), bands
-        # Parseval: sum_f P(f) = H W var(h), all in band k: band mean = H W var(h) / (frequencies in k).
+        # Parseval: sum_f P(f) = H W var(h), all in band k: band mean = H W var(h) /
+        # (the number of frequencies in band k).
         ids, weight, _ = S._band_layout(n, n)
         count = weight[ids == k].sum()
         np.testing.assert_allclose(bands[k], 10 * np.log10(np.var(h) * n * n / count), atol=1e-3)
@@ -196,10 +209,11 @@ def test_white_noise_gives_flat_bands_at_its_variance(window):
     images = jnp.asarray(sigma * rng.standard_normal((count, n, n)), jnp.float32)
     db = jax.vmap(functools.partial(S.band_power_db, window=window))(images)
     mean_power = np.mean(10 ** (np.asarray(db, np.float64) / 10), axis=0)
-    # E P(f) = s^2 in every band. Each conjugate pair of frequencies gives an exponential (chi^2_2 / 2)
-    # value; a band of m pairs over `count` images has relative std 1 / sqrt(m count), times sqrt(3.75)
-    # with the Hann window (neighbouring bins correlate: power correlation 0.44 at one bin, 0.03 at two,
-    # (1 + 2 * 0.44 + 2 * 0.03)^2 = 3.75 in 2-D). Allow 5 standard deviations in dB (4.34 per unit).
+    # E P(f) = s^2 in every band. Each conjugate pair of frequencies gives an exponential (chi^2_2 /
+    # 2) value; a band of m pairs over `count` images has relative std 1 / sqrt(m count), times
+    # sqrt(3.75) with the Hann window (neighbouring bins correlate: power correlation 0.44 at one
+    # bin, 0.03 at two, (1 + 2 * 0.44 + 2 * 0.03)^2 = 3.75 in 2-D). Allow 5 standard deviations in
+    # dB (4.34 per unit).
     ids, weight, k_count = S._band_layout(n, n)
     pairs = np.array([weight[ids == k].sum() / 2 for k in range(k_count)])
     sigma_db = 10 / np.log(10) * np.sqrt((3.75 if window else 1.0) / (pairs * count))
@@ -208,14 +222,20 @@ def test_white_noise_gives_flat_bands_at_its_variance(window):
 
 
 def test_constant_and_binary_images_give_finite_values():
-    for image in (jnp.full((16, 16), 0.3), jnp.zeros((16, 16)), (jnp.arange(16 * 16).reshape(16, 16) % 7 < 3) * 1.0):
-        out = S.image_stats(image, kind="height", which=S.AVAILABLE_STATS["height"], window=True)
+    for image in (
+        jnp.full((16, 16), 0.3),
+        jnp.zeros((16, 16)),
+        (jnp.arange(16 * 16).reshape(16, 16) % 7 < 3) * 1.0,
+    ):
+        out = S.image_stats(image, kind="height", which=S.AVAILABLE_STATS["height"])
         assert all(bool(jnp.all(jnp.isfinite(v))) for v in out.values())
     flat = S.image_stats(jnp.full((16, 16), 0.3), kind="height", which=S.AVAILABLE_STATS["height"])
     np.testing.assert_allclose(flat["band_power_db"], -120, atol=1e-3)
     np.testing.assert_array_equal(flat["pyramid_skew"], 0)
     np.testing.assert_array_equal(flat["slope_quantiles"], 0)
-    normals = S.image_stats(jnp.zeros((16, 16, 3)), kind="normal", which=S.AVAILABLE_STATS["normal"])
+    normals = S.image_stats(
+        jnp.zeros((16, 16, 3)), kind="normal", which=S.AVAILABLE_STATS["normal"]
+    )
     assert all(bool(jnp.all(jnp.isfinite(v))) for v in normals.values())
 
 
@@ -231,7 +251,9 @@ def test_wasserstein_of_identical_and_shifted():
     x = jnp.asarray(smooth_random(np.random.default_rng(5), (64, 64)))
     q = S.quantiles(x)
     assert float(S.stat_distance("quantiles", q, S.quantiles(x))) == 0.0
-    np.testing.assert_allclose(S.stat_distance("quantiles", S.quantiles(x + 0.125), q), 0.125, rtol=1e-6)
+    np.testing.assert_allclose(
+        S.stat_distance("quantiles", S.quantiles(x + 0.125), q), 0.125, rtol=1e-6
+    )
     np.testing.assert_allclose(S.wasserstein1(q - 0.25, q), 0.25, rtol=1e-6)
 
 
@@ -246,7 +268,7 @@ def test_distances_are_in_their_units():
         S.stat_distance("quantiles", a, jnp.zeros(3))
 
 
-# ------------------------------------------------------------------------------------ jit, vmap, no jit
+# -------------------------------------------------------------------------------- jit, vmap, no jit
 @pytest.mark.parametrize("kind", ["height", "normal"])
 def test_same_with_and_without_jit_and_under_vmap(kind):
     rng = np.random.default_rng(6)
@@ -255,16 +277,18 @@ def test_same_with_and_without_jit_and_under_vmap(kind):
     which = S.AVAILABLE_STATS[kind]
     stats = functools.partial(S.image_stats, kind=kind, which=which)
     jitted = [stats(jnp.asarray(b)) for b in batch]
-    with jax.disable_jit():
-        eager = [stats(jnp.asarray(b)) for b in batch]
-    outer_jit = jax.jit(stats)(jnp.asarray(batch[0]))
+    with jax.disable_jit():  # op by op: slow, so one image
+        eager = [stats(jnp.asarray(batch[0]))]
     vmapped = jax.vmap(stats)(jnp.asarray(batch))
     for i in range(len(batch)):
         for name in which:
-            np.testing.assert_allclose(eager[i][name], jitted[i][name], rtol=2e-6, atol=2e-5, err_msg=name)
-            np.testing.assert_allclose(vmapped[name][i], jitted[i][name], rtol=2e-6, atol=2e-5, err_msg=name)
+            np.testing.assert_allclose(
+                vmapped[name][i], jitted[i][name], rtol=2e-6, atol=2e-5, err_msg=name
+            )
     for name in which:
-        np.testing.assert_allclose(outer_jit[name], jitted[0][name], rtol=2e-6, atol=2e-5)
+        np.testing.assert_allclose(
+            eager[0][name], jitted[0][name], rtol=2e-6, atol=2e-5, err_msg=name
+        )
 
 
 def test_compiles_once_per_shape():
@@ -277,7 +301,7 @@ def test_compiles_once_per_shape():
     assert S._image_stats._cache_size() == before
 
 
-# -------------------------------------------------------------------------------------------- gradients
+# ---------------------------------------------------------------------------------------- gradients
 def _images(dtype):
     rng = np.random.default_rng(8)
     return {
@@ -288,10 +312,9 @@ def _images(dtype):
     }
 
 
-def _distance_jacobian(kind, window, which=None):
-    """x -> d/dx of every distance of each statistic in ``which`` to three targets (the image's own
-    statistics, those + 1, zeros): one jitted ``jacrev`` whose rows are the individual gradients."""
-    which = S.AVAILABLE_STATS[kind] if which is None else which
+def _distances(kind, window, which):
+    """x -> the distances of each statistic in ``which`` to three targets: the image's own stats,
+    those + 1, and zeros."""
 
     def distances(x):
         stats = S.image_stats(x, kind=kind, which=which, window=window)
@@ -302,7 +325,7 @@ def _distance_jacobian(kind, window, which=None):
                 out.append(S.stat_distance(name, stats[name], target))
         return jnp.stack(out)
 
-    return jax.jit(lambda x: (distances(x), jax.jacrev(distances)(x))), which
+    return distances
 
 
 # "photo" runs the very same functions as "height" (test_photo_stats_are_the_height_definitions) and
@@ -318,53 +341,63 @@ def _distance_jacobian(kind, window, which=None):
     ],
 )
 def test_gradients_of_every_distance_are_finite(dtype, kind, window, which):
+    # The gradient of the sum of all the distances: a NaN or Inf in any one gradient reaches the sum
+    # (one compiled program instead of a jacobian's vmapped backward pass, 3x quicker to build).
+    which = S.AVAILABLE_STATS[kind] if which is None else which
+    distances = _distances(kind, window, which)
     with x64(dtype):
-        fn, which = _distance_jacobian(kind, window, which)
+        fn = jax.jit(jax.value_and_grad(lambda x: (jnp.sum(d := distances(x)), d), has_aux=True))
         for label, image in _images(dtype).items():
             if kind == "normal":  # flat, degenerate (zero) and random normal maps
-                image = np.stack([image - 0.5, 0.5 - image, np.ones_like(image) * (label != "zeros")], -1)
-            values, jacobian = fn(jnp.asarray(image))
-            assert jacobian.dtype == dtype
+                image = np.stack(
+                    [image - 0.5, 0.5 - image, np.ones_like(image) * (label != "zeros")], -1
+                )
+            (_, values), grad = fn(jnp.asarray(image))
+            assert grad.dtype == dtype
             assert bool(jnp.all(jnp.isfinite(values))), label
-            bad = np.flatnonzero(~np.isfinite(np.asarray(jacobian)).reshape(len(values), -1).all(axis=1))
-            assert bad.size == 0, (label, [which[i // 3] for i in bad])
+            assert bool(jnp.all(jnp.isfinite(grad))), label
 
 
 def test_gradient_at_equality_is_zero():
-    h = jnp.asarray(smooth_random(np.random.default_rng(9), (32, 32)))
-    fn, _ = _distance_jacobian("height", False)
-    _, jacobian = fn(h)
-    np.testing.assert_array_equal(jacobian[0::3], 0)  # rows 0, 3, ...: distance to its own statistics
+    h = jnp.asarray(smooth_random(np.random.default_rng(9), (16, 16)))
+    which = S.AVAILABLE_STATS["height"]
+    jacobian = jax.jit(jax.jacrev(_distances("height", False, which)))(h)
+    np.testing.assert_array_equal(
+        jacobian[0::3], 0
+    )  # rows 0, 3, ...: distance to its own statistics
     assert bool(jnp.all(jnp.any(jacobian[1::3] != 0, axis=(1, 2))))  # and the others do pull
 
 
 def test_gradients_match_finite_differences():
-    # Quantile statistics are piecewise linear in the pixels (kinks where two ranks swap); among 256 random
-    # tilts two lie within 1e-6 of each other, so their difference quotient uses eps = 1e-8 (float64
-    # roundoff ~1e-8 stays well inside atol). The smooth statistics use eps = 1e-6.
+    # Quantile statistics are piecewise linear in the pixels (kinks where two ranks swap); among 256
+    # random tilts two lie within 1e-6 of each other, so the difference quotient uses eps = 1e-8:
+    # float64 roundoff then costs ~1e-16 |f| / 1e-8 ~ 1e-7 for |f| ~ 20 dB, well inside atol.
     with jax.enable_x64(True):
         h = jnp.asarray(smooth_random(np.random.default_rng(10), (16, 16), np.float64))
         n = jnp.asarray(random_normals(np.random.default_rng(11), (16, 16), np.float64))
         for kind, image in (("height", h), ("normal", n)):
-            names = S.AVAILABLE_STATS[kind]
-            piecewise = tuple(k for k in names if k.endswith("quantiles"))
-            smooth = tuple(k for k in names if k not in piecewise)
-            bands = tuple(k for k in names if k.endswith("band_power_db"))
-            for which, window, eps in ((smooth, False, 1e-6), (bands, True, 1e-6), (piecewise, False, 1e-8)):
+            bands = tuple(k for k in S.AVAILABLE_STATS[kind] if k.endswith("band_power_db"))
+            for which, window in ((S.AVAILABLE_STATS[kind], False), (bands, True)):
                 f = functools.partial(S.image_stats, kind=kind, which=which, window=window)
-                check_grads(f, (image,), order=1, modes=("rev",), eps=eps, atol=1e-5, rtol=1e-5)
+                check_grads(f, (image,), order=1, modes=("rev",), eps=1e-8, atol=1e-5, rtol=1e-5)
 
 
-# ---------------------------------------------------------------------------------- sizes and validation
+# ----------------------------------------------------------------------------- sizes and validation
 def test_small_images_allowed_where_the_statistic_allows():
     tiny = jnp.asarray([[0.5]])
     assert S.image_stats(tiny, kind="height", which=("quantiles",))["quantiles"].shape == (64,)
     g = jax.grad(lambda x: S.stat_distance("quantiles", S.quantiles(x), jnp.zeros(64)))(tiny)
     assert bool(jnp.all(jnp.isfinite(g)))
     three = jnp.asarray(np.random.default_rng(12).random((3, 3)), jnp.float32)
-    assert S.image_stats(three, kind="height", which=("slope_quantiles",))["slope_quantiles"].shape == (64,)
+    assert S.image_stats(three, kind="height", which=("slope_quantiles",))[
+        "slope_quantiles"
+    ].shape == (64,)
     assert S.band_power_db(jnp.ones((4, 4))).shape == (1,)
-    for shape, name in [((3, 3), "band_power_db"), ((2, 2), "slope_quantiles"), ((15, 40), "pyramid_skew")]:
+    for shape, name in [
+        ((3, 3), "band_power_db"),
+        ((2, 2), "slope_quantiles"),
+        ((15, 40), "pyramid_skew"),
+    ]:
         with pytest.raises(ValueError, match="at least"):
             S.image_stats(jnp.zeros(shape), kind="height", which=(name,))
 

@@ -1,21 +1,25 @@
-"""Fingerprints: the statistics of a reference scan at several pixel sizes, stored as small JSON files.
+"""Fingerprints: a reference scan's statistics at several pixel sizes, stored as small JSON files.
 
-A fit at ``--size 512`` must compare against the reference's statistics at 512 pixels (statistics are in
-per-pixel units and cannot be resampled), so a fingerprint holds every statistic of its kind
-(``stats.AVAILABLE_STATS``) at each size, the scan area-downsampled (``images.resample``) to that size.
+A fit at ``--size 512`` must compare against the reference's statistics at 512 pixels (statistics
+are in per-pixel units and cannot be resampled), so a fingerprint holds every statistic of its kind
+(``stats.AVAILABLE_STATS``) at each size, the scan area-downsampled (``images.resample``) to that
+size.
 
 Format (version 1)::
 
     {"format": "asphaltfit-fingerprint", "version": 1,
      "kind": "height" | "normal" | "photo",
-     "source": "<file name and provenance>", "licence": "CC0 1.0", "author": "...", "material": "...",
-     "image_size": [H, W], "tile_size_m": 3.0,          # tile_size_m only when known
-     "window": false,                                   # the band-power window the stats were taken with
+     "source": "<file name and provenance>", "licence": "CC0 1.0",
+     "author": "...", "material": "...",
+     "image_size": [H, W],
+     "tile_size_m": 3.0,       # only when known
+     "window": false,          # the band-power window the stats were taken with
      "stats": {"256": {name: [numbers]}, "512": {...}, "1024": {...}}}
 
-Conventions: numbers are rounded to ``SIGNIFICANT_DIGITS = 6`` significant digits (relative error at most
-5e-6), so a recomputation agrees to ``rtol = 5e-6``. Statistics are computed in float64. Normal maps are
-downsampled per component and renormalized (as mip-maps are); photos are averaged in linear luminance.
+Conventions: numbers are rounded to ``SIGNIFICANT_DIGITS = 6`` significant digits (relative error
+at most 5e-6), so a recomputation agrees to ``rtol = 5e-6``. Statistics are computed in float64.
+Normal maps are downsampled per component and renormalized (as mip-maps are); photos are averaged
+in linear luminance.
 """
 
 from __future__ import annotations
@@ -52,15 +56,19 @@ def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not a finite number")
 
 
-# ------------------------------------------------------------------------------------------- validation
+# --------------------------------------------------------------------------------------- validation
 def _problems(fp: Any) -> list[str]:
     """Every problem with a fingerprint dict, as short phrases (empty when valid)."""
     if not isinstance(fp, dict):
         return [f"expected a JSON object, got {type(fp).__name__}"]
     if fp.get("format") != FORMAT:
-        return [f"not an asphaltfit fingerprint (format is {fp.get('format')!r}, expected {FORMAT!r})"]
+        return [
+            f"not an asphaltfit fingerprint (format is {fp.get('format')!r}, expected {FORMAT!r})"
+        ]
     if fp.get("version") != VERSION:
-        return [f"unknown fingerprint version {fp.get('version')!r} (this asphaltfit reads {VERSION})"]
+        return [
+            f"unknown fingerprint version {fp.get('version')!r} (this asphaltfit reads {VERSION})"
+        ]
     problems = [f"missing key {k!r}" for k in _REQUIRED if k not in fp]
     problems += [f"unknown key {k!r}" for k in fp if k not in _REQUIRED + _OPTIONAL]
     if problems:
@@ -109,13 +117,13 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-# -------------------------------------------------------------------------------------------- reading
+# ------------------------------------------------------------------------------------------ reading
 def read_fingerprint(path: str | os.PathLike) -> dict:
     """Reads and validates a fingerprint JSON file.
 
     Raises:
-      UserError: ``path: what`` for a missing, unreadable, non-JSON, foreign, wrong-version or malformed
-        file, or one holding NaN/Infinity.
+      UserError: ``path: what`` for a missing, unreadable, non-JSON, foreign, wrong-version or
+        malformed file, or one holding NaN/Infinity.
     """
     where = str(path)
     try:
@@ -148,14 +156,21 @@ def write_fingerprint(path: str | os.PathLike, fp: Mapping) -> None:
     text = json.dumps(fp, indent=2, allow_nan=False)
     # Keep each list of numbers on one line: a few hundred short lines instead of thousands.
     text = re.sub(
-        r"\[\s*([-+0-9.eE,\s]*?)\s*\]", lambda m: "[" + ", ".join(m.group(1).split()).replace(",,", ",") + "]",
+        r"\[\s*([-+0-9.eE,\s]*?)\s*\]",
+        lambda m: "[" + ", ".join(m.group(1).split()).replace(",,", ",") + "]",
         text,
     )
     write_text(path, text + "\n")
 
 
-def stats_at(fp: Mapping, size: int) -> dict[str, np.ndarray]:
+def stats_at(fp: Mapping, size: int, *, where: str | None = None) -> dict[str, np.ndarray]:
     """The statistics at ``size`` pixels as float64 arrays ``{name: [n]}``.
+
+    Args:
+      fp: a fingerprint from ``read_fingerprint`` or ``fingerprint_from_image``.
+      size: the fit's image size in pixels.
+      where: how to name the fingerprint in an error (its path); default "<kind> fingerprint of
+        <material>".
 
     Raises:
       UserError: naming the sizes the fingerprint has when ``size`` is not one of them.
@@ -164,13 +179,13 @@ def stats_at(fp: Mapping, size: int) -> dict[str, np.ndarray]:
     if str(int(size)) not in table:
         have = ", ".join(sorted(table, key=int))
         raise UserError(
-            str(fp.get("source", "fingerprint")),
+            where or f"{fp.get('kind')} fingerprint of {fp.get('material')}",
             f"no statistics at size {size}; this fingerprint has sizes {have}",
         )
-    return {name: np.asarray(values, dtype=np.float64) for name, values in table[str(int(size))].items()}
+    return {name: np.asarray(v, dtype=np.float64) for name, v in table[str(int(size))].items()}
 
 
-# ----------------------------------------------------------------------------------------- computing
+# ---------------------------------------------------------------------------------------- computing
 def fingerprint_from_image(
     path: str | os.PathLike,
     *,
@@ -184,7 +199,8 @@ def fingerprint_from_image(
     Args:
       path: the scan (any format ``read_image`` reads).
       kind: "height", "normal" or "photo".
-      sizes: square pixel sizes, each at most the image's short side (no upsampling: it adds no detail).
+      sizes: square pixel sizes, each at most the image's short side (no upsampling: it adds no
+        detail).
       provenance: ``source``, ``licence``, ``author``, ``material`` (strings) and optionally
         ``tile_size_m``; ``source`` defaults to the file name, the others to "unknown".
       convention: for normal maps, "opengl" or "directx".
@@ -197,7 +213,8 @@ def fingerprint_from_image(
     too_big = [s for s in sizes if s > min(height, width)]
     if too_big:
         raise UserError(
-            str(path), f"sizes {too_big} exceed the image's short side {min(height, width)} (no upsampling)"
+            str(path),
+            f"sizes {too_big} exceed the image's short side {min(height, width)} (no upsampling)",
         )
     provenance = dict(provenance or {})
     fp: dict[str, Any] = {
@@ -221,11 +238,18 @@ def fingerprint_from_image(
 
 
 def measure(image: np.ndarray, kind: str, size: int) -> dict[str, np.ndarray]:
-    """All statistics of ``kind`` of ``image`` resampled to ``size`` (float64, not rounded)."""
+    """All statistics of ``kind`` of ``image`` (from ``read_image``) resampled to ``size`` x
+    ``size`` (``images.resample``: area averaging, normals renormalized), in float64, not rounded.
+
+    This is what a fingerprint stores at each size; use it to compare against a reference image
+    directly. Unlike ``fingerprint_from_image`` it does not refuse ``size`` above the image's.
+    """
     small = resample(image, size).astype(np.float64)
     if kind == "normal":  # renormalize the averaged vectors; an exactly cancelled one becomes +z
         length = np.linalg.norm(small, axis=-1, keepdims=True)
-        small = np.where(length > 0, small / np.where(length > 0, length, 1), np.asarray([0.0, 0, 1]))
+        small = np.where(
+            length > 0, small / np.where(length > 0, length, 1), np.asarray([0.0, 0, 1])
+        )
     which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
     with jax.enable_x64():
         out = stats_lib.image_stats(small, kind=kind, which=which, window=False)

@@ -290,12 +290,20 @@ def _safe_ratio(num, den, threshold):
 def normalize_minmax(h: jax.Array) -> jax.Array:
     """Maps ``h`` to [0, 1] by its min and range, as the original did; a flat field maps to zeros.
 
+    A field whose range is below ``4 eps`` of its peak magnitude counts as flat (float32: 4.8e-7): at
+    that level the range is rounding noise of the values.
+
     The gradient reaches all pixels through ``h`` but only two pixels through the min and max, and the
     result does not change when ``h`` is scaled: amplitudes are identifiable only up to a common factor.
     The division is guarded (nested ``where``) so values and gradients stay finite for flat fields.
     """
+    # The result does not change when h is scaled, so h is first divided by its (gradient-free) peak
+    # magnitude: with amplitudes near 1e30, range**-2 in the quotient's gradient would underflow in
+    # float32 and silently drop the gradient through the min and max pixels.
+    peak = jax.lax.stop_gradient(jnp.max(jnp.abs(h)))
+    h = h / jnp.where(peak > 0, peak, 1.0)
     lo, hi = jnp.min(h), jnp.max(h)
-    tiny = jnp.sqrt(jnp.finfo(h.dtype).tiny)
+    tiny = jnp.finfo(h.dtype).eps * 4  # relative to the peak now: a range below this is flat
     return _safe_ratio(h - lo, hi - lo, tiny)
 
 

@@ -2,28 +2,33 @@
 
 Conventions, stated once for the module:
 
-* Arrays are ``[H, W]`` (one channel) or ``[H, W, C]``, rows = image y going down, as stored in the file.
-* **Integer files are coded values**: 8-bit divides by 255, 16-bit (``I;16``, or mode ``I`` holding 0..65535)
-  by 65535, giving [0, 1]. **Float files** (TIFF mode ``F``, ``.npy`` float arrays) are data, used as is.
-* ``kind="height"`` -> float32 ``[H, W]`` in [0, 1], brighter = higher. Colour files: the Rec.709 luminance
-  ``0.2126 R + 0.7152 G + 0.0722 B`` of the coded values (a height map is data, not colour: no sRGB
-  decoding). Float data must already lie in [0, 1] (asphaltfit does not guess height units and does not
-  rescale).
-* ``kind="normal"`` -> float32 ``[H, W, 3]`` unit vectors, ``n = normalize(2 c - 1)`` from the coded RGB ``c``;
-  ``convention="opengl"`` (+Y green = up, the default) or ``"directx"`` (green flipped: ``n_y = -n_y``), so
-  the result is always OpenGL. A float ``.npy`` normal map holds the vector components themselves (in
-  [-1, 1]), not colours; they are normalized too. z is not clipped (a JPEG may give slightly negative z).
-* ``kind="photo"`` -> float32 ``[H, W]`` linear luminance: coded values are decoded from sRGB
-  (``c / 12.92`` for ``c <= 0.04045``, else ``((c + 0.055) / 1.055)^2.4``) and weighted with the Rec.709 / sRGB
-  weights ``0.2126, 0.7152, 0.0722`` (grey files: the decoded grey). Float data is taken as already linear.
-* Alpha is ignored everywhere; palette, CMYK and other colour modes are converted to RGB; multi-frame
-  files give their first frame.
+* Arrays are ``[H, W]`` (one channel) or ``[H, W, C]``, rows = image y going down, as stored in the
+  file.
+* **Integer files are coded values**: 8-bit divides by 255, 16-bit (``I;16``, or mode ``I`` holding
+  0..65535) by 65535, giving [0, 1]. **Float files** (TIFF mode ``F``, ``.npy`` float arrays) are
+  data, used as is.
+* ``kind="height"`` -> float32 ``[H, W]`` in [0, 1], brighter = higher. Colour files: the Rec.709
+  luminance ``0.2126 R + 0.7152 G + 0.0722 B`` of the coded values (a height map is data, not
+  colour: no sRGB decoding). Float data must already lie in [0, 1] (asphaltfit does not guess height
+  units and does not rescale).
+* ``kind="normal"`` -> float32 ``[H, W, 3]`` unit vectors, ``n = normalize(2 c - 1)`` from the coded
+  RGB ``c``; ``convention="opengl"`` (+Y green = up, the default) or ``"directx"`` (green flipped:
+  ``n_y = -n_y``), so the result is always OpenGL. A float ``.npy`` normal map holds the vector
+  components themselves (in [-1, 1]), not colours; they are normalized too. z is not clipped (a JPEG
+  may give slightly negative z).
+* ``kind="photo"`` -> float32 ``[H, W]`` linear luminance: coded values are decoded from sRGB (``c /
+  12.92`` for ``c <= 0.04045``, else ``((c + 0.055) / 1.055)^2.4``) and weighted with the Rec.709 /
+  sRGB weights ``0.2126, 0.7152, 0.0722`` (grey files: the decoded grey). Float data is taken as
+  already linear.
+* Alpha is ignored everywhere; palette, CMYK and other colour modes are converted to RGB;
+  multi-frame files give their first frame.
 * Images smaller than ``MIN_SIDE`` x ``MIN_SIDE`` = 16 x 16 are refused: the multi-scale statistics
   (``stats.MIN_SIZE``, the pyramid) need 16 pixels on the short side.
 
-Every problem with a file (missing, empty, unreadable, truncated, too small, non-finite, wrong channel
-count or range) raises ``UserError(path, one line)``; nothing from Pillow or NumPy escapes. Pillow's global
-``ImageFile.LOAD_TRUNCATED_IMAGES`` must stay False (its default) for truncated files to be caught.
+Every problem with a file (missing, empty, unreadable, truncated, too small, non-finite, wrong
+channel count or range) raises ``UserError(path, one line)``; nothing from Pillow or NumPy escapes.
+Pillow's global ``ImageFile.LOAD_TRUNCATED_IMAGES`` must stay False (its default) for truncated
+files to be caught.
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)  # Rec.709 / sRGB primaries, sum to 1
 _NPY_MAGIC = b"\x93NUMPY"
 
 
-# ---------------------------------------------------------------------------------------------- decoding
+# ----------------------------------------------------------------------------------------- decoding
 def _decode_npy(path: Path) -> tuple[np.ndarray, bool]:
     """(array float64, coded) from a ``.npy`` file; coded is True for uint8/uint16 arrays."""
     try:
@@ -59,11 +64,13 @@ def _decode_npy(path: Path) -> tuple[np.ndarray, bool]:
         return array.astype(np.float64) / 65535, True
     if array.dtype.kind == "f":
         return array.astype(np.float64), False
-    raise UserError(str(path), f".npy dtype {array.dtype} is not supported; use float, uint8 or uint16")
+    raise UserError(
+        str(path), f".npy dtype {array.dtype} is not supported; use float, uint8 or uint16"
+    )
 
 
 def _decode_pillow(path: Path) -> tuple[np.ndarray, bool]:
-    """(array float64, coded) from any file Pillow reads, fully decoded (so truncation is caught here)."""
+    """(array float64, coded) from any file Pillow reads, fully decoded (catches truncation)."""
     try:
         with Image.open(path) as im:
             im.load()
@@ -86,7 +93,8 @@ def _pillow_to_array(path: Path, im: Image.Image) -> tuple[np.ndarray, bool]:
         a = np.asarray(im)
         if a.size and (a.min() < 0 or a.max() > 65535):
             raise UserError(
-                str(path), "32-bit integer image with values outside 0..65535; save it as 16-bit or float"
+                str(path),
+                "32-bit integer image with values outside 0..65535; save it as 16-bit or float",
             )
         return a.astype(np.float64) / 65535, True
     if mode == "1":
@@ -119,25 +127,25 @@ def _luminance(rgb: np.ndarray) -> np.ndarray:
     return rgb @ np.asarray(LUMA_WEIGHTS)
 
 
-# ------------------------------------------------------------------------------------------------ public
-def read_image(
-    path: str | os.PathLike, *, kind: str, convention: str = "opengl"
-) -> np.ndarray:
+# ------------------------------------------------------------------------------------------- public
+def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl") -> np.ndarray:
     """Reads a height map, normal map or photo as float32 (module docstring for every convention).
 
     Args:
-      path: PNG (8/16-bit grey, RGB, RGBA), JPEG, TIFF (8/16-bit or float mode F), or ``.npy``; the format is
-        found from the content, not the suffix.
-      kind: "height" -> [H, W] in [0, 1]; "normal" -> [H, W, 3] unit vectors (OpenGL); "photo" -> [H, W]
-        linear luminance.
-      convention: normal maps only: "opengl" (+Y green, default) or "directx" (green flipped on reading).
+      path: PNG (8/16-bit grey, RGB, RGBA), JPEG, TIFF (8/16-bit or float mode F), or ``.npy``; the
+        format is found from the content, not the suffix.
+      kind: "height" -> [H, W] in [0, 1]; "normal" -> [H, W, 3] unit vectors (OpenGL); "photo" ->
+        [H, W] linear luminance.
+      convention: normal maps only: "opengl" (+Y green, default) or "directx" (green flipped on
+        reading).
 
     Returns:
       A C-contiguous float32 array.
 
     Raises:
       UserError: ``path: what`` for any problem with the file.
-      ValueError: for a ``kind`` or ``convention`` that is not one of the choices (a programming error).
+      ValueError: for a ``kind`` or ``convention`` that is not one of the choices (a programming
+        error).
 
     Example::
 
@@ -168,7 +176,9 @@ def read_image(
     if array.ndim == 3 and array.shape[-1] == 4:
         array = array[..., :3]  # alpha ignored
     if not (array.ndim == 2 or (array.ndim == 3 and array.shape[-1] == 3)):
-        raise UserError(where, f"array of shape {array.shape} is not an image ([H, W] or [H, W, 1|3|4])")
+        raise UserError(
+            where, f"array of shape {array.shape} is not an image ([H, W] or [H, W, 1|3|4])"
+        )
     height, width = array.shape[:2]
     if min(height, width) < MIN_SIDE:
         raise UserError(
@@ -178,8 +188,10 @@ def read_image(
         )
     bad = int(np.size(array) - np.count_nonzero(np.isfinite(array)))
     if bad:
-        what = "all values are NaN or infinite" if bad == array.size else (
-            f"{bad} of {array.size} values are NaN or infinite"
+        what = (
+            "all values are NaN or infinite"
+            if bad == array.size
+            else (f"{bad} of {array.size} values are NaN or infinite")
         )
         raise UserError(where, what)
 
@@ -190,7 +202,8 @@ def read_image(
             if lo < 0 or hi > 1:
                 raise UserError(
                     where,
-                    f"float heights span [{lo:.6g}, {hi:.6g}], outside [0, 1]; rescale them to [0, 1] "
+                    f"float heights span [{lo:.6g}, {hi:.6g}], outside [0, 1]; "
+                    "rescale them to [0, 1] "
                     "(asphaltfit does not guess height units)",
                 )
     elif kind == "photo":
@@ -208,18 +221,22 @@ def read_image(
         if zero:
             raise UserError(where, f"{zero} pixels have a zero-length normal vector")
         out = vectors / length
+    if np.max(np.abs(out)) > np.finfo(np.float32).max:  # float64 data beyond float32's range
+        raise UserError(where, "values too large for float32 (above 3.4e38)")
     return np.ascontiguousarray(out, dtype=np.float32)
 
 
 def resample(image: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:
     """Resizes an [H, W] or [H, W, C] float image to ``(size, size)`` or ``(h, w)``; float32 out.
 
-    * If the aspect ratios differ, the largest centred crop of the target's aspect ratio is taken first
-      (a non-square scan becomes its centred square; note that such a crop no longer tiles).
-    * When both sides divide exactly (``H = a h``, ``W = b w``), each output pixel is the exact mean of its
-      ``a x b`` block (box / area averaging, float64 accumulation): the 1024 -> 512 -> 256 path.
-    * Otherwise each channel goes through Pillow on float data (mode F): ``Image.BOX`` (area-weighted) when
-      shrinking, ``Image.LANCZOS`` when enlarging. Pillow clamps at the edges (not periodic).
+    * If the aspect ratios differ, the largest centred crop of the target's aspect ratio is taken
+      first (a non-square scan becomes its centred square; note that such a crop no longer tiles).
+    * When both sides divide exactly (``H = a h``, ``W = b w``), each output pixel is the exact mean
+      of its ``a x b`` block (box / area averaging, float64 accumulation): the 1024 -> 512 -> 256
+      path.
+    * Otherwise each channel goes through Pillow on float data (mode F): ``Image.BOX``
+      (area-weighted) when shrinking, ``Image.LANCZOS`` when enlarging. Pillow clamps at the edges
+      (not periodic).
 
     Values are neither clipped nor renormalized (for normal maps, renormalize afterwards if needed).
     """

@@ -169,24 +169,29 @@ def _pad(height, radius: int, wrap: bool):
 def _triangles8(height, depth, wrap: bool):
     hgt, wid = height.shape
     padded = _pad(height, 1, wrap)
-    # Neighbour at (x, y) offset (dx, dy) is pixel (r - dy, c + dx): y points toward row 0.
-    ring = jnp.stack([padded[1 - dy : 1 - dy + hgt, 1 + dx : 1 + dx + wid] for dx, dy in _RING8])
-    zi = depth * (ring - height[None])  # [8, H, W]: edge vectors n_i - P = (dx_i, dy_i, z_i)
-    zj = jnp.concatenate([zi[1:], zi[:1]])  # the next neighbour, counter-clockwise
-    xi, yi = (np.array(a, np.float64).reshape(8, 1, 1) for a in zip(*_RING8, strict=True))
-    xj, yj = np.roll(xi, -1, axis=0), np.roll(yi, -1, axis=0)
-    # cross((xi, yi, zi), (xj, yj, zj)). Its z part xi*yj - yi*xj is 1 for every counter-clockwise
-    # pair (each triangle spans half a pixel): faces always point out of the surface, never have
-    # zero length.
-    faces = jnp.stack(
-        [
-            (yi * zj - yj * zi).astype(height.dtype),
-            (xj * zi - xi * zj).astype(height.dtype),
-            jnp.broadcast_to((xi * yj - yi * xj).astype(height.dtype), zi.shape),
-        ],
-        axis=-1,
-    )  # [8, H, W, 3]
-    return _unit_z_fallback(jnp.sum(safe_normalize(faces), axis=0))
+    # Edge vectors n_i - P = (dx_i, dy_i, z_i) with z_i = depth * (h_i - h0); the neighbour at
+    # (x, y) offset (dx, dy) is pixel (r - dy, c + dx), as y points toward row 0.
+    z = [
+        depth * (padded[1 - dy : 1 - dy + hgt, 1 + dx : 1 + dx + wid] - height) for dx, dy in _RING8
+    ]
+    total = [0.0, 0.0, 0.0]
+    # An unrolled loop over [H, W] arrays: XLA fuses it into one pass (7x faster at 1024 x 1024 than
+    # [8, H, W] stacks, for 2x the compile time).
+    for i in range(8):
+        j = (i + 1) % 8
+        (xi, yi), (xj, yj) = _RING8[i], _RING8[j]
+        # Face normal cross((xi, yi, zi), (xj, yj, zj)) = (fx, fy, 1): the z part xi*yj - yi*xj is 1
+        # for every counter-clockwise pair (each triangle spans half a pixel), so faces point out of
+        # the surface and never have zero length.
+        fx = yi * z[j] - yj * z[i]
+        fy = xj * z[i] - xi * z[j]
+        # Normalize: divide by the largest component first (>= 1, held constant, as normalizing is
+        # scale invariant) so the squares stay finite at any depth.
+        scale = jax.lax.stop_gradient(jnp.maximum(jnp.maximum(jnp.abs(fx), jnp.abs(fy)), 1.0))
+        ax, ay, az = fx / scale, fy / scale, 1.0 / scale
+        inv = jax.lax.rsqrt(ax * ax + ay * ay + az * az)
+        total = [total[0] + ax * inv, total[1] + ay * inv, total[2] + az * inv]
+    return _unit_z_fallback(jnp.stack(total, axis=-1))
 
 
 def _separable(height, depth, deriv, smooth, wrap: bool):

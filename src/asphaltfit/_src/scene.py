@@ -215,8 +215,7 @@ def mip_pyramid(texture, *, levels: int | None = None) -> list[jax.Array]:
         if h % 2 or w % 2 or h < 2 or w < 2:
             break
         quads = out[-1].reshape(h // 2, 2, w // 2, 2, -1)
-        # Mean of pairs, then of pairs of pairs: exact for constant texels (constant textures stay
-        # constant).
+        # Mean of pairs, then of pairs of pairs: exact for equal texels (constants stay constant).
         out.append(jnp.mean(jnp.mean(quads, axis=3), axis=1))
     return out
 
@@ -241,10 +240,9 @@ def _bilinear(flat, u, v, rows, cols, offset):
     base0, base1 = offset + y0 * cols, offset + y1 * cols
     idx = jnp.stack([base0 + x0, base0 + x1, base1 + x0, base1 + x1], axis=-1)  # [h, w, 4]
     wts = jnp.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=-1)
-    taps = flat.at[idx].get(
-        mode="promise_in_bounds"
-    )  # [h, w, 4, C]; every index is wrapped in range
-    return jnp.einsum("...k,...kc->...c", wts, taps)
+    # Every index was wrapped into range above.
+    taps = flat.at[idx].get(mode="promise_in_bounds")  # [h, w, 4, C]
+    return jnp.sum(wts[..., None] * taps, axis=-2)  # not einsum: no TF32 on GPUs
 
 
 def _sample(texture, u, v, footprint, mip_levels):
@@ -274,8 +272,7 @@ def _sample(texture, u, v, footprint, mip_levels):
 
     def level(k):
         # Level k is (rows >> k) x (cols >> k) and starts after levels 0..k-1, whose sizes form a
-        # geometric series: offset_k = sum_j<k rows_j * cols_j = 4 * (rows * cols - rows_k * cols_k)
-        # / 3 (exact).
+        # geometric series (ratio 1/4): offset_k = 4 * (rows * cols - rows_k * cols_k) / 3, exact.
         rows_k, cols_k = jnp.right_shift(rows, k), jnp.right_shift(cols, k)
         offset_k = (4 * (rows * cols - rows_k * cols_k)) // 3
         return _bilinear(atlas, u, v, rows_k, cols_k, offset_k)
@@ -336,6 +333,8 @@ def render(scene: Scene, textures: Mapping[str, jax.Array]) -> jax.Array:
         tex["albedo"] = tex["albedo"][..., None]
     if scene.camera.kind == "topdown":
         shapes = {t.shape[:2] for t in textures.values()}
+        if not shapes:
+            raise ValueError("render: the topdown camera takes its size from a texture; got none")
         if len(shapes) != 1:
             raise ValueError(
                 f"render: the topdown camera needs textures of one size, got {sorted(shapes)}"

@@ -17,6 +17,8 @@ Conventions (stated once, used by every function here):
   texture upright.
 - Camera space is OpenGL's: the camera looks down its -z axis, x right, y up (:func:`view_matrix`).
   Shading is rotation invariant, so it may be evaluated in world or camera space alike.
+- Small contractions (dot products over 3 components, sums over lights) are written as products and
+  sums, not ``einsum``/``@``: those may run at reduced (TF32) precision on GPUs.
 - Colours are linear RGB and are **not clipped**: highlights may exceed 1 (so steps compose); clip
   or tone-map when writing an image.
 """
@@ -61,20 +63,31 @@ def _lift(v, ndim: int):
     return jnp.reshape(v, (1,) * (ndim - v.ndim) + v.shape)
 
 
-def tangent_to_world(n_tangent, t, b, n) -> jax.Array:
+def _mat_vec(m, v):
+    """``m [K, 3]`` times each vector of ``v [..., 3]``: ``[..., K]``, full precision anywhere."""
+    return jnp.sum(_lift(m, v.ndim + 1) * v[..., None, :], axis=-1)
+
+
+def _weighted_sum(w, colors):
+    """``sum_l w[..., l] * colors[l]`` for ``w [..., L]`` and ``colors [L, 3]``: ``[..., 3]``."""
+    return jnp.sum(w[..., :, None] * _lift(colors, w.ndim + 1), axis=-2)
+
+
+def tangent_to_world(n_tangent, tangent, bitangent, normal) -> jax.Array:
     """Rotates tangent-space normals into world space: ``x * T + y * B + z * N``.
 
     Args:
       n_tangent: ``[..., 3]`` tangent-space vectors (x right, y toward texture row 0, z out).
-      t, b, n: the frame, each ``[3]`` (one frame for all) or ``[..., 3]`` (per pixel, like the
-        original's interpolated tangent).
+      tangent, bitangent, normal: the frame ``T, B, N`` (e.g. :func:`road_tangent_frame`), each
+        ``[3]`` (one frame for all) or ``[..., 3]`` (per pixel, like the original's interpolated
+        tangent).
 
     Returns:
       ``[..., 3]`` world vectors; unit length when the input and the frame are orthonormal.
     """
     n_tangent = jnp.asarray(n_tangent)
     nd = n_tangent.ndim
-    t, b, n = (_lift(jnp.asarray(v, n_tangent.dtype), nd) for v in (t, b, n))
+    t, b, n = (_lift(jnp.asarray(v, n_tangent.dtype), nd) for v in (tangent, bitangent, normal))
     return n_tangent[..., 0:1] * t + n_tangent[..., 1:2] * b + n_tangent[..., 2:3] * n
 
 
@@ -104,7 +117,7 @@ def view_matrix(position, look_at, *, up=(0.0, 1.0, 0.0)) -> jax.Array:
     )
     cam_up = jnp.cross(right, forward)
     rot = jnp.stack([right, cam_up, -forward])
-    top = jnp.concatenate([rot, -(rot @ position)[:, None]], axis=1)
+    top = jnp.concatenate([rot, -_mat_vec(rot, position)[:, None]], axis=1)
     return jnp.concatenate([top, jnp.array([[0.0, 0.0, 0.0, 1.0]], dtype)], axis=0)
 
 
@@ -120,7 +133,7 @@ def to_camera(v, view, *, points: bool = False) -> jax.Array:
       ``[..., 3]`` camera-space vectors.
     """
     v = jnp.asarray(v)
-    out = jnp.einsum("ij,...j->...i", view[:3, :3], v)
+    out = _mat_vec(view[:3, :3], v)
     if points:
         out = out + _lift(view[:3, 3], out.ndim)
     return out
@@ -152,7 +165,7 @@ def safe_pow(x, p) -> jax.Array:
 def _dots(normal, light_dirs):
     """Cosines ``[..., L]`` of unit ``normal [..., 3]`` and normalized ``light_dirs [L, 3]``."""
     lights = safe_normalize(jnp.asarray(light_dirs, normal.dtype).reshape(-1, 3))
-    return jnp.einsum("...c,lc->...l", normal, lights), lights
+    return _mat_vec(lights, normal), lights
 
 
 def lambert(normal, light_dirs, light_colors) -> jax.Array:
@@ -169,7 +182,7 @@ def lambert(normal, light_dirs, light_colors) -> jax.Array:
     normal = jnp.asarray(normal)
     cos, _ = _dots(normal, light_dirs)
     colors = jnp.asarray(light_colors, normal.dtype).reshape(-1, 3)
-    return jnp.einsum("...l,lc->...c", jnp.maximum(cos, 0.0), colors)
+    return _weighted_sum(jnp.maximum(cos, 0.0), colors)
 
 
 def blinn_specular(normal, to_view, light_dirs, light_colors, *, shininess) -> jax.Array:
@@ -195,11 +208,11 @@ def blinn_specular(normal, to_view, light_dirs, light_colors, *, shininess) -> j
         jnp.broadcast_to(_lift(jnp.asarray(to_view, normal.dtype), nd), normal.shape)
     )
     half = safe_normalize(_lift(lights, nd + 1) + view[..., None, :])  # [..., L, 3]
-    cos_h = jnp.einsum("...c,...lc->...l", normal, half)
+    cos_h = jnp.sum(normal[..., None, :] * half, axis=-1)
     lobe = safe_pow(jnp.maximum(cos_h, 0.0), shininess)
     lobe = jnp.where(cos_l > 0.0, lobe, jnp.zeros_like(lobe))
     colors = jnp.asarray(light_colors, normal.dtype).reshape(-1, 3)
-    return jnp.einsum("...l,lc->...c", lobe, colors)
+    return _weighted_sum(lobe, colors)
 
 
 def blinn_phong(

@@ -1,68 +1,74 @@
-"""Statistics of one image, for comparing a procedural asphalt texture with a scan (JAX, differentiable).
+"""Statistics of one image, to compare procedural asphalt with a scan (JAX, differentiable).
 
 Conventions, stated once for the whole module:
 
-* **One image per call.** A height map or photo luminance is ``[H, W]``; a normal map is ``[H, W, 3]``
-  (unit vectors in the OpenGL tangent frame: x along increasing column, y up = decreasing row, z out of the
-  surface). Rows are image y going down, as stored. Batch with ``jax.vmap``; every function here is a
-  kernel for one image and vmaps (the CPU sort callback included).
-* **Pixel units.** Frequencies are in cycles per pixel, slopes in height units per pixel. Two images are
-  comparable when they have the same pixel size (compare a 512 texture with the scan resampled to 512).
-* **Periodic.** Images are taken to tile: FFTs, differences and blurs wrap around. For photos that do not
-  tile, ``window=True`` tapers the band-power FFT with a Hann window.
-* **Dtype.** float32 or float64 in, the same dtype out; no NaN or Inf in values or gradients for any finite
-  input (constant, binary, tiny variance). Options are static Python values closed over at trace time.
+* **One image per call.** A height map or photo luminance is ``[H, W]``; a normal map is ``[H, W,
+  3]`` (unit vectors in the OpenGL tangent frame: x along increasing column, y up = decreasing row,
+  z out of the surface). Rows are image y going down, as stored. Batch with ``jax.vmap``; every
+  function here is a kernel for one image and vmaps (the CPU sort callback included).
+* **Pixel units.** Frequencies are in cycles per pixel, slopes in height units per pixel. Two images
+  are comparable when they have the same pixel size (compare a 512 texture with the scan resampled
+  to 512).
+* **Periodic.** Images are taken to tile: FFTs, differences and blurs wrap around. For photos that
+  do not tile, ``window=True`` tapers the band-power FFT with a Hann window.
+* **Dtype.** float32 or float64 in, the same dtype out; no NaN or Inf in values or gradients for any
+  finite input (constant, binary, tiny variance). Options are static Python values closed over at
+  trace time.
 
 Statistics (``N = min(H, W)``):
 
 ``band_power_db`` [K], ``K = floor(log2 N) - 1``
     ``x = w * (h - mean(h))`` with ``w = 1``, or with ``window=True`` the periodic 2-D Hann window
-    ``w(y, x) = sin^2(pi y / H) sin^2(pi x / W)``. ``P(f) = |DFT2(x)(f)|^2 / sum(w^2)``: normalized so that white
-    noise of variance s^2 has ``E P(f) = s^2`` at every f != 0, windowed or not (the window's power loss,
-    ``sum(w^2) = (3/8)^2 H W`` for Hann, is divided out). Radial frequency ``r = sqrt(fy^2 + fx^2)`` with
-    ``fy = fftfreq(H)``, ``fx = fftfreq(W)``. Band ``k = 0 .. K-1`` holds ``2^-(k+1) <= r < 2^-k`` (k = 0 is the
-    finest: wavelengths of 1 to 2 pixels, the corners r up to 0.707 included), value
-    ``10 log10(mean_{f in band k} P(f) + EPS)``: the mean over the full frequency plane (both Hermitian halves).
-    DC (r = 0) is in no band and the mean is removed; the lowest octave ``1/N <= r < 2/N`` is left out (it
-    holds only 4 independent frequencies, too noisy to fit). The Hann window's own spectrum spans one bin
-    each side of DC (radius <= sqrt(2) bins < 2), so what is left of the mean never leaks into a band.
-    White noise of variance s^2 gives ``10 log10(s^2)`` in every band.
+    ``w(y, x) = sin^2(pi y / H) sin^2(pi x / W)``. ``P(f) = |DFT2(x)(f)|^2 / sum(w^2)``: normalized
+    so that white noise of variance s^2 has ``E P(f) = s^2`` at every f != 0, windowed or not (the
+    window's power loss, ``sum(w^2) = (3/8)^2 H W`` for Hann, is divided out). Radial frequency ``r
+    = sqrt(fy^2 + fx^2)`` with ``fy = fftfreq(H)``, ``fx = fftfreq(W)``. Band ``k = 0 .. K-1`` holds
+    ``2^-(k+1) <= r < 2^-k`` (k = 0 is the finest, wavelengths of 1 to 2 pixels, the corners r up to
+    0.707 included), value ``10 log10(mean_{f in band k} P(f) + EPS)``: the mean over the full
+    frequency plane (both Hermitian halves). DC (r = 0) is in no band and the mean is removed; the
+    lowest octave ``1/N <= r < 2/N`` is left out (it holds only 4 independent frequencies, too noisy
+    to fit). The Hann window's own spectrum spans one bin each side of DC (radius <= sqrt(2) bins <
+    2), so what is left of the mean never leaks into a band. White noise of variance s^2 gives ``10
+    log10(s^2)`` in every band.
 ``quantiles`` [Q], ``Q = QUANTILE_COUNT = 64``
-    Sorted values ``v_0 <= .. <= v_{n-1}`` of the n pixels; at the midpoint probabilities
-    ``p_i = (i + 1/2) / Q`` the value at fractional rank ``t_i = p_i n - 1/2`` (clamped to [0, n-1]), linear
-    between neighbouring ranks (numpy's ``method="hazen"``). Then ``mean_i |qa_i - qb_i|`` is the midpoint-rule
-    Wasserstein-1 distance ``integral_0^1 |Qa(p) - Qb(p)| dp`` between the two value distributions.
+    Sorted values ``v_0 <= .. <= v_{n-1}`` of the n pixels; at the midpoint probabilities ``p_i = (i
+    + 1/2) / Q`` the value at fractional rank ``t_i = p_i n - 1/2`` (clamped to [0, n-1]), linear
+    between neighbouring ranks (numpy's ``method="hazen"``). Then ``mean_i |qa_i - qb_i|`` is the
+    midpoint-rule Wasserstein-1 distance ``integral_0^1 |Qa(p) - Qb(p)| dp`` between the two value
+    distributions.
 ``slope_quantiles`` [Q]
-    Quantiles of ``|grad h| = sqrt(gx^2 + gy^2)``, ``gx = (h[y, x+1] - h[y, x-1]) / 2``,
-    ``gy = (h[y+1, x] - h[y-1, x]) / 2`` (periodic central differences, height units per pixel).
+    Quantiles of ``|grad h| = sqrt(gx^2 + gy^2)``, ``gx = (h[y, x+1] - h[y, x-1]) / 2``, ``gy =
+    (h[y+1, x] - h[y-1, x]) / 2`` (periodic central differences, height units per pixel).
 ``tilt_quantiles``, ``nx_quantiles``, ``ny_quantiles`` [Q] (normal maps)
-    Quantiles of ``tilt = atan2(sqrt(nx^2 + ny^2), nz)`` (radians from +z, in [0, pi]; scale-invariant), of
-    ``nx`` and of ``ny``.
+    Quantiles of ``tilt = atan2(sqrt(nx^2 + ny^2), nz)`` (radians from +z, in [0, pi];
+    scale-invariant), of ``nx`` and of ``ny``.
 ``normal_band_power_db`` [K] (normal maps)
-    ``10 log10((B_k(nx) + B_k(ny)) / 2 + EPS)`` with ``B_k`` the band means of ``P`` above: the spectrum of
-    the tangential (slope) part of the normals.
+    ``10 log10((B_k(nx) + B_k(ny)) / 2 + EPS)`` with ``B_k`` the band means of ``P`` above: the
+    spectrum of the tangential (slope) part of the normals.
 ``pyramid_var_db``, ``pyramid_skew``, ``pyramid_kurt`` [L], ``L = floor(log2 N) - 3``
-    Marginal moments of the bands of a filter-subtract-decimate pyramid (Anderson et al. 1984), in the spirit
-    of Portilla & Simoncelli's marginal statistics: ``g_0 = h``; ``B`` the separable periodic binomial blur
-    ``[1, 4, 6, 4, 1] / 16``; band ``l_k = g_k - B g_k``; ``g_{k+1} = (B g_k)[::2, ::2]``. Levels
-    ``k = 0 .. L-1`` (the coarsest is 16 pixels on its short side). With ``c = l_k - mean(l_k)`` and
-    ``m_j = mean(c^j)``: ``var_db = 10 log10(m2 + EPS)``, ``skew = m3 / (m2 + EPS)^(3/2)``,
-    ``kurt = m4 / (m2 + EPS)^2`` (not excess: Gaussian 3). A flat band gives -120 dB, skew 0 and kurt 0;
-    the EPS biases only bands whose RMS is near 1e-6. Odd sizes decimate with one irregular wrap step.
+    Marginal moments of the bands of a filter-subtract-decimate pyramid (Anderson et al. 1984), in
+    the spirit of Portilla & Simoncelli's marginal statistics: ``g_0 = h``; ``B`` the separable
+    periodic binomial blur ``[1, 4, 6, 4, 1] / 16``; band ``l_k = g_k - B g_k``; ``g_{k+1} = (B
+    g_k)[::2, ::2]``. Levels ``k = 0 .. L-1`` (the coarsest is 16 pixels on its short side). With
+    ``c = l_k - mean(l_k)`` and ``m_j = mean(c^j)``: ``var_db = 10 log10(m2 + EPS)``, ``skew = m3 /
+    (m2 + EPS)^(3/2)``, ``kurt = m4 / (m2 + EPS)^2`` (not excess: Gaussian 3). A flat band gives
+    -120 dB, skew 0 and kurt 0; the EPS biases only bands whose RMS is near 1e-6. Odd sizes decimate
+    with one irregular wrap step.
 
 ``EPS = 1e-12`` (image units squared) is a floor 1e-6 below the 8-bit quantization noise power
 ``(1/255)^2 / 12 = 1.3e-6``, so it never matters for a real scan and keeps constants finite.
 
 Distances (``stat_distance``), each in its statistic's own units: ``*_db``: RMS difference in dB;
 ``*quantiles``: mean absolute difference (W1, in image units / radians); ``pyramid_skew`` and
-``pyramid_kurt``: RMS difference. Both have gradient 0 (not NaN, not an arbitrary subgradient) where the
-two are equal: the RMS through a nested-``where`` square root, the absolute value through a ``where``.
+``pyramid_kurt``: RMS difference. Both have gradient 0 (not NaN, not an arbitrary subgradient) where
+the two are equal: the RMS through a nested-``where`` square root, the absolute value through a
+``where``.
 
-Sorting: XLA's CPU sort of 262k float32 values takes about 60 ms (75 ms under grad), so on CPU the ranks
-are found by ``numpy.argsort`` in a ``pure_callback`` (about 5 ms, SIMD sort) and on other backends by
-``jnp.argsort``; either way only the indices come from the sort (no gradient through it) and the values
-are gathered from the traced image, so the gradient is exactly the sort's: it flows to the pixels at the
-selected ranks.
+Sorting: XLA's CPU sort of 262k float32 values takes about 60 ms (75 ms under grad), so on CPU the
+ranks are found by ``numpy.argsort`` in a ``pure_callback`` (about 5 ms, SIMD sort) and on other
+backends by ``jnp.argsort``; either way only the indices come from the sort (no gradient through it)
+and the values are gathered from the traced image, so the gradient is exactly the sort's: it flows
+to the pixels at the selected ranks.
 
 Example::
 
@@ -124,11 +130,17 @@ MIN_SIZE: dict[str, int] = {
     "pyramid_skew": 16,
     "pyramid_kurt": 16,
 }
-_RMS_STATS = ("band_power_db", "normal_band_power_db", "pyramid_var_db", "pyramid_skew", "pyramid_kurt")
+_RMS_STATS = (
+    "band_power_db",
+    "normal_band_power_db",
+    "pyramid_var_db",
+    "pyramid_skew",
+    "pyramid_kurt",
+)
 _MEAN_ABS_STATS = ("quantiles", "slope_quantiles", "tilt_quantiles", "nx_quantiles", "ny_quantiles")
 
 
-# ----------------------------------------------------------------------------------------------- helpers
+# ------------------------------------------------------------------------------------------ helpers
 def _safe_sqrt(x: jax.Array) -> jax.Array:
     """sqrt(x) for x >= 0 whose gradient is 0 (not Inf/NaN) at x = 0: the nested ``where``."""
     positive = x > 0
@@ -152,12 +164,13 @@ def _level_count(shape: tuple[int, ...]) -> int:
 
 @functools.lru_cache(maxsize=64)
 def _band_layout(height: int, width: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """For the rfft2 half plane [H, W//2 + 1]: band id per frequency (K where in no band), the Hermitian
-    weight (2 for a column standing for a conjugate pair, else 1) and K.
+    """For the rfft2 half plane [H, W//2 + 1]: band id per frequency (K where in no band), the
+    Hermitian weight (2 for a column standing for a conjugate pair, else 1) and K.
 
-    Exact at the edges: with integer frequency indices (iy, jx), ``r^2 = s / D`` where
-    ``s = iy^2 W^2 + jx^2 H^2`` and ``D = H^2 W^2`` are integers (exact in float64 up to 8192 pixels), and
-    ``4^-(k+1) <= r^2 < 4^-k`` is tested as ``D 4^-(k+1) <= s < D 4^-k`` (power-of-two scalings are exact).
+    Exact at the edges: with integer frequency indices (iy, jx), ``r^2 = s / D`` where ``s = iy^2
+    W^2 + jx^2 H^2`` and ``D = H^2 W^2`` are integers (exact in float64 up to 8192 pixels), and
+    ``4^-(k+1) <= r^2 < 4^-k`` is tested as ``D 4^-(k+1) <= s < D 4^-k`` (scalings by powers of two
+    are exact).
     """
     k_count = _band_count((height, width))
     iy = np.arange(height, dtype=np.int64)
@@ -227,13 +240,14 @@ def _rank_indices(values: jax.Array, ranks: np.ndarray) -> jax.Array:
     return lax.platform_dependent(values, cpu=on_cpu, default=elsewhere)
 
 
-# ------------------------------------------------------------------------------------------ statistics
+# --------------------------------------------------------------------------------------- statistics
 def band_power_db(image: jax.Array, *, window: bool = False) -> jax.Array:
     """Radially averaged power in octave bands, in dB (module docstring), for one [H, W] image.
 
     Args:
       image: [H, W] float, H, W >= 4.
-      window: static; taper with a periodic 2-D Hann window (power loss compensated) for non-tiling photos.
+      window: static; taper with a periodic 2-D Hann window (power loss compensated) for non-tiling
+        photos.
 
     Returns:
       [K] with K = floor(log2 min(H, W)) - 1; entry k covers 2^-(k+1) <= r < 2^-k cycles/pixel.
@@ -255,7 +269,9 @@ def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
     flat = jnp.ravel(values)
     n = flat.shape[0]
     if n < 1 or count < 1:
-        raise ValueError(f"quantiles: need at least one value and count >= 1, got {n} values, {count=}")
+        raise ValueError(
+            f"quantiles: need at least one value and count >= 1, got {n} values, {count=}"
+        )
     t = np.clip((np.arange(count) + 0.5) / count * n - 0.5, 0, n - 1)
     lo = np.floor(t).astype(np.int64)
     hi = np.minimum(lo + 1, n - 1)
@@ -265,9 +281,11 @@ def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
 
 
 def wasserstein1(qa: jax.Array, qb: jax.Array) -> jax.Array:
-    """Midpoint-rule W1 distance from two quantile vectors at the same probabilities: ``mean |qa - qb|``.
+    """Midpoint-rule W1 distance between two quantile vectors at the same probabilities:
+    ``mean |qa - qb|``.
 
-    Where ``qa_i == qb_i`` the gradient is 0 (the minimum-norm subgradient; ``jnp.abs`` alone gives 1).
+    Where ``qa_i == qb_i`` the gradient is 0 (the minimum-norm subgradient; ``jnp.abs`` alone gives
+    1).
     """
     d = qa - qb
     return jnp.mean(jnp.where(d == 0, 0, jnp.abs(d)))
@@ -295,7 +313,7 @@ def tilt(normals: jax.Array) -> jax.Array:
 
 
 def pyramid_moments(image: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(var_db, skew, kurt), each [L], of the filter-subtract-decimate pyramid bands (module docstring).
+    """(var_db, skew, kurt), each [L], of the filter-subtract-decimate pyramid's bands (module doc).
 
     Args:
       image: [H, W] float, H, W >= 16.
@@ -311,8 +329,9 @@ def pyramid_moments(image: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         m2 = jnp.mean(c2)
         m3 = jnp.mean(c2 * c)
         m4 = jnp.mean(c2 * c2)
-        # Multiply by r = 1 / (m2 + EPS) rather than divide by (m2 + EPS)^2: the quotient rule's squared
-        # denominator, 1e-48 for a flat band, underflows float32 and turns the gradient into 0/0.
+        # Multiply by r = 1 / (m2 + EPS) rather than divide by (m2 + EPS)^2: the quotient rule's
+        # squared denominator, 1e-48 for a flat band, underflows float32 and turns the gradient into
+        # 0/0.
         r = 1 / (m2 + EPS)
         var_db.append(_to_db(m2))
         skew.append(m3 * r * jnp.sqrt(r))
@@ -325,7 +344,8 @@ def _blur(image: jax.Array) -> jax.Array:
     """Separable periodic binomial blur ``[1, 4, 6, 4, 1] / 16`` along both axes.
 
     One 2-pixel wrap-around pad of the whole image, then 5 static slices along each axis (XLA fuses
-    them); 2.5x faster to run than a sum of ``jnp.roll`` s and quicker to compile than two wrapped passes.
+    them); 2.5x faster to run than a sum of ``jnp.roll`` s and quicker to compile than two wrapped
+    passes.
     """
     height, width = image.shape
     padded = jnp.pad(image, 2, mode="wrap")
@@ -334,7 +354,8 @@ def _blur(image: jax.Array) -> jax.Array:
 
 
 def _periodic_filter(image: jax.Array, taps: tuple[float, ...], *, axis: int) -> jax.Array:
-    """``out[i] = sum_j taps[j] image[i + j - r]`` along ``axis``, indices wrapping; odd ``len(taps) = 2r+1``.
+    """``out[i] = sum_j taps[j] image[i + j - r]`` along ``axis``, indices wrapping;
+    ``len(taps) = 2r + 1`` odd.
 
     One wrap-around pad and ``len(taps)`` static slices (XLA fuses them into one loop).
     """
@@ -345,7 +366,7 @@ def _periodic_filter(image: jax.Array, taps: tuple[float, ...], *, axis: int) ->
     return sum(c * take(padded, j, j + n) for j, c in enumerate(taps) if c != 0)
 
 
-# ------------------------------------------------------------------------------------------ entry point
+# -------------------------------------------------------------------------------------- entry point
 def _check_image(image, ndim: int, name: str) -> None:
     """Static checks (shape and dtype are known before tracing)."""
     if image.ndim != ndim:
@@ -361,7 +382,9 @@ def _check_image(image, ndim: int, name: str) -> None:
 
 def _validate(image, kind: str, which: tuple[str, ...]) -> None:
     if kind not in AVAILABLE_STATS:
-        raise ValueError(f"image_stats: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
+        raise ValueError(
+            f"image_stats: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}"
+        )
     unknown = [w for w in which if w not in AVAILABLE_STATS[kind]]
     if unknown:
         raise ValueError(
@@ -404,7 +427,11 @@ def _image_stats(image, *, kind, which, window):
         else:  # the pyramid moments, computed once for all three
             if moments is None:
                 moments = dict(
-                    zip(("pyramid_var_db", "pyramid_skew", "pyramid_kurt"), pyramid_moments(image))
+                    zip(
+                        ("pyramid_var_db", "pyramid_skew", "pyramid_kurt"),
+                        pyramid_moments(image),
+                        strict=True,
+                    )
                 )
             out[name] = moments[name]
     return out
@@ -424,29 +451,33 @@ def image_stats(
     Args:
       image: "height" or "photo": [H, W] float; "normal": [H, W, 3] float unit vectors.
       kind: static, "height", "normal" or "photo".
-      which: static sequence of names from ``AVAILABLE_STATS[kind]`` (``DEFAULT_STATS[kind]`` is a good start).
+      which: static sequence of names from ``AVAILABLE_STATS[kind]`` (``DEFAULT_STATS[kind]`` is a
+        good start).
       window: static; Hann-taper the band-power FFTs (photos that do not tile).
 
     Returns:
       ``{name: Array}`` in the order of ``which``, same dtype as ``image``.
 
     Raises:
-      ValueError: before tracing, for an unknown kind or name, a wrong rank or dtype, or an image smaller
-        than a statistic needs (``MIN_SIZE``).
+      ValueError: before tracing, for an unknown kind or name, a wrong rank or dtype, or an image
+        smaller than a statistic needs (``MIN_SIZE``).
     """
     which = tuple(which)
     image = jnp.asarray(image) if not isinstance(image, jax.Array) else image
     _validate(image, kind, which)
-    # "photo" statistics are the "height" definitions on luminance: one compiled program serves both.
-    out = _image_stats(image, kind="normal" if kind == "normal" else "height", which=which, window=bool(window))
+    # "photo" statistics are the "height" definitions on luminance: one compiled program serves
+    # both.
+    out = _image_stats(
+        image, kind="normal" if kind == "normal" else "height", which=which, window=bool(window)
+    )
     return {name: out[name] for name in which}
 
 
 def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
     """Distance between two values of statistic ``name``, in its own units (module docstring).
 
-    ``*_db``, ``pyramid_skew``, ``pyramid_kurt``: ``sqrt(mean((a - b)^2))`` (gradient 0 where a == b);
-    ``*quantiles``: ``mean |a - b|`` (W1). Scalar; finite gradient for finite inputs.
+    ``*_db``, ``pyramid_skew``, ``pyramid_kurt``: ``sqrt(mean((a - b)^2))`` (gradient 0 where a ==
+    b); ``*quantiles``: ``mean |a - b|`` (W1). Scalar; finite gradient for finite inputs.
     """
     a = jnp.asarray(a)
     b = jnp.asarray(b)
@@ -456,15 +487,19 @@ def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
         return wasserstein1(a, b)
     if name in _RMS_STATS:
         return _safe_sqrt(jnp.mean((a - b) ** 2))
-    raise ValueError(f"stat_distance: unknown statistic {name!r}; known: {_MEAN_ABS_STATS + _RMS_STATS}")
+    raise ValueError(
+        f"stat_distance: unknown statistic {name!r}; known: {_MEAN_ABS_STATS + _RMS_STATS}"
+    )
 
 
 @functools.lru_cache(maxsize=256)
 def stat_shapes(kind: str, size: tuple[int, int]) -> dict[str, tuple[int, ...]]:
-    """Shapes of every statistic of ``AVAILABLE_STATS[kind]`` that an image of ``size = (H, W)`` pixels
-    allows (``MIN_SIZE``), found by ``jax.eval_shape`` (nothing is computed)."""
+    """Shapes of every statistic of ``AVAILABLE_STATS[kind]`` that an image of ``size = (H, W)``
+    pixels allows (``MIN_SIZE``), found by ``jax.eval_shape`` (nothing is computed)."""
     if kind not in AVAILABLE_STATS:
-        raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
+        raise ValueError(
+            f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}"
+        )
     height, width = size
     which = tuple(n for n in AVAILABLE_STATS[kind] if min(height, width) >= MIN_SIZE[n])
     shape = (height, width, 3) if kind == "normal" else (height, width)
