@@ -68,8 +68,14 @@ def _fmt(v, digits=3):
 
 
 def table(title: str, header: list[str], rows: list[list]) -> str:
-    lines = [f"### {title}", "", f"_{load()}_", "", "| " + " | ".join(header) + " |",
-             "|" + "|".join("---" for _ in header) + "|"]
+    lines = [
+        f"### {title}",
+        "",
+        f"_{load()}_",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join("---" for _ in header) + "|",
+    ]
     lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
@@ -120,14 +126,27 @@ def bench_height(cfg, quick) -> list[Row]:
     t32, h32 = timeit(field(cfg.octaves, spec, n, jnp.float32))
     with x64():
         t64, h64 = timeit(field(cfg.octaves, spec, n, jnp.float64))
-    rows.append(Row("dtype", "float32 (default)", t32, "float32 (default)", float(np.max(np.abs(h32 - ref))), "max |h-h64|"))
-    rows.append(Row("dtype", "float64", t64, "float32 (default)", float(np.max(np.abs(np.asarray(h64) - ref))), "max |h-h64|"))
+    rows.append(
+        Row("dtype", "float32 (default)", t32, "float32 (default)", float(np.max(np.abs(h32 - ref))), "max |h-h64|")
+    )
+    rows.append(
+        Row("dtype", "float64", t64, "float32 (default)", float(np.max(np.abs(np.asarray(h64) - ref))), "max |h-h64|")
+    )
 
     # resolution
     for n in (256, 512, 1024) if quick else (256, 512, 1024, 2048):
         t, h = timeit(field(cfg.octaves, spec, n, jnp.float32))
         err = float(np.max(np.abs(np.asarray(h) - f64_ref(cfg.octaves, spec, n))))
-        rows.append(Row("resolution", f"{n}px" + (" (default)" if n == cfg.size else ""), t, f"{cfg.size}px (default)", err, "max |h-h64|"))
+        rows.append(
+            Row(
+                "resolution",
+                f"{n}px" + (" (default)" if n == cfg.size else ""),
+                t,
+                f"{cfg.size}px (default)",
+                err,
+                "max |h-h64|",
+            )
+        )
 
     # number of octaves (2D, non-periodic, frequencies doubling from 1/64) at 512
     for k in (1, 2, 4, 8):
@@ -135,7 +154,16 @@ def bench_height(cfg, quick) -> list[Row]:
         sp = height_spec(octs, base_size=512)
         t, h = timeit(field(octs, sp, 512, jnp.float32))
         err = float(np.max(np.abs(np.asarray(h) - f64_ref(octs, sp, 512))))
-        rows.append(Row("octaves", f"{k} octaves" + (" (baseline)" if k == 1 else ""), t, "1 octaves (baseline)", err, "max |h-h64|"))
+        rows.append(
+            Row(
+                "octaves",
+                f"{k} octaves" + (" (baseline)" if k == 1 else ""),
+                t,
+                "1 octaves (baseline)",
+                err,
+                "max |h-h64|",
+            )
+        )
 
     # supersampling an aliasing octave (0.45 cells/px) vs supersample 16
     octs = [Octave("2d", 0.45, 1.0, offset=(3.1, 7.7))]
@@ -152,7 +180,16 @@ def bench_height(cfg, quick) -> list[Row]:
         for ss in (1, 2, 4):
             t, h = timeit(raw(ss))
             err = float(np.sqrt(np.mean((np.asarray(h) - ref16) ** 2)))
-            rows.append(Row("supersample", f"x{ss}" + (" (default)" if ss == 1 else ""), t, "x1 (default)", err, "rms vs x16 (256px)"))
+            rows.append(
+                Row(
+                    "supersample",
+                    f"x{ss}" + (" (default)" if ss == 1 else ""),
+                    t,
+                    "x1 (default)",
+                    err,
+                    "rms vs x16 (256px)",
+                )
+            )
 
     # noise variant: a 3D z-slice at 1024 (glm / fixed) and periodic (psrd), each vs its float64 self
     from asphaltfit import simplex3
@@ -160,13 +197,28 @@ def bench_height(cfg, quick) -> list[Row]:
     n = 512 if quick else 1024
     yy, xx = np.mgrid[0:n, 0:n].astype(np.float64) / 32.0
     zz = np.full_like(xx, 0.37)
-    for name, kw in (("glm (default)", dict(variant="glm")), ("fixed", dict(variant="fixed")), ("periodic", dict(period=n // 32))):
+    for name, kw in (
+        ("glm (default)", dict(variant="glm")),
+        ("fixed", dict(variant="fixed")),
+        ("periodic", dict(period=n // 32)),
+    ):
         args32 = [jnp.asarray(a, jnp.float32) for a in (xx, yy, zz)]
         f = jax.jit(lambda x, y, z, kw=kw: simplex3(x, y, z, **kw))
         t, v = timeit(lambda: f(*args32))
         with x64():
-            v64 = np.asarray(jax.jit(lambda x, y, z, kw=kw: simplex3(x, y, z, **kw))(*(jnp.asarray(a) for a in (xx, yy, zz))))
-        rows.append(Row("noise variant", f"3D {name}", t, "3D glm (default)", float(np.max(np.abs(np.asarray(v) - v64))), f"max |n-n64| ({n}px)"))
+            v64 = np.asarray(
+                jax.jit(lambda x, y, z, kw=kw: simplex3(x, y, z, **kw))(*(jnp.asarray(a) for a in (xx, yy, zz)))
+            )
+        rows.append(
+            Row(
+                "noise variant",
+                f"3D {name}",
+                t,
+                "3D glm (default)",
+                float(np.max(np.abs(np.asarray(v) - v64))),
+                f"max |n-n64| ({n}px)",
+            )
+        )
     return rows
 
 
@@ -200,8 +252,16 @@ def bench_normals(cfg, quick) -> list[Row]:
     for st in STENCILS:
         f = jax.jit(lambda h, st=st: normal_map(h, depth=depth, stencil=st, wrap=True))
         t, nm = timeit(lambda: f(h32))
-        rows.append(Row("stencil", f"{st} f32" + (" (default)" if st == "triangles8" else ""), t,
-                        "triangles8 f32 (default)", float(np.mean(_angle_deg(nm, exact))), "mean angle° vs analytic"))
+        rows.append(
+            Row(
+                "stencil",
+                f"{st} f32" + (" (default)" if st == "triangles8" else ""),
+                t,
+                "triangles8 f32 (default)",
+                float(np.mean(_angle_deg(nm, exact))),
+                "mean angle° vs analytic",
+            )
+        )
     with x64():
         h64 = jnp.asarray(h)
         f = jax.jit(lambda h: normal_map(h, depth=depth, stencil="triangles8", wrap=True))
@@ -217,10 +277,21 @@ def bench_normals(cfg, quick) -> list[Row]:
         if bits is None:
             f = jax.jit(lambda h: normal_map(h, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap))
         else:
-            f = jax.jit(lambda h, b=bits: normal_map(quantize(h, bits=b), depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap))
+            f = jax.jit(
+                lambda h, b=bits: normal_map(quantize(h, bits=b), depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
+            )
         t, nm = timeit(lambda: f(hc))
         label = "float (default)" if bits is None else f"{bits}-bit"
-        rows.append(Row("height bits", label, t, "float (default)", float(np.mean(_angle_deg(nm, ref))), f"mean angle° vs float (depth {cfg.depth:g})"))
+        rows.append(
+            Row(
+                "height bits",
+                label,
+                t,
+                "float (default)",
+                float(np.mean(_angle_deg(nm, ref))),
+                f"mean angle° vs float (depth {cfg.depth:g})",
+            )
+        )
     return rows
 
 
@@ -233,8 +304,13 @@ def bench_scene(cfg, quick) -> list[Row]:
         h = texture_height(cfg, 512)
     nm = normal_map(h, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
     base = default_scene()
-    sets = [(), ("normal_map",), ("normal_map", "diffuse"), ("normal_map", "diffuse", "specular"),
-            ("normal_map", "diffuse", "specular", "mipmap")]
+    sets = [
+        (),
+        ("normal_map",),
+        ("normal_map", "diffuse"),
+        ("normal_map", "diffuse", "specular"),
+        ("normal_map", "diffuse", "specular", "mipmap"),
+    ]
     names = ["none", "+normal_map", "+diffuse", "+specular", "+mipmap (default, all)"]
     outs, rows = [], []
     for eff, name in zip(sets, names, strict=True):
@@ -304,8 +380,16 @@ def bench_fit(cfg, quick):
         comp, run, per, m, fit, state = _fit_run(cfg, size, steps)
         runs[(size, steps)] = (fit, state)
         label = f"{size}px, {steps} steps" + (" (default)" if (size, steps) == (default_size, default_steps) else "")
-        rows.append(Row("fit steps", label, run, f"{default_size}px, {default_steps} steps (default)", m["loss"],
-                        f"loss at its size (compile {comp:.1f}s)"))
+        rows.append(
+            Row(
+                "fit steps",
+                label,
+                run,
+                f"{default_size}px, {default_steps} steps (default)",
+                m["loss"],
+                f"loss at its size (compile {comp:.1f}s)",
+            )
+        )
         if (size, steps) == (default_size, default_steps):
             notes["step_s"] = per
             notes["fit_run_s"] = run
@@ -321,7 +405,16 @@ def bench_fit(cfg, quick):
         d = _eval_at(cfg, fit, state, 1024)
         evals.append((f"fit {key[0]}px/{key[1]} steps @1024", time.perf_counter() - t, d))
     for name, tt, d in evals:
-        rows.append(Row("fit → 1024", name, tt, "unfitted config @1024", d, "weighted stat distance @1024 (one eager eval, incl. compile)"))
+        rows.append(
+            Row(
+                "fit → 1024",
+                name,
+                tt,
+                "unfitted config @1024",
+                d,
+                "weighted stat distance @1024 (one eager eval, incl. compile)",
+            )
+        )
     return rows, notes
 
 
@@ -363,8 +456,10 @@ def bench_peers(quick, tmp: Path):
     except ImportError:
         glm = None
         notes.append("PyGLM skipped: not installed")
-    notes.append("opensimplex (no numba here: pure-Python path) and PyGLM are timed on a sample and extrapolated "
-                 "linearly in samples (marked *)")
+    notes.append(
+        "opensimplex (no numba here: pure-Python path) and PyGLM are timed on a sample and extrapolated "
+        "linearly in samples (marked *)"
+    )
 
     results = []  # (size, dims, name, seconds_per_field, extrapolated)
     f2 = jax.jit(lambda x, y: simplex2(x, y))
@@ -393,8 +488,14 @@ def bench_peers(quick, tmp: Path):
             contenders[(3, "pyfastnoiselite gen_from_coords")] = (lambda: fnl.gen_from_coords(coords3), 1.0)
         if opensimplex is not None:
             opensimplex.seed(1)
-            contenders[(2, "opensimplex noise2array*")] = (lambda: opensimplex.noise2array(xs[:samp], xs[:samp]), n * n / samp**2)
-            contenders[(3, "opensimplex noise3array*")] = (lambda: opensimplex.noise3array(xs[:samp], xs[:samp], zs), n * n / samp**2)
+            contenders[(2, "opensimplex noise2array*")] = (
+                lambda: opensimplex.noise2array(xs[:samp], xs[:samp]),
+                n * n / samp**2,
+            )
+            contenders[(3, "opensimplex noise3array*")] = (
+                lambda: opensimplex.noise3array(xs[:samp], xs[:samp], zs),
+                n * n / samp**2,
+            )
         if glm is not None:
             v2 = [glm.vec2(a, b) for a, b in zip(px, py, strict=True)]
             v3 = [glm.vec3(a, b, 0.37) for a, b in zip(px, py, strict=True)]
@@ -402,9 +503,13 @@ def bench_peers(quick, tmp: Path):
             contenders[(3, "PyGLM glm.simplex per call*")] = (lambda: [glm.simplex(v) for v in v3], n * n / pts)
         if exe is not None:
             for d in (2, 3):
+
                 def cxx(d=d):
-                    out = subprocess.run([str(exe), str(d), str(n), repr(freq), "1"], capture_output=True, text=True, check=True)
+                    out = subprocess.run(
+                        [str(exe), str(d), str(n), repr(freq), "1"], capture_output=True, text=True, check=True
+                    )
                     return float(out.stdout.split()[0])
+
                 contenders[(d, "GLM C++ glm::simplex")] = (cxx, 1.0)
         times = {k: [] for k in contenders}
         for fn, _ in contenders.values():  # warm-up (compiles the jitted ones)
@@ -452,7 +557,7 @@ def pareto_plot(rows: list[Row], path: Path) -> None:
         ax.set_title(g, fontsize=9)
         ax.set_xlabel("time (ms)", fontsize=8)
         ax.set_ylabel(pts[0].metric if pts else "", fontsize=6)
-    for ax in axes.ravel()[len(groups):]:
+    for ax in axes.ravel()[len(groups) :]:
         ax.axis("off")
     fig.suptitle("asphaltfit accuracy vs time (* = default)")
     fig.tight_layout()
@@ -471,8 +576,13 @@ def main(argv=None) -> int:
 
     t_start = time.perf_counter()
     cfg = load_config(CONFIG)
-    md = [f"# asphaltfit benchmarks{' (--quick)' if a.quick else ''}", "",
-          f"jax {jax.__version__} on {jax.devices()[0].platform}; {load()} at start; median of {REPS} runs after a warm-up.", ""]
+    md = [
+        f"# asphaltfit benchmarks{' (--quick)' if a.quick else ''}",
+        "",
+        f"jax {jax.__version__} on {jax.devices()[0].platform}; {load()} at start;"
+        f" median of {REPS} runs after a warm-up.",
+        "",
+    ]
 
     rows: list[Row] = []
     for part in (bench_height, bench_normals, bench_scene):
@@ -482,13 +592,17 @@ def main(argv=None) -> int:
     rows += fit_rows
     print(f"[bench] bench_fit done at {time.perf_counter() - t_start:.0f}s", file=sys.stderr)
     _ratios(rows)
-    md.append(table(
-        "1. Accuracy / time (ratio = time / the group's named baseline)",
-        ["group", "setting", "time (ms)", "× baseline", "baseline", "error", "error metric"],
-        [[r.group, r.setting, r.seconds * 1e3, r.ratio, r.baseline, r.error, r.metric] for r in rows],
-    ))
-    md.append("fit-steps rows: time = the loop after the first (compiling) step; compile time in the metric column. "
-              "fit → 1024 rows: one eager texture+stats evaluation each.\n")
+    md.append(
+        table(
+            "1. Accuracy / time (ratio = time / the group's named baseline)",
+            ["group", "setting", "time (ms)", "× baseline", "baseline", "error", "error metric"],
+            [[r.group, r.setting, r.seconds * 1e3, r.ratio, r.baseline, r.error, r.metric] for r in rows],
+        )
+    )
+    md.append(
+        "fit-steps rows: time = the loop after the first (compiling) step; compile time in the metric column. "
+        "fit → 1024 rows: one eager texture+stats evaluation each.\n"
+    )
 
     with tempfile.TemporaryDirectory() as tmp:
         peers, notes = bench_peers(a.quick, Path(tmp))
@@ -496,11 +610,24 @@ def main(argv=None) -> int:
     prow = []
     for n, d, name, sec, _ in peers:
         base = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("GLM C++")), None)
-        prow.append([f"{n}²", "2D" if d == 2 else "3D z-slice", name, sec * 1e3, n * n / sec / 1e6,
-                     None if base is None else base / sec])
+        prow.append(
+            [
+                f"{n}²",
+                "2D" if d == 2 else "3D z-slice",
+                name,
+                sec * 1e3,
+                n * n / sec / 1e6,
+                None if base is None else base / sec,
+            ]
+        )
     prow.sort(key=lambda r: (r[1], int(r[0][:-1]), -r[4]))
-    md.append(table("2. Peer throughput (one process, interleaved; × GLM C++ = speed relative to GLM C++)",
-                    ["size", "field", "implementation", "time (ms)", "Msamples/s", "× GLM C++"], prow))
+    md.append(
+        table(
+            "2. Peer throughput (one process, interleaved; × GLM C++ = speed relative to GLM C++)",
+            ["size", "field", "implementation", "time (ms)", "Msamples/s", "× GLM C++"],
+            prow,
+        )
+    )
     md += [f"- {x}" for x in notes] + [""]
 
     def speedup(d, n=1024):
@@ -509,14 +636,35 @@ def main(argv=None) -> int:
         return None if mine is None or base is None else base / mine
 
     s2, s3 = speedup(2), speedup(3)
-    tg = [["2D simplex ≥ 8× GLM C++ at 1024²", _fmt(s2) + "×", "met" if s2 and s2 >= 8 else ("n/a" if s2 is None else "NOT met")],
-          ["3D slice ≥ 6× GLM C++ at 1024²", _fmt(s3) + "×", "met" if s3 and s3 >= 6 else ("n/a" if s3 is None else "NOT met")]]
+    tg = [
+        [
+            "2D simplex ≥ 8× GLM C++ at 1024²",
+            _fmt(s2) + "×",
+            "met" if s2 and s2 >= 8 else ("n/a" if s2 is None else "NOT met"),
+        ],
+        [
+            "3D slice ≥ 6× GLM C++ at 1024²",
+            _fmt(s3) + "×",
+            "met" if s3 and s3 >= 6 else ("n/a" if s3 is None else "NOT met"),
+        ],
+    ]
     if "step_s" in fit_notes:
         st = fit_notes["step_s"]
-        tg.append(["fit step (value+grad, asphalt.toml @512) ≤ 40 ms", f"{st * 1e3:.1f} ms", "met" if st <= 0.040 else "NOT met"])
+        tg.append(
+            [
+                "fit step (value+grad, asphalt.toml @512) ≤ 40 ms",
+                f"{st * 1e3:.1f} ms",
+                "met" if st <= 0.040 else "NOT met",
+            ]
+        )
         tr, tt = fit_notes["fit_run_s"], fit_notes["fit_total_s"]
-        tg.append(["default fit (300 steps @512) ≤ 15 s", f"{tr:.1f} s loop, {tt:.1f} s with compile",
-                   ("met" if tt <= 15 else "met without compile only" if tr <= 15 else "NOT met")])
+        tg.append(
+            [
+                "default fit (300 steps @512) ≤ 15 s",
+                f"{tr:.1f} s loop, {tt:.1f} s with compile",
+                ("met" if tt <= 15 else "met without compile only" if tr <= 15 else "NOT met"),
+            ]
+        )
     md.append(table("Targets (reported, not asserted)", ["target", "measured", "status"], tg))
     md.append(f"total benchmark time {time.perf_counter() - t_start:.0f} s; {load()} at end.\n")
 

@@ -61,9 +61,7 @@ def jobs(references: Path):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "references", nargs="?", type=Path, default=ROOT.parent / "shared" / "references"
-    )
+    parser.add_argument("references", nargs="?", type=Path, default=ROOT.parent / "shared" / "references")
     parser.add_argument("--out", type=Path, default=ROOT / "references")
     args = parser.parse_args(argv)
     try:

@@ -30,12 +30,18 @@ def test_version_and_help_examples(capsys):
 @pytest.mark.parametrize(
     "doc, expect",
     [
-        ("[texture]\nsize = 512\nvarient = 'glm'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n", "texture.varient: unknown key (did you mean 'variant'?)"),
+        (
+            "[texture]\nsize = 512\nvarient = 'glm'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n",
+            "texture.varient: unknown key (did you mean 'variant'?)",
+        ),
         ("[[octaves]]\nkind='4d'\nfrequency=0.1\namplitude=1\n", "octaves[0].kind: expected one of '2d', '3d'"),
         ("[[octaves]]\nkind='2d'\nfrequency=-1\namplitude=1\n", "octaves[0].frequency: expected a value > 0"),
         ("[[octaves]]\nkind='2d'\nfrequency=0.013\namplitude=1\nperiodic=true\n", "whole number of cells"),
         ("this is = not toml [", "not valid TOML"),
-        ("[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n[fit]\nfree=['amplitudez']\n", "fit.free: unknown parameter 'amplitudez' (did you mean 'amplitudes'?)"),
+        (
+            "[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n[fit]\nfree=['amplitudez']\n",
+            "fit.free: unknown parameter 'amplitudez' (did you mean 'amplitudes'?)",
+        ),
     ],
 )
 def test_config_errors_are_one_line_exit_2(tmp_path, capsys, doc, expect):
@@ -49,7 +55,9 @@ def test_config_errors_are_one_line_exit_2(tmp_path, capsys, doc, expect):
 
 def test_several_config_errors_reported_together(tmp_path, capsys):
     p = tmp_path / "bad.toml"
-    p.write_text("[texture]\nsize='big'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=-3\n[normal]\nstencil='sobel4'\n")
+    p.write_text(
+        "[texture]\nsize='big'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=-3\n[normal]\nstencil='sobel4'\n"
+    )
     code, _, err = _run(["fit", str(p)], capsys)
     assert code == 2
     assert "3 problems" in err and "texture.size" in err and "amplitude" in err and "normal.stencil" in err
@@ -65,7 +73,9 @@ def test_missing_config_and_reference(tmp_path, capsys):
 def test_corrupt_reference_image(tmp_path, capsys):
     bad = tmp_path / "scan.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 20)
-    code, _, err = _run(["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(bad), "--out", str(tmp_path / "o")], capsys)
+    code, _, err = _run(
+        ["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(bad), "--out", str(tmp_path / "o")], capsys
+    )
     assert code == 2 and str(bad) in err and "Traceback" not in err
 
 
@@ -76,7 +86,9 @@ def test_fingerprint_with_nan_is_refused(tmp_path, capsys):
     fp["stats"]["512"]["quantiles"][3] = float("nan")
     bad = tmp_path / "nan.json"
     bad.write_text(json.dumps(fp).replace("NaN", "NaN"))
-    code, _, err = _run(["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(bad), "--out", str(tmp_path / "o")], capsys)
+    code, _, err = _run(
+        ["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(bad), "--out", str(tmp_path / "o")], capsys
+    )
     assert code == 2 and str(bad) in err and "Traceback" not in err
 
 

@@ -19,8 +19,13 @@ def test_bundled_configs_load():
 
 
 def test_base_merges_tables_and_replaces_lists(tmp_path):
-    (tmp_path / "a.toml").write_text("[texture]\nsize = 256\nvariant = 'fixed'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n[normal]\ndepth = 3.0\n")
-    (tmp_path / "b.toml").write_text("base = 'a.toml'\n[texture]\nsize = 128\n[[octaves]]\nkind='3d'\nfrequency=0.05\namplitude=2\n")
+    (tmp_path / "a.toml").write_text(
+        "[texture]\nsize = 256\nvariant = 'fixed'\n"
+        "[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n[normal]\ndepth = 3.0\n"
+    )
+    (tmp_path / "b.toml").write_text(
+        "base = 'a.toml'\n[texture]\nsize = 128\n[[octaves]]\nkind='3d'\nfrequency=0.05\namplitude=2\n"
+    )
     cfg = config_lib.load_config(tmp_path / "b.toml")
     assert cfg.size == 128 and cfg.variant == "fixed" and cfg.depth == 3.0
     assert [o.kind for o in cfg.octaves] == ["3d"]

@@ -20,9 +20,7 @@ from asphaltfit._src.texture import texture_height, texture_render
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("height.png", "normal.png", "render.png", "asphaltfit.toml")
-SIZE = (
-    32  # one size for most tests: every new size compiles the tile, normal and render kernels again
-)
+SIZE = 32  # one size for most tests: every new size compiles the tile, normal and render kernels again
 
 
 def _small(path: Path, doc: dict | None = None):
@@ -33,9 +31,7 @@ def _small(path: Path, doc: dict | None = None):
     return parse_config(doc, path=path)
 
 
-pytestmark = pytest.mark.filterwarnings(
-    "ignore:octave .* aliases"
-)  # small test sizes alias the top octaves
+pytestmark = pytest.mark.filterwarnings("ignore:octave .* aliases")  # small test sizes alias the top octaves
 
 
 @pytest.fixture(scope="module")
@@ -70,9 +66,7 @@ def test_modes_sizes_and_values(small_scene, tmp_path):
     assert np.array_equal(n_png, np.asarray(encode_normals(n)))
     decoded = np.asarray(decode_normals(n_png))
     assert np.allclose(np.linalg.norm(decoded, axis=-1), 1.0, atol=1e-6)
-    assert (
-        np.abs(decoded - np.asarray(n)).max() <= 1.5 / 255
-    )  # half a level per component, renormalized
+    assert np.abs(decoded - np.asarray(n)).max() <= 1.5 / 255  # half a level per component, renormalized
 
     # render.png: the scene from the decoded normal.png, clipped and sRGB-encoded
     want = srgb_encode(np.asarray(texture_render(cfg, jnp.asarray(decoded))))
@@ -86,13 +80,9 @@ def test_srgb_encode():
 
 
 def test_directx_flips_green(small_scene, tmp_path):
-    gl = _png(
-        export_textures(small_scene, tmp_path / "gl", size=SIZE, progress=False)["normal"]
-    ).astype(int)
+    gl = _png(export_textures(small_scene, tmp_path / "gl", size=SIZE, progress=False)["normal"]).astype(int)
     dx = _png(
-        export_textures(
-            small_scene, tmp_path / "dx", size=SIZE, normal_convention="directx", progress=False
-        )["normal"]
+        export_textures(small_scene, tmp_path / "dx", size=SIZE, normal_convention="directx", progress=False)["normal"]
     ).astype(int)
     assert np.array_equal(gl[..., [0, 2]], dx[..., [0, 2]])
     # round((1 - n) * 127.5) = 255 - round((1 + n) * 127.5), up to ties at exact halves
@@ -112,12 +102,8 @@ def test_config_reloads_and_reexports_identically(small_scene, tmp_path):
 def test_tiled_export_equals_one_shot(tmp_path):
     for name in ("asphalt.toml", "seed.toml"):
         cfg = _small(ROOT / "configs" / name)
-        tiled = export_textures(
-            cfg, tmp_path / f"t-{name}", size=96, tile=32, height_bits=16, progress=False
-        )
-        whole = export_textures(
-            cfg, tmp_path / f"w-{name}", size=96, tile=96, height_bits=16, progress=False
-        )
+        tiled = export_textures(cfg, tmp_path / f"t-{name}", size=96, tile=32, height_bits=16, progress=False)
+        whole = export_textures(cfg, tmp_path / f"w-{name}", size=96, tile=96, height_bits=16, progress=False)
         for key in ("height", "normal", "render"):
             assert tiled[key].read_bytes() == whole[key].read_bytes(), (name, key)
         # and both are the in-memory pipeline's texture, bit for bit before quantization
@@ -133,9 +119,7 @@ def _seam_ratio(h: np.ndarray) -> float:
     n = h.shape[0]
     t = np.tile(h.astype(np.float64), (2, 2))
     across = np.concatenate([np.abs(t[:, n] - t[:, n - 1]), np.abs(t[n, :] - t[n - 1, :])])
-    inside = np.concatenate(
-        [np.abs(np.diff(h, axis=1)).ravel(), np.abs(np.diff(h, axis=0)).ravel()]
-    )
+    inside = np.concatenate([np.abs(np.diff(h, axis=1)).ravel(), np.abs(np.diff(h, axis=0)).ravel()])
     return float(across.mean() / inside.mean())
 
 
@@ -150,9 +134,7 @@ def _mean_seam_ratio(path: Path, tmp_path: Path, *, exports: int = 4, size: int 
         for octave in doc["octaves"]:
             octave["offset"] = [float(v) for v in rng.uniform(0.0, 100.0, 2)]
         cfg = _small(path, doc)
-        paths = export_textures(
-            cfg, tmp_path / f"{path.stem}{seed}", size=size, height_bits=16, progress=False
-        )
+        paths = export_textures(cfg, tmp_path / f"{path.stem}{seed}", size=size, height_bits=16, progress=False)
         ratios.append(_seam_ratio(_png(paths["height"]) / 65535))
     return float(np.mean(ratios))
 
@@ -200,9 +182,7 @@ def test_interrupted_export_leaves_no_partial_files(small_scene, tmp_path, monke
 def test_export_replaces_files_and_writes_glsl(small_scene, tmp_path):
     out = tmp_path / "out"
     export_textures(small_scene, out, size=SIZE, progress=False)
-    paths = export_textures(
-        small_scene, out, size=SIZE, height_bits=16, glsl=out / "asphalt.glsl", progress=False
-    )
+    paths = export_textures(small_scene, out, size=SIZE, height_bits=16, glsl=out / "asphalt.glsl", progress=False)
     with Image.open(paths["height"]) as im:
         assert (im.mode, im.size) == ("I;16", (SIZE, SIZE))
     assert sorted(p.name for p in out.iterdir()) == sorted((*NAMES, "asphalt.glsl"))

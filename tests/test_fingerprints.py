@@ -22,9 +22,7 @@ RTOL, ATOL = 5e-6, 1e-10
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "make_fingerprints", ROOT / "scripts" / "make_fingerprints.py"
-    )
+    spec = importlib.util.spec_from_file_location("make_fingerprints", ROOT / "scripts" / "make_fingerprints.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -87,9 +85,7 @@ def test_fingerprint_from_image_and_round_trip(small_fp, tmp_path):
 
 
 def test_stats_at_names_the_sizes(small_fp):
-    with pytest.raises(
-        UserError, match="no statistics at size 512; this fingerprint has sizes 16, 32"
-    ):
+    with pytest.raises(UserError, match="no statistics at size 512; this fingerprint has sizes 16, 32"):
         F.stats_at(small_fp, 512)
     with pytest.raises(UserError, match=r"^ref\.json: no statistics at size 8;"):
         F.stats_at(small_fp, 8, where="ref.json")
@@ -153,9 +149,7 @@ def test_nan_and_missing_file(tmp_path, small_fp):
     with pytest.raises(UserError, match="not found"):
         F.read_fingerprint(tmp_path / "nope.json")
     with pytest.raises(ValueError):
-        F.write_fingerprint(
-            tmp_path / "x.json", _broken(small_fp, lambda fp: fp.update(tile_size_m=float("nan")))
-        )
+        F.write_fingerprint(tmp_path / "x.json", _broken(small_fp, lambda fp: fp.update(tile_size_m=float("nan"))))
     (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00")
     with pytest.raises(UserError, match="cannot read"):
         F.read_fingerprint(tmp_path / "bin.json")

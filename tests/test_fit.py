@@ -159,12 +159,26 @@ def _write_cfg(tmp_path, steps):
     from asphaltfit._src.fingerprint import write_fingerprint
 
     stats = {k: [float(x) for x in v] for k, v in _stats_of(_cfg()).items()}
-    fp = {"format": "asphaltfit-fingerprint", "version": 1, "kind": "height", "source": "synthetic", "licence": "CC0 1.0",
-          "author": "test", "material": "synthetic", "image_size": [SIZE, SIZE], "window": False, "stats": {str(SIZE): stats}}
+    fp = {
+        "format": "asphaltfit-fingerprint",
+        "version": 1,
+        "kind": "height",
+        "source": "synthetic",
+        "licence": "CC0 1.0",
+        "author": "test",
+        "material": "synthetic",
+        "image_size": [SIZE, SIZE],
+        "window": False,
+        "stats": {str(SIZE): stats},
+    }
     write_fingerprint(ref, fp)
     doc = dict(DOC)
     doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)]
-    doc["fit"] = dict(DOC["fit"], steps=steps, targets=[{"reference": "ref.json", "kind": "height", "weights": {"band_power_db": 1.0, "quantiles": 20.0}}])
+    doc["fit"] = dict(
+        DOC["fit"],
+        steps=steps,
+        targets=[{"reference": "ref.json", "kind": "height", "weights": {"band_power_db": 1.0, "quantiles": 20.0}}],
+    )
     path = tmp_path / "cfg.toml"
     path.write_text(config_lib.dump_config(doc))
     return path
@@ -181,7 +195,9 @@ def test_run_fit_writes_outputs_and_resume_continues(tmp_path):
     assert lines[0].startswith("step,loss,height.band_power_db,height.quantiles,seconds") and len(lines) == 41
     # fitted.toml is a complete config that loads and reproduces the result
     fitted = config_lib.load_config(tmp_path / "a" / "fitted.toml")
-    assert [o.amplitude for o in fitted.octaves] == pytest.approx(straight.fitted and [o["amplitude"] for o in straight.fitted["octaves"]])
+    assert [o.amplitude for o in fitted.octaves] == pytest.approx(
+        straight.fitted and [o["amplitude"] for o in straight.fitted["octaves"]]
+    )
     assert fitted.fit.targets[0].reference == str((tmp_path / "ref.json").resolve())
     # 20 steps, then resume to 40: the same parameters as 40 straight steps
     half = run_fit(cfg, tmp_path / "b", steps=20, progress=False)
@@ -197,8 +213,13 @@ def test_sigint_stops_cleanly_and_resume_finishes(tmp_path):
     path = _write_cfg(tmp_path, 100000)
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "asphaltfit._src.cli", "fit", str(path), "--out", str(out), "--no-export"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "asphaltfit._src.cli", "fit", str(path), "--out", str(out), "--no-export"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        text=True,
+    )
     deadline = time.time() + 120
     while time.time() < deadline and not (out / "checkpoint.npz").exists():
         time.sleep(0.2)

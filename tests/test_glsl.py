@@ -47,9 +47,7 @@ void main() { gl_Position = vec4(pos, 0.0, 1.0); }
 
 @pytest.fixture(scope="module")
 def gl():
-    moderngl = pytest.importorskip(
-        "moderngl", reason="moderngl is not installed (pip install moderngl)"
-    )
+    moderngl = pytest.importorskip("moderngl", reason="moderngl is not installed (pip install moderngl)")
     try:
         ctx = moderngl.create_standalone_context(backend="egl", require=330)
     except Exception as e:  # noqa: BLE001 - any failure to make a context means: no OpenGL here
@@ -62,9 +60,7 @@ def _draw(ctx, fragment: str, width: int, height: int, *, components: int, textu
     """Runs ``fragment`` once per pixel of a float32 target; returns [height, width, components],
     row 0 = GL's bottom row (gl_FragCoord.y = 0.5)."""
     prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=fragment)
-    vbo = ctx.buffer(
-        np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes()
-    )  # one covering triangle
+    vbo = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], np.float32).tobytes())  # one covering triangle
     vao = ctx.vertex_array(prog, [(vbo, "2f", "pos")])
     target = ctx.texture((width, height), components, dtype="f4")
     fbo = ctx.framebuffer(color_attachments=[target])
@@ -113,9 +109,7 @@ def test_height_and_normal_match_export(gl, path):
 
     normals = _draw(gl, _height_shader(source, size, "normal"), size, size, components=3)
     want_n = np.asarray(normal_map(want, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap))
-    if not all(
-        p > 0 for p in cfg.spec.periods
-    ):  # the shader continues the noise past the edges; the
+    if not all(p > 0 for p in cfg.spec.periods):  # the shader continues the noise past the edges; the
         normals, want_n = (
             normals[1:-1, 1:-1],
             want_n[1:-1, 1:-1],
@@ -135,9 +129,7 @@ def test_default_constants_are_measured_at_texture_size():
     cfg = load_config(ROOT / "configs/asphalt.toml")
     src = glsl_source(cfg)
     raw = _raw_range(cfg, cfg.size)
-    assert (
-        f"ASPHALT_RAW_MIN = {np.format_float_scientific(np.float32(raw[0]), unique=True)};" in src
-    )
+    assert f"ASPHALT_RAW_MIN = {np.format_float_scientific(np.float32(raw[0]), unique=True)};" in src
     assert "float asphalt_height(vec2 uv)" in src and "vec3 asphalt_normal(vec2 uv)" in src
     assert src.startswith("// asphaltfit procedural asphalt")
 

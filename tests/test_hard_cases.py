@@ -11,8 +11,8 @@ computation; those are tested too.
 from __future__ import annotations
 
 import contextlib
-import functools
 import dataclasses
+import functools
 from pathlib import Path
 
 import jax
@@ -167,7 +167,9 @@ def _glm_vertices(k):
 def test_simplex3_fixed_zero_at_vertices_on_lattice_plane(k, dtype):
     vx, vy = _glm_vertices(k)
     with precision(dtype) as dt:
-        v = np.asarray(af.simplex3(jnp.asarray(vx, dt), jnp.asarray(vy, dt), jnp.asarray(float(k), dt), variant="fixed"))
+        v = np.asarray(
+            af.simplex3(jnp.asarray(vx, dt), jnp.asarray(vy, dt), jnp.asarray(float(k), dt), variant="fixed")
+        )
     # GLM vertices (multiples of 1/6) are not representable in binary: half an ulp of a coordinate below
     # 8 (float32: 4.8e-7) times the kernel's largest slope (< 8) bounds the value at the rounded vertex.
     np.testing.assert_allclose(v, 0.0, atol=4e-6 if dtype == "float32" else 1e-12)
@@ -178,7 +180,9 @@ def test_simplex3_fixed_zero_at_vertices_on_lattice_plane(k, dtype):
 def test_simplex3_periodic_zero_at_vertices_on_lattice_plane(k, dtype):
     gx, gy = np.meshgrid(np.arange(-4.0, 5.0), np.arange(-4.0, 5.0))
     with precision(dtype) as dt:
-        v = np.asarray(af.simplex3(jnp.asarray(gx, dt), jnp.asarray(gy, dt), jnp.asarray(float(k), dt), period=(8, 8, 8)))
+        v = np.asarray(
+            af.simplex3(jnp.asarray(gx, dt), jnp.asarray(gy, dt), jnp.asarray(float(k), dt), period=(8, 8, 8))
+        )
     np.testing.assert_allclose(v, 0.0, atol=1e-6)
 
 
@@ -422,9 +426,11 @@ def _height_image(case, dt):
     }[case]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _normal_grad(stencil, wrap):
-    return jax.jit(jax.grad(lambda a, b, w: jnp.sum(w * normal_map(a, depth=b, stencil=stencil, wrap=wrap)), argnums=(0, 1)))
+    return jax.jit(
+        jax.grad(lambda a, b, w: jnp.sum(w * normal_map(a, depth=b, stencil=stencil, wrap=wrap)), argnums=(0, 1))
+    )
 
 
 NORMAL_CASES = ["flat", "cliff", "spike", "checker", "1x1", "2x2", "3x3", "1x5"]
@@ -439,11 +445,21 @@ def _normal_grid():
     for stencil in STENCILS:
         cases = NORMAL_CASES if stencil in ("triangles8", "sobel5") else ["cliff", "spike", "1x1"]
         for case in cases:
-            for dtype in ("float32",) + (("float64",) if case in ("cliff", "1x1", "2x2") and stencil == "triangles8" else ()):
+            for dtype in ("float32",) + (
+                ("float64",) if case in ("cliff", "1x1", "2x2") and stencil == "triangles8" else ()
+            ):
                 for wrap in (True, False):
                     for depth in (0.0, 1e4) if wrap else (1.0,):
-                        out.append(pytest.param(stencil, case, dtype, wrap, depth,
-                                                id=f"{stencil}-{case}-{dtype}-{'wrap' if wrap else 'clamp'}-depth{depth:g}"))
+                        out.append(
+                            pytest.param(
+                                stencil,
+                                case,
+                                dtype,
+                                wrap,
+                                depth,
+                                id=f"{stencil}-{case}-{dtype}-{'wrap' if wrap else 'clamp'}-depth{depth:g}",
+                            )
+                        )
     return out
 
 
@@ -485,7 +501,9 @@ def test_property_normal_map_unit_length_and_finite_gradients(seed, log_depth, s
     h = jnp.asarray(np.random.default_rng(seed).random((5, 6)) * scale, jnp.float32)
     d = jnp.asarray(10.0**log_depth, jnp.float32)
     n = normal_map(h, depth=d, stencil=stencil, wrap=wrap)
-    gh, gd = jax.grad(lambda a, b: jnp.sum(normal_map(a, depth=b, stencil=stencil, wrap=wrap)[..., :2]), argnums=(0, 1))(h, d)
+    gh, gd = jax.grad(
+        lambda a, b: jnp.sum(normal_map(a, depth=b, stencil=stencil, wrap=wrap)[..., :2]), argnums=(0, 1)
+    )(h, d)
     assert _finite(n) and _finite(gh) and _finite(gd)
     np.testing.assert_allclose(np.linalg.norm(np.asarray(n, np.float64), axis=-1), 1.0, atol=2e-6)
 
@@ -522,8 +540,9 @@ def _normals_world(dt):
 
 
 def _bp(n, v, ld, lc, s):
-    return shading.blinn_phong(n, v, ld, lc, base_color=jnp.full((3,), 0.2, n.dtype), ambient=0.1,
-                               specular_strength=0.5, shininess=s)
+    return shading.blinn_phong(
+        n, v, ld, lc, base_color=jnp.full((3,), 0.2, n.dtype), ambient=0.1, specular_strength=0.5, shininess=s
+    )
 
 
 @jax.jit
@@ -549,8 +568,16 @@ def test_blinn_phong_grazing_and_below_horizon_finite_values_and_gradients(light
         )
 
         def f(n, v, ld, lc, s):
-            return shading.blinn_phong(n, v, ld, lc, base_color=jnp.asarray([0.2, 0.2, 0.2], dt), ambient=0.1,
-                                       specular_strength=0.5, shininess=s)
+            return shading.blinn_phong(
+                n,
+                v,
+                ld,
+                lc,
+                base_color=jnp.asarray([0.2, 0.2, 0.2], dt),
+                ambient=0.1,
+                specular_strength=0.5,
+                shininess=s,
+            )
 
         out, grads = _bp_value_and_grad(*args)
     out = np.asarray(out)
@@ -565,8 +592,13 @@ def test_blinn_phong_grazing_and_below_horizon_finite_values_and_gradients(light
 def test_blinn_specular_n_dot_h_zero_gives_zero_and_finite_gradients(shininess, dtype):
     """N = +z, L = (1, 0, 0.5), V = (1, 0, -0.5): H = +x is perpendicular to N while N.L > 0."""
     with precision(dtype) as dt:
-        args = (jnp.asarray([[0.0, 0.0, 1.0]], dt), jnp.asarray([1.0, 0.0, -0.5], dt),
-                jnp.asarray([[1.0, 0.0, 0.5]], dt), jnp.ones((1, 3), dt), jnp.asarray(shininess, dt))
+        args = (
+            jnp.asarray([[0.0, 0.0, 1.0]], dt),
+            jnp.asarray([1.0, 0.0, -0.5], dt),
+            jnp.asarray([[1.0, 0.0, 0.5]], dt),
+            jnp.ones((1, 3), dt),
+            jnp.asarray(shininess, dt),
+        )
         f = lambda n, v, ld, lc, s: shading.blinn_specular(n, v, ld, lc, shininess=s)  # noqa: E731
         out = f(*args)
         grads = jax.grad(lambda *a: jnp.sum(f(*a)), argnums=(0, 1, 2, 3, 4))(*args)
@@ -576,8 +608,12 @@ def test_blinn_specular_n_dot_h_zero_gives_zero_and_finite_gradients(shininess, 
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_blinn_specular_light_opposite_viewer_zero_half_vector_finite(dtype):
     with precision(dtype) as dt:
-        args = (jnp.asarray([[0.0, 1.0, 0.0]], dt), jnp.asarray([1.0, 0.0, 0.0], dt),
-                jnp.asarray([[-1.0, 0.0, 0.0]], dt), jnp.ones((1, 3), dt))
+        args = (
+            jnp.asarray([[0.0, 1.0, 0.0]], dt),
+            jnp.asarray([1.0, 0.0, 0.0], dt),
+            jnp.asarray([[-1.0, 0.0, 0.0]], dt),
+            jnp.ones((1, 3), dt),
+        )
         f = lambda n, v, ld, lc: shading.blinn_specular(n, v, ld, lc, shininess=1e4)  # noqa: E731
         out = f(*args)
         grads = jax.grad(lambda *a: jnp.sum(f(*a)), argnums=(0, 1, 2, 3))(*args)
@@ -591,7 +627,9 @@ def test_safe_pow_at_zero_one_and_huge_exponent_against_float64(dtype):
     with precision(dtype) as dt:
         xs, ps = jnp.asarray(x, dt)[:, None], jnp.asarray(p, dt)[None, :]
         v = shading.safe_pow(jnp.broadcast_to(xs, (8, 4)), ps)
-        gx, gp = jax.grad(lambda a, b: jnp.sum(shading.safe_pow(jnp.broadcast_to(a, (8, 4)), b)), argnums=(0, 1))(xs, ps)
+        gx, gp = jax.grad(lambda a, b: jnp.sum(shading.safe_pow(jnp.broadcast_to(a, (8, 4)), b)), argnums=(0, 1))(
+            xs, ps
+        )
     assert _finite(v) and _finite(gx) and _finite(gp)
     ref = np.power(x[:, None], p[None, :])
     np.testing.assert_allclose(np.asarray(v, np.float64), ref, rtol=2e-3 if dtype == "float32" else 1e-10, atol=1e-18)
@@ -637,8 +675,9 @@ LIGHTS = {
 )
 def test_render_grazing_cameras_and_lights_finite_values_and_gradients(camera, lights, dtype):
     shininess = 1e4 if dtype == "float32" else 32.0
-    scene = dataclasses.replace(default_scene(), width=12, height=8, camera=CAMERAS[camera], lights=LIGHTS[lights],
-                                shininess=shininess)
+    scene = dataclasses.replace(
+        default_scene(), width=12, height=8, camera=CAMERAS[camera], lights=LIGHTS[lights], shininess=shininess
+    )
     with precision(dtype) as dt:
         tex = {"normal": normal_map(_height_image("cliff", dt), depth=1e4, stencil="triangles8")}
         img, (g_scene, g_tex) = _scene_grad(scene, tex)
@@ -702,8 +741,11 @@ def test_stats_degenerate_images_finite_values_and_distance_gradients(case, kind
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_stats_constant_image_documented_values(dtype):
     with precision(dtype):
-        s = image_stats(_stat_image("constant", jnp.float32 if dtype == "float32" else jnp.float64), kind="height",
-                        which=AVAILABLE_STATS["height"])
+        s = image_stats(
+            _stat_image("constant", jnp.float32 if dtype == "float32" else jnp.float64),
+            kind="height",
+            which=AVAILABLE_STATS["height"],
+        )
     np.testing.assert_allclose(np.asarray(s["band_power_db"]), -120.0, atol=1e-3)
     np.testing.assert_allclose(np.asarray(s["quantiles"]), 0.5, atol=1e-7)
     np.testing.assert_allclose(np.asarray(s["slope_quantiles"]), 0.0, atol=1e-7)
@@ -762,7 +804,9 @@ def test_stat_distance_refuses_mismatched_shapes_and_unknown_names():
 def test_property_stat_distance_gradients_finite_for_quantized_images(seed, levels, size):
     rng = np.random.default_rng(seed)
     img = jnp.asarray(rng.integers(0, levels, (size, size)) / max(levels - 1, 1), jnp.float32)
-    ref = image_stats(jnp.asarray(rng.random((size, size)), jnp.float32), kind="height", which=AVAILABLE_STATS["height"])
+    ref = image_stats(
+        jnp.asarray(rng.random((size, size)), jnp.float32), kind="height", which=AVAILABLE_STATS["height"]
+    )
 
     def loss(x):
         s = image_stats(x, kind="height", which=AVAILABLE_STATS["height"])

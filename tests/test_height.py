@@ -56,7 +56,9 @@ def test_basis_is_linear_in_amplitudes():
     p = af.height_params(OCTS)
     basis = af.noise_basis(p, spec, 64)
     assert basis.shape == (len(OCTS), 64, 64)
-    np.testing.assert_allclose(np.asarray(af.combine(p.amplitude, basis)), np.asarray(af.height_field(p, spec, 64)), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(af.combine(p.amplitude, basis)), np.asarray(af.height_field(p, spec, 64)), atol=1e-6
+    )
 
 
 def test_rendering_at_twice_the_size_refines_the_same_texture():
@@ -110,7 +112,9 @@ def test_normalize_minmax_and_standardize(dtype):
         x = jnp.asarray(np.random.default_rng(0).normal(size=(16, 16)), dtype)
         n = af.normalize_minmax(x)
         assert float(n.min()) == 0.0 and abs(float(n.max()) - 1.0) < 1e-6
-        np.testing.assert_allclose(np.asarray(n), (np.asarray(x) - np.asarray(x).min()) / np.ptp(np.asarray(x)), atol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(n), (np.asarray(x) - np.asarray(x).min()) / np.ptp(np.asarray(x)), atol=1e-6
+        )
         s = af.standardize(x)
         assert abs(float(s.mean())) < 1e-5 and abs(float(s.std()) - 1.0) < 1e-5
         for flat in (jnp.zeros((8, 8), dtype), jnp.full((8, 8), 3.0, dtype)):

@@ -68,9 +68,7 @@ def test_jpeg_matches_pillows_decode(tmp_path):
     path = save(tmp_path, "c.jpg", Image.fromarray(RGB8), quality=95)
     with Image.open(path) as im:
         decoded = np.asarray(im) / 255
-    np.testing.assert_allclose(
-        read_image(path, kind="photo"), luminance(srgb_to_linear(decoded)), atol=1e-6
-    )
+    np.testing.assert_allclose(read_image(path, kind="photo"), luminance(srgb_to_linear(decoded)), atol=1e-6)
 
 
 def test_float_tiff_and_npy(tmp_path):
@@ -80,17 +78,11 @@ def test_float_tiff_and_npy(tmp_path):
     np.testing.assert_array_equal(read_image(path, kind="height"), data)
     for dtype in (np.float32, np.float64, np.float16):
         np.save(tmp_path / "f.npy", data.astype(dtype))
-        np.testing.assert_allclose(
-            read_image(tmp_path / "f.npy", kind="height"), data.astype(dtype), atol=1e-7
-        )
+        np.testing.assert_allclose(read_image(tmp_path / "f.npy", kind="height"), data.astype(dtype), atol=1e-7)
     np.save(tmp_path / "u8.npy", GREY8)
-    np.testing.assert_allclose(
-        read_image(tmp_path / "u8.npy", kind="height"), GREY8 / 255, atol=1e-7
-    )
+    np.testing.assert_allclose(read_image(tmp_path / "u8.npy", kind="height"), GREY8 / 255, atol=1e-7)
     np.save(tmp_path / "u16.npy", GREY16)
-    np.testing.assert_allclose(
-        read_image(tmp_path / "u16.npy", kind="height"), GREY16 / 65535, atol=1e-7
-    )
+    np.testing.assert_allclose(read_image(tmp_path / "u16.npy", kind="height"), GREY16 / 65535, atol=1e-7)
     np.save(tmp_path / "c1.npy", data[..., None])  # [H, W, 1]
     np.testing.assert_array_equal(read_image(tmp_path / "c1.npy", kind="height"), data)
 
@@ -100,25 +92,17 @@ def test_format_comes_from_the_content_not_the_suffix(tmp_path):
     np.testing.assert_allclose(read_image(path, kind="height"), GREY8 / 255, atol=1e-7)
     np.save(tmp_path / "x.npy", GREY8)
     (tmp_path / "x.npy").rename(tmp_path / "x.dat")
-    np.testing.assert_allclose(
-        read_image(tmp_path / "x.dat", kind="height"), GREY8 / 255, atol=1e-7
-    )
+    np.testing.assert_allclose(read_image(tmp_path / "x.dat", kind="height"), GREY8 / 255, atol=1e-7)
 
 
 def test_other_pillow_modes(tmp_path):
     bits = Image.fromarray(GREY8 > 127)
-    np.testing.assert_array_equal(
-        read_image(save(tmp_path, "b.png", bits), kind="height"), (GREY8 > 127) * 1.0
-    )
+    np.testing.assert_array_equal(read_image(save(tmp_path, "b.png", bits), kind="height"), (GREY8 > 127) * 1.0)
     la = Image.fromarray(np.stack([GREY8, GREY8[::-1]], -1))
-    np.testing.assert_allclose(
-        read_image(save(tmp_path, "la.png", la), kind="height"), GREY8 / 255, atol=1e-7
-    )
+    np.testing.assert_allclose(read_image(save(tmp_path, "la.png", la), kind="height"), GREY8 / 255, atol=1e-7)
     palette = Image.fromarray(RGB8).quantize(16)
     want = luminance(np.asarray(palette.convert("RGB")) / 255)
-    np.testing.assert_allclose(
-        read_image(save(tmp_path, "p.png", palette), kind="height"), want, atol=1e-6
-    )
+    np.testing.assert_allclose(read_image(save(tmp_path, "p.png", palette), kind="height"), want, atol=1e-6)
 
 
 def test_photo_decodes_srgb_to_linear_luminance(tmp_path):
@@ -126,15 +110,8 @@ def test_photo_decodes_srgb_to_linear_luminance(tmp_path):
     np.testing.assert_allclose(rgb, luminance(srgb_to_linear(RGB8 / 255)), atol=1e-6)
     grey = read_image(save(tmp_path, "g.png", Image.fromarray(GREY8)), kind="photo")
     np.testing.assert_allclose(grey, srgb_to_linear(GREY8 / 255), atol=1e-6)
-    assert (
-        float(
-            read_image(save(tmp_path, "w.png", Image.new("L", (16, 16), 255)), kind="photo").min()
-        )
-        == 1.0
-    )
-    data = (
-        RNG.random((16, 16)).astype(np.float32) * 3
-    )  # float data is linear, taken as is (HDR allowed)
+    assert float(read_image(save(tmp_path, "w.png", Image.new("L", (16, 16), 255)), kind="photo").min()) == 1.0
+    data = RNG.random((16, 16)).astype(np.float32) * 3  # float data is linear, taken as is (HDR allowed)
     np.save(tmp_path / "p.npy", data)
     np.testing.assert_array_equal(read_image(tmp_path / "p.npy", kind="photo"), data)
 
@@ -210,13 +187,9 @@ def test_garbage_and_foreign_files(tmp_path):
 
 
 def test_too_small(tmp_path):
-    message = _assert_user_error(
-        save(tmp_path, "s.png", Image.new("L", (40, MIN_SIDE - 1))), "at least 16x16"
-    )
+    message = _assert_user_error(save(tmp_path, "s.png", Image.new("L", (40, MIN_SIDE - 1))), "at least 16x16")
     assert "40x15" in message
-    assert read_image(
-        save(tmp_path, "ok.png", Image.new("L", (MIN_SIDE, MIN_SIDE))), kind="height"
-    ).shape == (16, 16)
+    assert read_image(save(tmp_path, "ok.png", Image.new("L", (MIN_SIDE, MIN_SIDE))), kind="height").shape == (16, 16)
 
 
 def test_non_finite_float_images(tmp_path):
@@ -234,9 +207,7 @@ def test_non_finite_float_images(tmp_path):
 
 
 def test_wrong_content_for_the_kind(tmp_path):
-    _assert_user_error(
-        save(tmp_path, "g.png", Image.fromarray(GREY8)), "3 colour channels", kind="normal"
-    )
+    _assert_user_error(save(tmp_path, "g.png", Image.fromarray(GREY8)), "3 colour channels", kind="normal")
     np.save(tmp_path / "big.npy", np.full((16, 16), 2.0))
     _assert_user_error(tmp_path / "big.npy", r"outside \[0, 1\]")
     np.save(tmp_path / "zero.npy", np.zeros((16, 16, 3)))
@@ -251,17 +222,13 @@ def test_integer_factors_are_exact_box_means():
     assert out.dtype == np.float32
     # (32, 16) from 64 x 48: the centred 64 x 32 crop first (columns 8..39), then 2 x 2 blocks
     crop = image[:, 8:40, 0]
-    np.testing.assert_allclose(
-        resample(image[..., 0], (32, 16)), crop.reshape(32, 2, 16, 2).mean((1, 3)), atol=1e-7
-    )
+    np.testing.assert_allclose(resample(image[..., 0], (32, 16)), crop.reshape(32, 2, 16, 2).mean((1, 3)), atol=1e-7)
 
 
 def test_non_square_is_centre_cropped_first():
     image = RNG.random((40, 64))
     np.testing.assert_allclose(resample(image, 20), resample(image[:, 12:52], 20), atol=0)
-    np.testing.assert_allclose(
-        resample(image, 20), image[:, 12:52].reshape(20, 2, 20, 2).mean((1, 3)), atol=1e-7
-    )
+    np.testing.assert_allclose(resample(image, 20), image[:, 12:52].reshape(20, 2, 20, 2).mean((1, 3)), atol=1e-7)
 
 
 def test_fractional_factors_use_pillow_box_and_lanczos():
@@ -274,8 +241,6 @@ def test_fractional_factors_use_pillow_box_and_lanczos():
     # for the noise's own sampling error of a mean.
     assert abs(float(shrunk.mean()) - float(image.mean())) < 1e-2
     grown = resample(image, 45)
-    np.testing.assert_array_equal(
-        grown, np.asarray(Image.fromarray(image).resize((45, 45), Image.LANCZOS))
-    )
+    np.testing.assert_array_equal(grown, np.asarray(Image.fromarray(image).resize((45, 45), Image.LANCZOS)))
     with pytest.raises(ValueError):
         resample(image, 0)

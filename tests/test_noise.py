@@ -131,7 +131,9 @@ def test_continuity_and_finite_gradients(f):
         pts = np.concatenate([v2, diag, RNG.uniform(-9, 9, (200, 2))])
         gx, gy = grad(jnp.asarray(pts[:, 0]), jnp.asarray(pts[:, 1]))
         assert np.all(np.isfinite(gx)) and np.all(np.isfinite(gy))
-    gx32, gy32 = jax.vmap(jax.grad(f, argnums=(0, 1)))(jnp.asarray(pts[:, 0], jnp.float32), jnp.asarray(pts[:, 1], jnp.float32))
+    gx32, gy32 = jax.vmap(jax.grad(f, argnums=(0, 1)))(
+        jnp.asarray(pts[:, 0], jnp.float32), jnp.asarray(pts[:, 1], jnp.float32)
+    )
     assert np.all(np.isfinite(gx32)) and np.all(np.isfinite(gy32))
 
 
@@ -215,4 +217,6 @@ def test_jit_vmap_and_broadcasting_agree():
     np.testing.assert_array_equal(np.asarray(eager), np.asarray(jitted))
     np.testing.assert_allclose(np.asarray(eager), np.asarray(mapped), atol=1e-6)
     e2 = simplex2(x, y, period=(8, 8))
-    np.testing.assert_allclose(np.asarray(e2), np.asarray(jax.vmap(lambda a: simplex2(a, y, period=(8, 8)))(x)), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(e2), np.asarray(jax.vmap(lambda a: simplex2(a, y, period=(8, 8)))(x)), atol=1e-6
+    )

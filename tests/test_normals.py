@@ -63,10 +63,7 @@ def _reference_triangles8(h, depth, wrap):
 
     ring = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)]
     centre = np.stack([np.zeros_like(h), np.zeros_like(h), depth * h], axis=-1)
-    pts = [
-        np.stack([np.full_like(h, dx), np.full_like(h, dy), depth * neighbour(dx, dy)], -1)
-        for dx, dy in ring
-    ]
+    pts = [np.stack([np.full_like(h, dx), np.full_like(h, dy), depth * neighbour(dx, dy)], -1) for dx, dy in ring]
     total = np.zeros(h.shape + (3,))
     for i in range(8):
         face = np.cross(pts[i] - centre, pts[(i + 1) % 8] - centre)
@@ -93,9 +90,7 @@ def test_wrap_really_wraps_and_clamp_replicates():
     h = jnp.asarray(rng.random(SHAPE), jnp.float32)
     rolled = jnp.roll(h, (3, 5), axis=(0, 1))
     # A tiling texture's normals move with it; a clamped one's do not at the seam.
-    np.testing.assert_allclose(
-        normal_map(rolled), jnp.roll(normal_map(h), (3, 5), axis=(0, 1)), atol=1e-6
-    )
+    np.testing.assert_allclose(normal_map(rolled), jnp.roll(normal_map(h), (3, 5), axis=(0, 1)), atol=1e-6)
     assert not np.allclose(normal_map(h, wrap=False)[0], normal_map(h, wrap=True)[0])
 
 
@@ -159,32 +154,22 @@ def test_finite_values_and_gradients_at_degenerate_inputs(dtype):
             run = jax.jit(jax.value_and_grad(f, argnums=(0, 1), has_aux=True))  # compiles once
             outs = [[run(hgt, dep) for dep in depths] for hgt in heights]
             n, gh, gd = (
-                jnp.stack(
-                    [jnp.stack([pick(o) for o in row]) for row in outs]
-                )  # [height, depth, ...]
+                jnp.stack([jnp.stack([pick(o) for o in row]) for row in outs])  # [height, depth, ...]
                 for pick in (lambda o: o[0][1], lambda o: o[1][0], lambda o: o[1][1])
             )
             where = f"{stencil} wrap={wrap}"
             assert bool(jnp.all(jnp.isfinite(n))), where
-            np.testing.assert_allclose(
-                jnp.linalg.norm(n, axis=-1), 1.0, atol=10 * ATOL[dtype], err_msg=where
-            )
+            np.testing.assert_allclose(jnp.linalg.norm(n, axis=-1), 1.0, atol=10 * ATOL[dtype], err_msg=where)
             assert bool(jnp.all(jnp.isfinite(gh))) and bool(jnp.all(jnp.isfinite(gd))), where
-            np.testing.assert_allclose(
-                n[0], jnp.broadcast_to(up, n[0].shape), atol=1e-12, err_msg=where
-            )
-            np.testing.assert_allclose(
-                n[:, 0], jnp.broadcast_to(up, n[:, 0].shape), atol=1e-12, err_msg=where
-            )
+            np.testing.assert_allclose(n[0], jnp.broadcast_to(up, n[0].shape), atol=1e-12, err_msg=where)
+            np.testing.assert_allclose(n[:, 0], jnp.broadcast_to(up, n[:, 0].shape), atol=1e-12, err_msg=where)
             # Depth 1e4: at the foot of the x cliff (column 3, the step rises toward +x) normals
             # lean to -x.
             assert float(jnp.max(n[1, 2, :, 3, 0])) < -0.5, where
 
 
 def test_safe_normalize_zero_and_huge():
-    v = jnp.array(
-        [[0.0, 0.0, 0.0], [1e-30, 0.0, 0.0], [3e30, 4e30, 0.0], [3.0, 4.0, 0.0]], jnp.float32
-    )
+    v = jnp.array([[0.0, 0.0, 0.0], [1e-30, 0.0, 0.0], [3e30, 4e30, 0.0], [3.0, 4.0, 0.0]], jnp.float32)
     n = safe_normalize(v, fallback=jnp.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(n, [[0, 0, 1], [0, 0, 1], [0.6, 0.8, 0], [0.6, 0.8, 0]], atol=1e-6)
     g = jax.jit(jax.jacrev(lambda x: safe_normalize(x)))(v)
@@ -230,24 +215,16 @@ def test_directx_is_opengl_with_green_flipped():
     gl = encode_normals(n)
     dx = encode_normals(n, convention="directx")
     np.testing.assert_array_equal(gl[..., [0, 2]], dx[..., [0, 2]])
-    np.testing.assert_array_equal(
-        gl[..., 1].astype(int) + dx[..., 1].astype(int), 255
-    )  # no ties here
+    np.testing.assert_array_equal(gl[..., 1].astype(int) + dx[..., 1].astype(int), 255)  # no ties here
     # g / 255 * 2 - 1 versus 1 - (255 - g) / 255 * 2 differ by float32 rounding (an ulp or two)
     # only.
-    np.testing.assert_allclose(
-        decode_normals(dx, convention="directx"), decode_normals(gl), atol=1e-6
-    )
-    np.testing.assert_allclose(
-        decode_normals(gl, convention="directx"), decode_normals(gl) * flip, atol=1e-6
-    )
+    np.testing.assert_allclose(decode_normals(dx, convention="directx"), decode_normals(gl), atol=1e-6)
+    np.testing.assert_allclose(decode_normals(gl, convention="directx"), decode_normals(gl) * flip, atol=1e-6)
 
 
 def test_decode_degenerate_inputs():
     mid = jnp.full((2, 2, 3), 127.5)  # decodes to exactly (0, 0, 0)
-    np.testing.assert_array_equal(
-        decode_normals(mid, bits=8), jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), (2, 2, 3))
-    )
+    np.testing.assert_array_equal(decode_normals(mid, bits=8), jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), (2, 2, 3)))
     near = jnp.full((2, 2, 3), 128, jnp.uint8)  # decodes to a short (0.004, 0.004, 0.004)
     np.testing.assert_allclose(decode_normals(near), jnp.full((2, 2, 3), 1 / np.sqrt(3)), atol=1e-6)
     rgba = jnp.concatenate([near, jnp.zeros((2, 2, 1), jnp.uint8)], axis=-1)
@@ -290,9 +267,7 @@ def test_matches_polyhaven_normal_map(references_dir):
     from PIL import Image
 
     folder = references_dir / "polyhaven_asphalt_02"
-    height = (
-        np.asarray(Image.open(folder / "asphalt_02_disp_1k.jpg").convert("L"), np.float32) / 255.0
-    )
+    height = np.asarray(Image.open(folder / "asphalt_02_disp_1k.jpg").convert("L"), np.float32) / 255.0
     rgb = np.asarray(Image.open(folder / "asphalt_02_nor_gl_1k.jpg").convert("RGB"))
     ref = np.asarray(decode_normals(rgb))
     h = jnp.asarray(height)

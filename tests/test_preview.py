@@ -18,9 +18,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:octave .* aliases")
 
 @pytest.fixture(scope="module")
 def configs():
-    return load_config(ROOT / "configs" / "asphalt.toml"), load_config(
-        ROOT / "configs" / "seed.toml"
-    )
+    return load_config(ROOT / "configs" / "asphalt.toml"), load_config(ROOT / "configs" / "seed.toml")
 
 
 def _titles(fig) -> list[str]:
@@ -29,10 +27,7 @@ def _titles(fig) -> list[str]:
 
 def _history(path: Path) -> Path:
     lines = ["step,loss,height.band_power_db,height.quantiles,seconds"]
-    lines += [
-        f"{s},{1.0 / (s + 1):.6g},{0.5 / (s + 1):.6g},{0.2 / (s + 1):.6g},{s * 0.1:.3f}"
-        for s in range(20)
-    ]
+    lines += [f"{s},{1.0 / (s + 1):.6g},{0.5 / (s + 1):.6g},{0.2 / (s + 1):.6g},{s * 0.1:.3f}" for s in range(20)]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -64,9 +59,7 @@ def test_history_adds_loss_panel(configs, tmp_path):
 
 def test_fingerprint_reference_adds_curves_not_images(configs):
     after, before = configs
-    fig = preview_figure(
-        after, compare=before, reference=ROOT / "references" / "asphalt_02_height.json", size=256
-    )
+    fig = preview_figure(after, compare=before, reference=ROOT / "references" / "asphalt_02_height.json", size=256)
     titles = _titles(fig)
     assert not any(t.startswith("reference:") for t in titles)  # a fingerprint has no pixels
     for name in ("octave-band power spectrum", "value quantiles", "slope distribution"):
@@ -81,9 +74,7 @@ def test_image_reference_adds_a_row(configs, tmp_path):
     Image.fromarray((rng.uniform(0.3, 0.7, (SIZE, SIZE)) * 255).astype(np.uint8)).save(img)
     fig = preview_figure(configs[0], reference=img, size=SIZE)
     titles = _titles(fig)
-    assert {"reference: height map", "reference: normal map (RGB)", "reference: road scene"} <= set(
-        titles
-    )
+    assert {"reference: height map", "reference: normal map (RGB)", "reference: road scene"} <= set(titles)
 
 
 def test_write_preview_png(configs, tmp_path):

@@ -71,9 +71,7 @@ def _oracle_uv(scene, row, col):
     """(u, v, to_view) of the ray through pixel position (row, col) (centres at +0.5), or None."""
     glm = pytest.importorskip("glm")
     cam = scene.camera
-    view = np.array(
-        glm.lookAt(glm.dvec3(*cam.position), glm.dvec3(*cam.look_at), glm.dvec3(0, 1, 0))
-    )
+    view = np.array(glm.lookAt(glm.dvec3(*cam.position), glm.dvec3(*cam.look_at), glm.dvec3(0, 1, 0)))
     proj = _perspective(cam.fov_deg, scene.width / scene.height, 0.5, 2.0)  # well conditioned
     inv = np.linalg.inv(proj @ view)
     ndc_x = 2 * col / scene.width - 1
@@ -119,10 +117,7 @@ def _oracle_lookup(scene, tex, row, col, mipmap):
     # formula).
     step = 1e-4
     du = [
-        (
-            np.array(_oracle_uv(scene, row + dr, col + dc)[:2])
-            - np.array(_oracle_uv(scene, row - dr, col - dc)[:2])
-        )
+        (np.array(_oracle_uv(scene, row + dr, col + dc)[:2]) - np.array(_oracle_uv(scene, row - dr, col - dc)[:2]))
         / (2 * step)
         for dr, dc in ((0, step), (step, 0))
     ]
@@ -160,10 +155,7 @@ def _oracle_pixel(scene, textures, i, j):
             color = color + base * np.asarray(light.color) * max(ndl, 0.0)
         if "specular" in scene.effects and ndl > 0:
             hh = _unit(ll + to_view)
-            color = (
-                color
-                + scene.specular * np.asarray(light.color) * max(n @ hh, 0.0) ** scene.shininess
-            )
+            color = color + scene.specular * np.asarray(light.color) * max(n @ hh, 0.0) ** scene.shininess
     return color
 
 
@@ -224,9 +216,7 @@ def test_topdown_flat_normal_map_is_analytic_n_dot_l():
     want = np.asarray(scene.base_color) * (scene.ambient + np.array([1.0, 0.9, 0.8]) * cos)
     np.testing.assert_allclose(img, np.broadcast_to(want, img.shape), rtol=1e-6)
     # With specular and the orthographic view straight down: H = normalize(L + up).
-    spec_scene = dataclasses.replace(
-        scene, effects=("normal_map", "diffuse", "specular"), lights=lights[:1]
-    )
+    spec_scene = dataclasses.replace(scene, effects=("normal_map", "diffuse", "specular"), lights=lights[:1])
     l_unit = _unit(np.array([0.3, 0.8, -0.2]))
     hh = _unit(l_unit + [0, 1, 0])
     want = want + scene.specular * np.array([1.0, 0.9, 0.8]) * hh[1] ** scene.shininess
@@ -249,9 +239,7 @@ def test_topdown_orientation_texture_up_faces_world_minus_z():
     dark = dataclasses.replace(lit, lights=(Light((0.0, 0.0, 1.0), (1.0, 1.0, 1.0)),))
     np.testing.assert_array_equal(render(dark, tex), 0.0)
     right = dataclasses.replace(lit, lights=(Light((1.0, 0.0, 0.0), (1.0, 1.0, 1.0)),))
-    x_tilt = {
-        "normal": jnp.broadcast_to(jnp.array([0.6, 0.0, 0.8]), (4, 6, 3))
-    }  # +x tangent = +x world
+    x_tilt = {"normal": jnp.broadcast_to(jnp.array([0.6, 0.0, 0.8]), (4, 6, 3))}  # +x tangent = +x world
     np.testing.assert_allclose(render(right, x_tilt), 0.6, rtol=1e-6)
 
 
@@ -277,13 +265,9 @@ def test_mip_pyramid_box_filters():
 
 def test_mipmap_keeps_constant_textures_and_calms_the_far_road():
     plain, mip = _scene(("normal_map", "diffuse", "specular")), _scene(EFFECTS)
-    with jax.enable_x64(
-        True
-    ):  # float64: float32 ulps in the filtered normal, times shininess 24, show
+    with jax.enable_x64(True):  # float64: float32 ulps in the filtered normal, times shininess 24, show
         const = {
-            "normal": jnp.broadcast_to(
-                jnp.asarray(_unit(np.array([0.2, -0.1, 1.0]))), (TEX, TEX, 3)
-            ),
+            "normal": jnp.broadcast_to(jnp.asarray(_unit(np.array([0.2, -0.1, 1.0]))), (TEX, TEX, 3)),
             "albedo": jnp.full((TEX, TEX), 0.8),
         }
         np.testing.assert_allclose(render(mip, const), render(plain, const), rtol=0, atol=1e-13)
@@ -293,9 +277,7 @@ def test_mipmap_keeps_constant_textures_and_calms_the_far_road():
     far = slice(H // 2 - 6, H // 2)  # rows just below the horizon
     flicker = {}
     for name, scene in (("plain", plain), ("mip", mip)):
-        moved = dataclasses.replace(
-            scene, camera=dataclasses.replace(scene.camera, position=(0.337, 1.6, 0.2))
-        )
+        moved = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, position=(0.337, 1.6, 0.2)))
         flicker[name] = float(jnp.mean(jnp.abs(render(scene, tex)[far] - render(moved, tex)[far])))
     assert flicker["mip"] < 0.25 * flicker["plain"], flicker
 
@@ -341,9 +323,7 @@ def test_jaxpr_holds_only_the_effects_asked_for():
     mapped = prims(("normal_map", "diffuse"))
     assert mapped["gather"] >= 1 and mapped["exp"] == mapped["log"] == 0
     mip = prims(("normal_map", "diffuse", "mipmap"))
-    assert (
-        mip["gather"] > mapped["gather"] and mip["log"] == 1 and mip["exp"] == 0
-    )  # log2 of the footprint
+    assert mip["gather"] > mapped["gather"] and mip["log"] == 1 and mip["exp"] == 0  # log2 of the footprint
     everything = prims(EFFECTS)
     assert everything["log"] == mip["log"] + 1 and everything["exp"] == 1 and everything["pow"] == 0
     with_albedo = prims(("normal_map", "diffuse"), tex)
@@ -356,9 +336,7 @@ def test_normal_texture_unused_without_normal_map():
     other = dict(tex, normal=_textures(9)["normal"])
     np.testing.assert_array_equal(render(scene, tex), render(scene, other))
     jaxpr = jax.make_jaxpr(lambda n: render(scene, dict(tex, normal=n)))(tex["normal"]).jaxpr
-    assert not [
-        e for e in jaxpr.eqns if jaxpr.invars[0] in e.invars
-    ]  # the normal texture feeds nothing
+    assert not [e for e in jaxpr.eqns if jaxpr.invars[0] in e.invars]  # the normal texture feeds nothing
 
 
 def test_render_with_and_without_jit_and_no_retrace_for_numbers():
@@ -410,9 +388,7 @@ def test_gradient_with_respect_to_scene_numbers():
     scene = Scene(effects=("normal_map", "diffuse"), camera=Camera(kind="topdown"))
     g = jax.grad(lambda s: jnp.sum(render(s, {"normal": flat})))(scene)
     assert isinstance(g, Scene) and g.effects == scene.effects
-    np.testing.assert_allclose(
-        g.ambient, 16 * sum(scene.base_color), rtol=1e-6
-    )  # d/d ambient = base per pixel
+    np.testing.assert_allclose(g.ambient, 16 * sum(scene.base_color), rtol=1e-6)  # d/d ambient = base per pixel
 
 
 def _stability_scenes():
@@ -467,9 +443,7 @@ def test_scene_is_hashable_with_canonical_effects():
     assert a == b and hash(a) == hash(b) and a.effects == ("normal_map", "specular")
     assert {default_scene(): 1}[default_scene()] == 1
     d = default_scene()
-    assert (
-        d.effects == EFFECTS and d.camera.position[1] == pytest.approx(1.6) and len(d.lights) == 1
-    )
+    assert d.effects == EFFECTS and d.camera.position[1] == pytest.approx(1.6) and len(d.lights) == 1
     with pytest.raises(ValueError, match="effects"):
         Scene(effects=("bloom",))
     with pytest.raises(ValueError, match="width"):
@@ -508,11 +482,7 @@ def test_parse_scene_full_table_and_defaults():
     problems = []
     scene = parse_scene(FULL_TABLE, "scene", problems)
     assert problems == []
-    assert (
-        scene.width == 320
-        and scene.camera.fov_deg == 60.0
-        and scene.camera.position == (0.0, 1.6, 0.0)
-    )
+    assert scene.width == 320 and scene.camera.fov_deg == 60.0 and scene.camera.position == (0.0, 1.6, 0.0)
     assert scene.lights[0] == Light((0.3, 0.5, -1.0), (1.0, 1.0, 1.0))
     assert scene.lights[1].color == default_scene().lights[0].color  # missing key: default
     assert parse_scene({}, "scene", problems) == default_scene() and problems == []

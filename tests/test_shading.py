@@ -37,12 +37,8 @@ def test_tangent_to_world_maps_the_axes():
     rng = np.random.default_rng(0)
     nt = _unit(rng.standard_normal((4, 5, 3))).astype(np.float32)
     world = tangent_to_world(nt, t, b, n)
-    np.testing.assert_allclose(
-        world, np.stack([nt[..., 0], nt[..., 2], -nt[..., 1]], -1), atol=1e-7
-    )
-    per_pixel = [
-        jnp.broadcast_to(v, nt.shape) for v in (t, b, n)
-    ]  # an interpolated frame, as the original
+    np.testing.assert_allclose(world, np.stack([nt[..., 0], nt[..., 2], -nt[..., 1]], -1), atol=1e-7)
+    per_pixel = [jnp.broadcast_to(v, nt.shape) for v in (t, b, n)]  # an interpolated frame, as the original
     np.testing.assert_allclose(tangent_to_world(nt, *per_pixel), world, atol=1e-7)
 
 
@@ -60,9 +56,7 @@ def test_view_matrix_matches_glm_look_at():
             assert p[2] < 0
 
 
-def _reference_blinn_phong(
-    n, v, lights, colors, base, ambient, strength, shininess, diffuse=True, specular=True
-):
+def _reference_blinn_phong(n, v, lights, colors, base, ambient, strength, shininess, diffuse=True, specular=True):
     """Float64, one pixel at a time."""
     out = np.zeros(n.shape)
     for idx in np.ndindex(n.shape[:-1]):
@@ -160,12 +154,8 @@ def test_degenerate_directions_give_finite_values_and_gradients(dtype):
     """
     up = [0.0, 1.0, 0.0]
     normals = np.array([up, up, up, up, up, _unit(np.array([1.0, 1.0, 0.0]))])
-    views = np.array(
-        [[0.0, 1.0, 1.0], [1.0, 1e-7, 0.0], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.3, -1.0, 0.0], up]
-    )
-    lights = np.array(
-        [[1.0, 1e-7, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 0.0], [0.0, -1.0, -1.0], [0.2, 1.0, 0.1]]
-    )
+    views = np.array([[0.0, 1.0, 1.0], [1.0, 1e-7, 0.0], [0.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.3, -1.0, 0.0], up])
+    lights = np.array([[1.0, 1e-7, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 0.0], [0.0, -1.0, -1.0], [0.2, 1.0, 0.1]])
     colors = np.ones((5, 3))
     with jax.enable_x64(dtype == jnp.float64):
         args = [jnp.asarray(x, dtype) for x in (normals, views, lights, colors)]

@@ -43,9 +43,7 @@ def ref_band_power_db(h, window=False):
 
 
 def ref_quantiles(x, count=64):
-    return np.quantile(
-        np.asarray(x, np.float64).ravel(), (np.arange(count) + 0.5) / count, method="hazen"
-    )
+    return np.quantile(np.asarray(x, np.float64).ravel(), (np.arange(count) + 0.5) / count, method="hazen")
 
 
 def ref_slope(h):
@@ -107,13 +105,9 @@ def assert_matches_reference(got, want, dtype):
         if name.endswith("_db"):
             np.testing.assert_allclose(value, want[name], rtol=0, atol=tol["db"], err_msg=name)
         elif name.endswith("quantiles"):
-            np.testing.assert_allclose(
-                value, want[name], rtol=tol["value"], atol=tol["value"], err_msg=name
-            )
+            np.testing.assert_allclose(value, want[name], rtol=tol["value"], atol=tol["value"], err_msg=name)
         else:  # skew and kurt: float32 roundoff in m3, m4 relative to m2^1.5, m2^2
-            np.testing.assert_allclose(
-                value, want[name], rtol=tol["moment"], atol=tol["moment"], err_msg=name
-            )
+            np.testing.assert_allclose(value, want[name], rtol=tol["moment"], atol=tol["moment"], err_msg=name)
 
 
 # -------------------------------------------------------------------------------------- test images
@@ -143,9 +137,7 @@ def x64(dtype):
 def test_height_stats_match_numpy(dtype, shape, window):
     rng = np.random.default_rng(1)
     h = smooth_random(rng, shape, dtype)
-    which = (
-        ("band_power_db",) if window else S.AVAILABLE_STATS["height"]
-    )  # the window changes only that
+    which = ("band_power_db",) if window else S.AVAILABLE_STATS["height"]  # the window changes only that
     with x64(dtype):
         got = S.image_stats(jnp.asarray(h), kind="height", which=which, window=window)
     assert list(got) == list(which)  # the order of `which`
@@ -170,9 +162,7 @@ def test_photo_stats_are_the_height_definitions():
 
 def test_quantiles_of_few_values_and_ties():
     x = jnp.asarray([3.0, 1.0, 2.0, 2.0, 2.0])
-    np.testing.assert_allclose(
-        S.quantiles(x, count=7), ref_quantiles([3, 1, 2, 2, 2], 7), rtol=1e-6
-    )
+    np.testing.assert_allclose(S.quantiles(x, count=7), ref_quantiles([3, 1, 2, 2, 2], 7), rtol=1e-6)
     np.testing.assert_allclose(S.quantiles(jnp.asarray([0.25]), count=4), [0.25] * 4)
     with pytest.raises(ValueError):
         S.quantiles(jnp.zeros((0,)))
@@ -233,9 +223,7 @@ def test_constant_and_binary_images_give_finite_values():
     np.testing.assert_allclose(flat["band_power_db"], -120, atol=1e-3)
     np.testing.assert_array_equal(flat["pyramid_skew"], 0)
     np.testing.assert_array_equal(flat["slope_quantiles"], 0)
-    normals = S.image_stats(
-        jnp.zeros((16, 16, 3)), kind="normal", which=S.AVAILABLE_STATS["normal"]
-    )
+    normals = S.image_stats(jnp.zeros((16, 16, 3)), kind="normal", which=S.AVAILABLE_STATS["normal"])
     assert all(bool(jnp.all(jnp.isfinite(v))) for v in normals.values())
 
 
@@ -251,9 +239,7 @@ def test_wasserstein_of_identical_and_shifted():
     x = jnp.asarray(smooth_random(np.random.default_rng(5), (64, 64)))
     q = S.quantiles(x)
     assert float(S.stat_distance("quantiles", q, S.quantiles(x))) == 0.0
-    np.testing.assert_allclose(
-        S.stat_distance("quantiles", S.quantiles(x + 0.125), q), 0.125, rtol=1e-6
-    )
+    np.testing.assert_allclose(S.stat_distance("quantiles", S.quantiles(x + 0.125), q), 0.125, rtol=1e-6)
     np.testing.assert_allclose(S.wasserstein1(q - 0.25, q), 0.25, rtol=1e-6)
 
 
@@ -282,13 +268,9 @@ def test_same_with_and_without_jit_and_under_vmap(kind):
     vmapped = jax.vmap(stats)(jnp.asarray(batch))
     for i in range(len(batch)):
         for name in which:
-            np.testing.assert_allclose(
-                vmapped[name][i], jitted[i][name], rtol=2e-6, atol=2e-5, err_msg=name
-            )
+            np.testing.assert_allclose(vmapped[name][i], jitted[i][name], rtol=2e-6, atol=2e-5, err_msg=name)
     for name in which:
-        np.testing.assert_allclose(
-            eager[0][name], jitted[0][name], rtol=2e-6, atol=2e-5, err_msg=name
-        )
+        np.testing.assert_allclose(eager[0][name], jitted[0][name], rtol=2e-6, atol=2e-5, err_msg=name)
 
 
 def test_compiles_once_per_shape():
@@ -349,9 +331,7 @@ def test_gradients_of_every_distance_are_finite(dtype, kind, window, which):
         fn = jax.jit(jax.value_and_grad(lambda x: (jnp.sum(d := distances(x)), d), has_aux=True))
         for label, image in _images(dtype).items():
             if kind == "normal":  # flat, degenerate (zero) and random normal maps
-                image = np.stack(
-                    [image - 0.5, 0.5 - image, np.ones_like(image) * (label != "zeros")], -1
-                )
+                image = np.stack([image - 0.5, 0.5 - image, np.ones_like(image) * (label != "zeros")], -1)
             (_, values), grad = fn(jnp.asarray(image))
             assert grad.dtype == dtype
             assert bool(jnp.all(jnp.isfinite(values))), label
@@ -362,9 +342,7 @@ def test_gradient_at_equality_is_zero():
     h = jnp.asarray(smooth_random(np.random.default_rng(9), (16, 16)))
     which = S.AVAILABLE_STATS["height"]
     jacobian = jax.jit(jax.jacrev(_distances("height", False, which)))(h)
-    np.testing.assert_array_equal(
-        jacobian[0::3], 0
-    )  # rows 0, 3, ...: distance to its own statistics
+    np.testing.assert_array_equal(jacobian[0::3], 0)  # rows 0, 3, ...: distance to its own statistics
     assert bool(jnp.all(jnp.any(jacobian[1::3] != 0, axis=(1, 2))))  # and the others do pull
 
 
@@ -389,9 +367,7 @@ def test_small_images_allowed_where_the_statistic_allows():
     g = jax.grad(lambda x: S.stat_distance("quantiles", S.quantiles(x), jnp.zeros(64)))(tiny)
     assert bool(jnp.all(jnp.isfinite(g)))
     three = jnp.asarray(np.random.default_rng(12).random((3, 3)), jnp.float32)
-    assert S.image_stats(three, kind="height", which=("slope_quantiles",))[
-        "slope_quantiles"
-    ].shape == (64,)
+    assert S.image_stats(three, kind="height", which=("slope_quantiles",))["slope_quantiles"].shape == (64,)
     assert S.band_power_db(jnp.ones((4, 4))).shape == (1,)
     for shape, name in [
         ((3, 3), "band_power_db"),

@@ -41,7 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     sub.required = True
 
     def verb(name, help):
-        return sub.add_parser(name, help=help, description=help, epilog=EPILOG[name], formatter_class=argparse.RawDescriptionHelpFormatter)
+        return sub.add_parser(
+            name, help=help, description=help, epilog=EPILOG[name], formatter_class=argparse.RawDescriptionHelpFormatter
+        )
 
     f = verb("fit", "fit a config's octave coefficients to a reference's statistics")
     f.add_argument("config")
@@ -97,7 +99,9 @@ def _cmd_fit(a) -> int:
         raise UserError("--size", f"expected 16..8192 pixels, got {a.size}")
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
-    result = run_fit(cfg, a.out, steps=a.steps, size=a.size, reference=a.reference, resume=a.resume, progress=not a.quiet)
+    result = run_fit(
+        cfg, a.out, steps=a.steps, size=a.size, reference=a.reference, resume=a.resume, progress=not a.quiet
+    )
     out = Path(a.out)
     h = result.history
     if h:
@@ -148,7 +152,13 @@ def _cmd_stats(a) -> int:
         sizes = tuple(int(s) for s in a.sizes.split(",") if s.strip())
     except ValueError:
         raise UserError("--sizes", f"expected comma-separated integers, got {a.sizes!r}") from None
-    prov = {"source": os.path.basename(a.image), "licence": a.licence, "author": a.author, "material": a.material, "tile_size_m": a.tile_size_m}
+    prov = {
+        "source": os.path.basename(a.image),
+        "licence": a.licence,
+        "author": a.author,
+        "material": a.material,
+        "tile_size_m": a.tile_size_m,
+    }
     fp = fingerprint_from_image(a.image, kind=a.kind, sizes=sizes, provenance=prov, convention=a.convention)
     write_fingerprint(a.out, fp)
     print(f"wrote {a.out} ({a.kind}, sizes {', '.join(map(str, sizes))})")
@@ -162,7 +172,15 @@ def _cmd_export(a) -> int:
     cfg = load_config(a.config)
     if a.size is not None and not 4 <= a.size <= 65536:
         raise UserError("--size", f"expected 4..65536 pixels, got {a.size}")
-    paths = export_textures(cfg, a.out, size=a.size, height_bits=a.height_bits, normal_convention=a.normal_convention, glsl=a.glsl, progress=not a.quiet)
+    paths = export_textures(
+        cfg,
+        a.out,
+        size=a.size,
+        height_bits=a.height_bits,
+        normal_convention=a.normal_convention,
+        glsl=a.glsl,
+        progress=not a.quiet,
+    )
     for p in paths.values():
         print(f"wrote {p}")
     return 0

@@ -259,7 +259,11 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
         amp = c.number(o, "amplitude", w, 1.0, lo=0)
         z = c.number(o, "z", w, 0.0)
         off = o.get("offset", [0.0, 0.0])
-        if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in off)):
+        if not (
+            isinstance(off, list)
+            and len(off) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in off)
+        ):
             c.add(f"{w}.offset", f"expected two numbers [x, y], got {off!r}")
             off = [0.0, 0.0]
         periodic = c.boolean(o, "periodic", w, False)
@@ -275,7 +279,11 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
     tone = None
     if "curve" in tone_t:
         curve = tone_t["curve"]
-        if not (isinstance(curve, list) and len(curve) >= 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in curve)):
+        if not (
+            isinstance(curve, list)
+            and len(curve) >= 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in curve)
+        ):
             c.add("tone.curve", "expected a list of at least 2 finite numbers")
         elif any(b < a for a, b in zip(curve, curve[1:], strict=False)) or curve[-1] <= curve[0]:
             c.add("tone.curve", "expected a non-decreasing curve with last > first")
@@ -319,7 +327,22 @@ def _parse_fit(c: _Checker, ft: dict, path: Path) -> FitConfig:
     from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
 
     w = "fit"
-    c.unknown(ft, ("steps", "size", "optimizer", "learning_rate", "schedule", "free", "realization", "seed", "checkpoint_seconds", "targets"), w)
+    c.unknown(
+        ft,
+        (
+            "steps",
+            "size",
+            "optimizer",
+            "learning_rate",
+            "schedule",
+            "free",
+            "realization",
+            "seed",
+            "checkpoint_seconds",
+            "targets",
+        ),
+        w,
+    )
     d = FitConfig()
     steps = c.number(ft, "steps", w, d.steps, lo=1, hi=10_000_000, integer=True)
     size = c.number(ft, "size", w, d.size, lo=16, hi=8192, integer=True)
@@ -333,7 +356,11 @@ def _parse_fit(c: _Checker, ft: dict, path: Path) -> FitConfig:
     for v in free:
         if v not in FREE:
             hint = difflib.get_close_matches(v, FREE, n=1)
-            c.add("fit.free", f"unknown parameter {v!r}" + (f" (did you mean {hint[0]!r}?)" if hint else f" (expected some of {', '.join(FREE)})"))
+            c.add(
+                "fit.free",
+                f"unknown parameter {v!r}"
+                + (f" (did you mean {hint[0]!r}?)" if hint else f" (expected some of {', '.join(FREE)})"),
+            )
     real = c.choice(ft, "realization", w, d.realization, ("fixed", "random"))
     seed = c.number(ft, "seed", w, d.seed, lo=0, integer=True)
     cks = c.number(ft, "checkpoint_seconds", w, d.checkpoint_seconds, lo=0, lo_open=True)
@@ -363,13 +390,32 @@ def _parse_fit(c: _Checker, ft: dict, path: Path) -> FitConfig:
         for name, val in weights.items():
             if name not in AVAILABLE_STATS[kind]:
                 hint = difflib.get_close_matches(name, AVAILABLE_STATS[kind], n=1)
-                c.add(f"{tw}.weights.{name}", f"not a {kind} statistic" + (f" (did you mean {hint[0]!r}?)" if hint else f" (expected some of {', '.join(AVAILABLE_STATS[kind])})"))
+                c.add(
+                    f"{tw}.weights.{name}",
+                    f"not a {kind} statistic"
+                    + (
+                        f" (did you mean {hint[0]!r}?)"
+                        if hint
+                        else f" (expected some of {', '.join(AVAILABLE_STATS[kind])})"
+                    ),
+                )
             elif isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) or val < 0:
                 c.add(f"{tw}.weights.{name}", f"expected a weight >= 0, got {val!r}")
             else:
                 wl.append((name, float(val)))
         targets.append(Target(ref, kind, tuple(wl)))
-    return FitConfig(int(steps), int(size), opt, float(lr), sched, tuple(dict.fromkeys(free)), real, int(seed), float(cks), tuple(targets))
+    return FitConfig(
+        int(steps),
+        int(size),
+        opt,
+        float(lr),
+        sched,
+        tuple(dict.fromkeys(free)),
+        real,
+        int(seed),
+        float(cks),
+        tuple(targets),
+    )
 
 
 # --- writing ------------------------------------------------------------------------------------------

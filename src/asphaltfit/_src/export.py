@@ -129,9 +129,7 @@ def _tiles(n: int, tile: int) -> list[tuple[int, int]]:
     return [(a, min(a + tile, n)) for a in range(0, n, tile)]
 
 
-def raw_height_tiled(
-    cfg: Config, size: int, *, tile: int = DEFAULT_TILE, on_tile=None
-) -> np.ndarray:
+def raw_height_tiled(cfg: Config, size: int, *, tile: int = DEFAULT_TILE, on_tile=None) -> np.ndarray:
     """The config's raw (un-normalized) octave sum at ``size`` x ``size`` pixels, computed tile by
     tile.
 
@@ -156,9 +154,7 @@ def raw_height_tiled(
     out = np.empty((size, size), np.float32)
     for r0, r1 in _tiles(size, tile):
         for c0, c1 in _tiles(size, tile):
-            win = _raw_window(
-                params, spec, jnp.int32(r0), jnp.int32(c0), width=size, window=(r1 - r0, c1 - c0)
-            )
+            win = _raw_window(params, spec, jnp.int32(r0), jnp.int32(c0), width=size, window=(r1 - r0, c1 - c0))
             out[r0:r1, c0:c1] = np.asarray(win)
             if on_tile is not None:
                 on_tile()
@@ -176,9 +172,7 @@ def _finish_tiled(cfg: Config, raw: np.ndarray, lo, hi, tile: int, on_tile=None)
     return raw
 
 
-def _normals_tiled(
-    cfg: Config, height: np.ndarray, tile: int, convention: str, on_tile=None
-) -> np.ndarray:
+def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, on_tile=None) -> np.ndarray:
     """RGB8 ``encode_normals(normal_map(height))``, tile by tile with a wrapped or replicated
     halo."""
     n_rows, n_cols = height.shape
@@ -341,9 +335,7 @@ def export_textures(
     if height_bits not in (8, 16):
         raise UserError("--height-bits", f"expected 8 or 16, got {height_bits!r}")
     if normal_convention not in ("opengl", "directx"):
-        raise UserError(
-            "--normal-convention", f"expected 'opengl' or 'directx', got {normal_convention!r}"
-        )
+        raise UserError("--normal-convention", f"expected 'opengl' or 'directx', got {normal_convention!r}")
     if int(tile) < 1:
         raise ValueError(f"export_textures: tile must be positive, got {tile!r}")
     out = Path(out_dir)
@@ -383,12 +375,8 @@ def export_textures(
             bar.step(n_tiles / 4, "height.png")
             # pass 2: normals from the finished height, tile by tile
             n_tile = min(tile, _NORMAL_TILE)
-            per = (
-                (tile / n_tile) ** 2 if tile > n_tile else 1.0
-            )  # progress units: noise tiles' worth
-            rgb = _normals_tiled(
-                cfg, height, n_tile, normal_convention, on_tile=lambda: bar.step(1 / per, "normals")
-            )
+            per = (tile / n_tile) ** 2 if tile > n_tile else 1.0  # progress units: noise tiles' worth
+            rgb = _normals_tiled(cfg, height, n_tile, normal_convention, on_tile=lambda: bar.step(1 / per, "normals"))
             _write_png(tmp["normal"], rgb, "RGB")
             bar.step(n_tiles / 4, "normal.png")
             if "glsl" in tmp:

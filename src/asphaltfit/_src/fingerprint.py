@@ -62,13 +62,9 @@ def _problems(fp: Any) -> list[str]:
     if not isinstance(fp, dict):
         return [f"expected a JSON object, got {type(fp).__name__}"]
     if fp.get("format") != FORMAT:
-        return [
-            f"not an asphaltfit fingerprint (format is {fp.get('format')!r}, expected {FORMAT!r})"
-        ]
+        return [f"not an asphaltfit fingerprint (format is {fp.get('format')!r}, expected {FORMAT!r})"]
     if fp.get("version") != VERSION:
-        return [
-            f"unknown fingerprint version {fp.get('version')!r} (this asphaltfit reads {VERSION})"
-        ]
+        return [f"unknown fingerprint version {fp.get('version')!r} (this asphaltfit reads {VERSION})"]
     problems = [f"missing key {k!r}" for k in _REQUIRED if k not in fp]
     problems += [f"unknown key {k!r}" for k in fp if k not in _REQUIRED + _OPTIONAL]
     if problems:
@@ -103,9 +99,7 @@ def _problems(fp: Any) -> list[str]:
             elif not (isinstance(values, list) and all(_is_number(v) for v in values)):
                 problems.append(f"stats[{key!r}][{name!r}] must be a list of finite numbers")
             elif (len(values),) != shapes[name]:
-                problems.append(
-                    f"stats[{key!r}][{name!r}] has {len(values)} values, expected {shapes[name][0]}"
-                )
+                problems.append(f"stats[{key!r}][{name!r}] has {len(values)} values, expected {shapes[name][0]}")
     return problems
 
 
@@ -247,9 +241,7 @@ def measure(image: np.ndarray, kind: str, size: int) -> dict[str, np.ndarray]:
     small = resample(image, size).astype(np.float64)
     if kind == "normal":  # renormalize the averaged vectors; an exactly cancelled one becomes +z
         length = np.linalg.norm(small, axis=-1, keepdims=True)
-        small = np.where(
-            length > 0, small / np.where(length > 0, length, 1), np.asarray([0.0, 0, 1])
-        )
+        small = np.where(length > 0, small / np.where(length > 0, length, 1), np.asarray([0.0, 0, 1]))
     which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
     with jax.enable_x64():
         out = stats_lib.image_stats(small, kind=kind, which=which, window=False)

@@ -174,7 +174,9 @@ def make_fit(
     free = set(fc.free)
     periodic = np.asarray([p > 0 for p in spec.periods])
     if "frequencies" in free and periodic.all():
-        raise UserError(cfg.path, "fit.free: 'frequencies' but every octave is periodic (periods are whole cells, fixed)")
+        raise UserError(
+            cfg.path, "fit.free: 'frequencies' but every octave is periodic (periods are whole cells, fixed)"
+        )
     if "depth" in free and not any(t.kind in ("normal", "photo") for t in targets):
         raise UserError(cfg.path, "fit.free: 'depth' only matters for normal or photo targets")
     if any(t.kind == "photo" for t in targets):
@@ -352,7 +354,12 @@ def _digest(cfg: config_lib.Config, size: int, reference: str | None) -> str:
 def _save_checkpoint(path: Path, state: FitState, history: list[dict], digest: str):
     leaves = jax.tree_util.tree_leaves(state)
     buf = io.BytesIO()
-    np.savez(buf, digest=np.asarray(digest), history=np.asarray(json.dumps(history)), **{f"leaf{i}": np.asarray(v) for i, v in enumerate(leaves)})
+    np.savez(
+        buf,
+        digest=np.asarray(digest),
+        history=np.asarray(json.dumps(history)),
+        **{f"leaf{i}": np.asarray(v) for i, v in enumerate(leaves)},
+    )
     files.write_bytes(path, buf.getvalue())
 
 
@@ -360,7 +367,9 @@ def _load_checkpoint(path: Path, template: FitState, digest: str) -> tuple[FitSt
     try:
         with np.load(path, allow_pickle=False) as z:
             if str(z["digest"]) != digest:
-                raise UserError(str(path), "checkpoint belongs to another config, size or reference; remove it or drop --resume")
+                raise UserError(
+                    str(path), "checkpoint belongs to another config, size or reference; remove it or drop --resume"
+                )
             leaves_t, treedef = jax.tree_util.tree_flatten(template)
             leaves = [z[f"leaf{i}"] for i in range(len(leaves_t))]
             history = json.loads(str(z["history"]))

@@ -216,9 +216,7 @@ float asphalt_psrd3(vec3 x, vec2 period) {
 """
 
 
-def _octave_call(
-    o, k: int, size: int, base_size: int, variant: str, period: int
-) -> tuple[str, str]:
+def _octave_call(o, k: int, size: int, base_size: int, variant: str, period: int) -> tuple[str, str]:
     """(constant declarations, expression) of octave ``k``'s unit noise at lattice point ``p``."""
     freq = np.float32(np.float32(o.frequency) * np.float32(base_size / size))
     ox, oy = np.float32(o.offset[0]), np.float32(o.offset[1])
@@ -302,9 +300,7 @@ def _normal_source(cfg: Config, size: int) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def glsl_source(
-    cfg: Config, *, size: int | None = None, raw_range: tuple[float, float] | None = None
-) -> str:
+def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float, float] | None = None) -> str:
     """GLSL source of ``asphalt_height(vec2 uv)`` and ``asphalt_normal(vec2 uv)`` for a config.
 
     Args:
@@ -347,8 +343,7 @@ def glsl_source(
         octave_lines.append(
             f"//   {k}: {o.kind} "
             f"{f'periodic ({period} cells)' if period else 'GLM ' + spec.variant:<20s}"
-            f" frequency {o.frequency:.6g}, amplitude {o.amplitude:.6g}"
-            + (f", z {o.z:.6g}" if o.kind == "3d" else "")
+            f" frequency {o.frequency:.6g}, amplitude {o.amplitude:.6g}" + (f", z {o.z:.6g}" if o.kind == "3d" else "")
         )
     s = spec.supersample
     if s == 1:
@@ -381,9 +376,7 @@ def glsl_source(
         )
         tone_call = "asphalt_tone(h)"
     wrap_uv = (
-        "    uv = fract(uv);  // all octaves periodic: keeps float32 lattice coordinates small\n"
-        if periodic
-        else ""
+        "    uv = fract(uv);  // all octaves periodic: keeps float32 lattice coordinates small\n" if periodic else ""
     )
     title = f' "{name}"' if name else ""
     tiles = (
@@ -468,9 +461,7 @@ def road_shader_source(scene, texture_size: int) -> str:
     if scene.camera.kind != "pinhole":
         raise ValueError("road_shader_source: only the pinhole camera is ported")
     cam = scene.camera
-    view = np.asarray(
-        view_matrix(np.asarray(cam.position, np.float32), np.asarray(cam.look_at, np.float32))
-    )
+    view = np.asarray(view_matrix(np.asarray(cam.position, np.float32), np.asarray(cam.look_at, np.float32)))
     right, up, back = view[0, :3], view[1, :3], view[2, :3]
     tan_half = math.tan(math.radians(float(cam.fov_deg)) * 0.5)
     effects = scene.effects

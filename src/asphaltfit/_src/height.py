@@ -113,9 +113,7 @@ class HeightParams(NamedTuple):
     offset: jax.Array  # (K, 2) float, (x, y) lattice offsets
 
 
-def height_spec(
-    octaves: Sequence[Octave], *, base_size: int, variant: str = "glm", supersample: int = 1
-) -> HeightSpec:
+def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "glm", supersample: int = 1) -> HeightSpec:
     """Validates octaves and returns their static structure.
 
     Raises:

@@ -64,9 +64,7 @@ def _decode_npy(path: Path) -> tuple[np.ndarray, bool]:
         return array.astype(np.float64) / 65535, True
     if array.dtype.kind == "f":
         return array.astype(np.float64), False
-    raise UserError(
-        str(path), f".npy dtype {array.dtype} is not supported; use float, uint8 or uint16"
-    )
+    raise UserError(str(path), f".npy dtype {array.dtype} is not supported; use float, uint8 or uint16")
 
 
 def _decode_pillow(path: Path) -> tuple[np.ndarray, bool]:
@@ -176,9 +174,7 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
     if array.ndim == 3 and array.shape[-1] == 4:
         array = array[..., :3]  # alpha ignored
     if not (array.ndim == 2 or (array.ndim == 3 and array.shape[-1] == 3)):
-        raise UserError(
-            where, f"array of shape {array.shape} is not an image ([H, W] or [H, W, 1|3|4])"
-        )
+        raise UserError(where, f"array of shape {array.shape} is not an image ([H, W] or [H, W, 1|3|4])")
     height, width = array.shape[:2]
     if min(height, width) < MIN_SIDE:
         raise UserError(
@@ -259,11 +255,7 @@ def resample(image: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:
     method = Image.BOX if (h <= crop_h and w <= crop_w) else Image.LANCZOS
     planes = image[..., None] if image.ndim == 2 else image
     out = [
-        np.asarray(
-            Image.fromarray(np.ascontiguousarray(planes[..., c], dtype=np.float32)).resize(
-                (w, h), method
-            )
-        )
+        np.asarray(Image.fromarray(np.ascontiguousarray(planes[..., c], dtype=np.float32)).resize((w, h), method))
         for c in range(planes.shape[-1])
     ]
     stacked = np.stack(out, axis=-1)

@@ -316,9 +316,7 @@ def _check_period(period, ndim: int, *, two_d: bool) -> tuple[float, ...] | None
             raise ValueError(f"periods must be non-negative integers (0 = no wrap), got {period!r}")
         out.append(float(p))
     if two_d and out[1] % 2:
-        raise ValueError(
-            f"the 2D periodic lattice repeats every two rows: the y period must be even, got {period!r}"
-        )
+        raise ValueError(f"the 2D periodic lattice repeats every two rows: the y period must be even, got {period!r}")
     return tuple(out)
 
 

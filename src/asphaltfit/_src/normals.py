@@ -113,10 +113,7 @@ def safe_normalize(v: jax.Array, *, fallback=None) -> jax.Array:
 
 def _float_dtype(x: jax.Array, where: str):
     if not jnp.issubdtype(x.dtype, jnp.floating):
-        raise ValueError(
-            f"{where}: expected a float array, got dtype {x.dtype} "
-            "(convert 8-bit images with x / 255)"
-        )
+        raise ValueError(f"{where}: expected a float array, got dtype {x.dtype} (convert 8-bit images with x / 255)")
     return x.dtype
 
 
@@ -143,9 +140,7 @@ def normal_map(height, *, depth=1.0, stencil: str = "triangles8", wrap: bool = T
     try:
         choice = _Stencil(stencil)
     except ValueError:
-        raise ValueError(
-            f"normal_map: unknown stencil {stencil!r}; choose from {STENCILS}"
-        ) from None
+        raise ValueError(f"normal_map: unknown stencil {stencil!r}; choose from {STENCILS}") from None
     if not isinstance(wrap, bool):
         raise ValueError(f"normal_map: wrap must be True or False, got {wrap!r}")
     depth = jnp.asarray(depth, dtype)
@@ -171,9 +166,7 @@ def _triangles8(height, depth, wrap: bool):
     padded = _pad(height, 1, wrap)
     # Edge vectors n_i - P = (dx_i, dy_i, z_i) with z_i = depth * (h_i - h0); the neighbour at
     # (x, y) offset (dx, dy) is pixel (r - dy, c + dx), as y points toward row 0.
-    z = [
-        depth * (padded[1 - dy : 1 - dy + hgt, 1 + dx : 1 + dx + wid] - height) for dx, dy in _RING8
-    ]
+    z = [depth * (padded[1 - dy : 1 - dy + hgt, 1 + dx : 1 + dx + wid] - height) for dx, dy in _RING8]
     total = [0.0, 0.0, 0.0]
     # An unrolled loop over [H, W] arrays: XLA fuses it into one pass (7x faster at 1024 x 1024 than
     # [8, H, W] stacks, for 2x the compile time).
@@ -202,23 +195,13 @@ def _separable(height, depth, deriv, smooth, wrap: bool):
     padded = _pad(height, radius, wrap)
 
     def along_y(weights):  # sum_b w_b * h(row - b): y offset b is row -b; keeps the padded columns
-        return sum(
-            w * padded[radius - b : radius - b + hgt, :]
-            for b, w in zip(offsets, weights, strict=True)
-            if w
-        )
+        return sum(w * padded[radius - b : radius - b + hgt, :] for b, w in zip(offsets, weights, strict=True) if w)
 
     def along_x(rows, weights):  # sum_a w_a * rows(col + a)
-        return sum(
-            w * rows[:, radius + a : radius + a + wid]
-            for a, w in zip(offsets, weights, strict=True)
-            if w
-        )
+        return sum(w * rows[:, radius + a : radius + a + wid] for a, w in zip(offsets, weights, strict=True) if w)
 
     dhdx = along_x(along_y(smooth), deriv) / scale  # derivative along x, smoothing along y
-    dhdy = (
-        along_x(along_y(deriv), smooth) / scale
-    )  # derivative along y (toward row 0), smoothing along x
+    dhdy = along_x(along_y(deriv), smooth) / scale  # derivative along y (toward row 0), smoothing along x
     vec = jnp.stack([-depth * dhdx, -depth * dhdy, jnp.ones_like(height)], axis=-1)
     return _unit_z_fallback(vec)
 
@@ -281,9 +264,7 @@ def decode_normals(rgb, *, convention: str = "opengl", bits: int | None = None) 
     if bits is None:
         by_dtype = {jnp.dtype(jnp.uint8): 8, jnp.dtype(jnp.uint16): 16}
         if rgb.dtype not in by_dtype:
-            raise ValueError(
-                f"decode_normals: give bits= for {rgb.dtype} input (uint8/uint16 are inferred)"
-            )
+            raise ValueError(f"decode_normals: give bits= for {rgb.dtype} input (uint8/uint16 are inferred)")
         bits = by_dtype[rgb.dtype]
     if not isinstance(bits, int) or not 1 <= bits <= 32:
         raise ValueError(f"decode_normals: bits must be an int in [1, 32], got {bits!r}")

@@ -34,6 +34,7 @@ from matplotlib.figure import Figure
 from asphaltfit._src import files
 from asphaltfit._src.config import Config
 from asphaltfit._src.errors import UserError
+from asphaltfit._src.images import resample
 from asphaltfit._src.normals import encode_normals, normal_map
 from asphaltfit._src.stats import QUANTILE_COUNT, image_stats
 from asphaltfit._src.texture import texture_height, texture_normals, texture_render
@@ -68,7 +69,12 @@ def _luminance(rgb) -> jnp.ndarray:
 
 
 def _config_row(cfg: Config, size: int, kind: str) -> dict:
-    h = texture_height(cfg, size)
+    # Generated at the config's own size (at least) and area-downsampled, as the reference scans are:
+    # sampling the texture directly at a smaller size would alias its finest octaves.
+    full = max(size, cfg.size)
+    h = texture_height(cfg, full)
+    if full != size:
+        h = jnp.asarray(resample(np.asarray(h), size))
     n = texture_normals(cfg, h)
     row = {
         "height": np.asarray(h),
@@ -92,9 +98,7 @@ def _row_stats(cfg: Config, h, n, kind: str) -> dict[str, np.ndarray]:
 
         top = dataclasses.replace(cfg.scene, camera=Camera(kind="topdown"))
         image = _luminance(render(top, {"normal": n}))
-    return {
-        k: np.asarray(v, np.float64) for k, v in image_stats(image, kind=kind, which=which).items()
-    }
+    return {k: np.asarray(v, np.float64) for k, v in image_stats(image, kind=kind, which=which).items()}
 
 
 def _reference_kind(cfg: Config, path: Path, kind: str | None) -> str:
@@ -123,12 +127,9 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
     if kind == "height":
         h = jnp.asarray(image)
         n = normal_map(h, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
-        row.update(
-            height=image, normal=np.asarray(encode_normals(n)), render=_srgb(texture_render(cfg, n))
-        )
+        row.update(height=image, normal=np.asarray(encode_normals(n)), render=_srgb(texture_render(cfg, n)))
         row["stats"] = {
-            k: np.asarray(v, np.float64)
-            for k, v in image_stats(h, kind="height", which=_PANELS["height"]).items()
+            k: np.asarray(v, np.float64) for k, v in image_stats(h, kind="height", which=_PANELS["height"]).items()
         }
     elif kind == "normal":
         length = np.linalg.norm(image, axis=-1, keepdims=True)
@@ -138,16 +139,12 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
         )
         row.update(normal=np.asarray(encode_normals(n)), render=_srgb(texture_render(cfg, n)))
         which = tuple(dict.fromkeys(_PANELS["normal"]))
-        row["stats"] = {
-            k: np.asarray(v, np.float64)
-            for k, v in image_stats(n, kind="normal", which=which).items()
-        }
+        row["stats"] = {k: np.asarray(v, np.float64) for k, v in image_stats(n, kind="normal", which=which).items()}
     else:
         row.update(photo=image)
         which = tuple(dict.fromkeys(_PANELS["photo"]))
         row["stats"] = {
-            k: np.asarray(v, np.float64)
-            for k, v in image_stats(jnp.asarray(image), kind="photo", which=which).items()
+            k: np.asarray(v, np.float64) for k, v in image_stats(jnp.asarray(image), kind="photo", which=which).items()
         }
     return kind, row
 
@@ -159,9 +156,7 @@ def _read_history(path: Path) -> dict[str, np.ndarray]:
     except OSError as e:
         raise UserError(str(path), f"cannot read the fit history ({e.strerror})") from None
     if not rows or "step" not in rows[0] or "loss" not in rows[0]:
-        raise UserError(
-            str(path), "not a fit history: expected a CSV with columns step, loss, ..., seconds"
-        )
+        raise UserError(str(path), "not a fit history: expected a CSV with columns step, loss, ..., seconds")
     try:
         return {k: np.asarray([float(r[k]) for r in rows]) for k in rows[0]}
     except (TypeError, ValueError):
@@ -213,11 +208,7 @@ def preview_figure(
     rows["after"] = _config_row(cfg, size, kind)
     hist = _read_history(Path(history)) if history is not None else None
 
-    image_rows = [
-        name
-        for name, row in rows.items()
-        if any(k in row for k in ("height", "normal", "render", "photo"))
-    ]
+    image_rows = [name for name, row in rows.items() if any(k in row for k in ("height", "normal", "render", "photo"))]
     n_img = len(image_rows)
     n_plots = 4 if hist is not None else 3
     fig = Figure(figsize=(4.2 * max(3, n_plots), 3.9 * n_img + 4.2), dpi=100, layout="constrained")
@@ -236,9 +227,7 @@ def preview_figure(
                 label = f"{name}: photo"
             elif key in row:
                 extra = {"cmap": "gray", "vmin": 0.0, "vmax": 1.0} if key == "height" else {}
-                ax.imshow(
-                    row[key], interpolation="nearest" if key != "render" else "antialiased", **extra
-                )
+                ax.imshow(row[key], interpolation="nearest" if key != "render" else "antialiased", **extra)
             else:
                 ax.text(
                     0.5,
@@ -251,9 +240,7 @@ def preview_figure(
                 )
             ax.set_title(label, fontsize=11)
             if j == 0:
-                ax.set_ylabel(
-                    f"{name}" + (f"\n{row['source']}" if "source" in row else ""), fontsize=10
-                )
+                ax.set_ylabel(f"{name}" + (f"\n{row['source']}" if "source" in row else ""), fontsize=10)
 
     spec_name, value_name, dist_name = _PANELS[kind]
     value_label, dist_label = _LABELS[kind]
@@ -262,11 +249,7 @@ def preview_figure(
     probs = (np.arange(QUANTILE_COUNT) + 0.5) / QUANTILE_COUNT
     for name, row in rows.items():
         color, style = _ROW_STYLE[name]
-        label = (
-            name
-            if name != "reference"
-            else f"reference ({str(row.get('source', '')).split(',')[0]})"
-        )
+        label = name if name != "reference" else f"reference ({str(row.get('source', '')).split(',')[0]})"
         st = row["stats"]
         if spec_name in st:
             bands = st[spec_name]

@@ -148,9 +148,7 @@ class Scene:
         effects = tuple(self.effects)
         unknown = [e for e in effects if e not in EFFECTS]
         if unknown or len(set(effects)) != len(effects):
-            raise ValueError(
-                f"Scene: effects must be distinct names from {EFFECTS}, got {effects!r}"
-            )
+            raise ValueError(f"Scene: effects must be distinct names from {EFFECTS}, got {effects!r}")
         object.__setattr__(self, "effects", tuple(e for e in EFFECTS if e in effects))
         for name in ("width", "height"):
             value = getattr(self, name)
@@ -164,9 +162,7 @@ class Scene:
         object.__setattr__(self, "background", _tupled(self.background))
 
 
-jax.tree_util.register_dataclass(
-    Camera, data_fields=["position", "look_at", "fov_deg"], meta_fields=["kind"]
-)
+jax.tree_util.register_dataclass(Camera, data_fields=["position", "look_at", "fov_deg"], meta_fields=["kind"])
 jax.tree_util.register_dataclass(Light, data_fields=["direction", "color"], meta_fields=[])
 jax.tree_util.register_dataclass(
     Scene,
@@ -258,9 +254,7 @@ def _sample(texture, u, v, footprint, mip_levels):
     levels = mip_pyramid(texture, levels=mip_levels)
     atlas = jnp.concatenate([lv.reshape(-1, chans) for lv in levels], axis=0)
     dudx, dvdx, dudy, dvdy = footprint
-    rho2 = jnp.maximum(
-        (dudx * cols) ** 2 + (dvdx * rows) ** 2, (dudy * cols) ** 2 + (dvdy * rows) ** 2
-    )
+    rho2 = jnp.maximum((dudx * cols) ** 2 + (dvdx * rows) ** 2, (dudy * cols) ** 2 + (dvdy * rows) ** 2)
     tiny = np.finfo(rho2.dtype).tiny
     # log2(rho) = 0.5 * ln(rho2) / ln 2; rho2 = 0 (never on a hit) would mean level 0.
     lod = jnp.log(jnp.where(rho2 > tiny, rho2, jnp.ones_like(rho2))) * (0.5 / math.log(2.0))
@@ -317,16 +311,12 @@ def render(scene: Scene, textures: Mapping[str, jax.Array]) -> jax.Array:
         raise ValueError(f"render: textures must be a dict, got {type(textures).__name__}")
     unknown = sorted(set(textures) - {"normal", "albedo"})
     if unknown:
-        raise ValueError(
-            f"render: unknown texture(s) {unknown}; expected 'normal' and optional 'albedo'"
-        )
+        raise ValueError(f"render: unknown texture(s) {unknown}; expected 'normal' and optional 'albedo'")
     tex = {k: jnp.asarray(v) for k, v in textures.items()}
     for name, t in tex.items():
         _check_texture(name, t)
     if "normal_map" in scene.effects and "normal" not in tex:
-        raise ValueError(
-            "render: the scene's effects include 'normal_map' but textures has no 'normal'"
-        )
+        raise ValueError("render: the scene's effects include 'normal_map' but textures has no 'normal'")
     if "normal_map" not in scene.effects:
         tex.pop("normal", None)
     if "albedo" in tex and tex["albedo"].ndim == 2:
@@ -336,9 +326,7 @@ def render(scene: Scene, textures: Mapping[str, jax.Array]) -> jax.Array:
         if not shapes:
             raise ValueError("render: the topdown camera takes its size from a texture; got none")
         if len(shapes) != 1:
-            raise ValueError(
-                f"render: the topdown camera needs textures of one size, got {sorted(shapes)}"
-            )
+            raise ValueError(f"render: the topdown camera needs textures of one size, got {sorted(shapes)}")
         size = shapes.pop()
     else:
         size = (scene.height, scene.width)
@@ -372,9 +360,7 @@ def _pinhole(scene, dtype):
     cols = (2.0 * (jnp.arange(wid, dtype=dtype) + 0.5) / wid - 1.0) * sx  # pixel centres
     rows = (1.0 - 2.0 * (jnp.arange(hgt, dtype=dtype) + 0.5) / hgt) * sy
     d = (
-        -back[None, None, :]
-        + cols[None, :, None] * right[None, None, :]
-        + rows[:, None, None] * up[None, None, :]
+        -back[None, None, :] + cols[None, :, None] * right[None, None, :] + rows[:, None, None] * up[None, None, :]
     )  # [h, w, 3], unnormalized ray directions
     dy = d[..., 1]
     cos_y = dy * jax.lax.rsqrt(jnp.sum(d * d, axis=-1))  # |d| >= 1: always safe
@@ -501,11 +487,7 @@ def _integer(lo):
 
 
 def _vec3(*, nonnegative=False, nonzero=False):
-    desc = (
-        "a list of 3 numbers"
-        + (" >= 0" if nonnegative else "")
-        + (", not all 0" if nonzero else "")
-    )
+    desc = "a list of 3 numbers" + (" >= 0" if nonnegative else "") + (", not all 0" if nonzero else "")
 
     def check(x):
         if not isinstance(x, list | tuple) or len(x) != 3 or not all(_is_number(e) for e in x):
@@ -531,9 +513,7 @@ def _effects(x):
         raise _Bad("a list of effect names from " + ", ".join(repr(e) for e in EFFECTS))
     for e in x:
         if e not in EFFECTS:
-            raise _Bad(
-                f"effect names from {', '.join(repr(c) for c in EFFECTS)}{_suggest(e, EFFECTS)}"
-            )
+            raise _Bad(f"effect names from {', '.join(repr(c) for c in EFFECTS)}{_suggest(e, EFFECTS)}")
     if len(set(x)) != len(x):
         raise _Bad("a list of distinct effect names")
     return tuple(x)
@@ -597,9 +577,7 @@ def _parse_lights(value, where, problems, default: tuple[Light, ...]) -> tuple[L
         _unknown_keys(table, _LIGHT_KEYS, at, problems)
         lights.append(
             Light(
-                direction=_read(
-                    table, "direction", _vec3(nonzero=True), base.direction, at, problems
-                ),
+                direction=_read(table, "direction", _vec3(nonzero=True), base.direction, at, problems),
                 color=_read(table, "color", _vec3(nonnegative=True), base.color, at, problems),
             )
         )

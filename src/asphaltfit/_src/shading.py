@@ -105,16 +105,10 @@ def view_matrix(position, look_at, *, up=(0.0, 1.0, 0.0)) -> jax.Array:
       block are the camera's right, up and backward axes.
     """
     position = jnp.asarray(position)
-    dtype = (
-        position.dtype if jnp.issubdtype(position.dtype, jnp.floating) else jnp.result_type(float)
-    )
+    dtype = position.dtype if jnp.issubdtype(position.dtype, jnp.floating) else jnp.result_type(float)
     position = position.astype(dtype)
-    forward = safe_normalize(
-        jnp.asarray(look_at, dtype) - position, fallback=jnp.array([0.0, 0.0, -1.0], dtype)
-    )
-    right = safe_normalize(
-        jnp.cross(forward, jnp.asarray(up, dtype)), fallback=jnp.array([1.0, 0.0, 0.0], dtype)
-    )
+    forward = safe_normalize(jnp.asarray(look_at, dtype) - position, fallback=jnp.array([0.0, 0.0, -1.0], dtype))
+    right = safe_normalize(jnp.cross(forward, jnp.asarray(up, dtype)), fallback=jnp.array([1.0, 0.0, 0.0], dtype))
     cam_up = jnp.cross(right, forward)
     rot = jnp.stack([right, cam_up, -forward])
     top = jnp.concatenate([rot, -_mat_vec(rot, position)[:, None]], axis=1)
@@ -204,9 +198,7 @@ def blinn_specular(normal, to_view, light_dirs, light_colors, *, shininess) -> j
     normal = jnp.asarray(normal)
     nd = normal.ndim
     cos_l, lights = _dots(normal, light_dirs)
-    view = safe_normalize(
-        jnp.broadcast_to(_lift(jnp.asarray(to_view, normal.dtype), nd), normal.shape)
-    )
+    view = safe_normalize(jnp.broadcast_to(_lift(jnp.asarray(to_view, normal.dtype), nd), normal.shape))
     half = safe_normalize(_lift(lights, nd + 1) + view[..., None, :])  # [..., L, 3]
     cos_h = jnp.sum(normal[..., None, :] * half, axis=-1)
     lobe = safe_pow(jnp.maximum(cos_h, 0.0), shininess)

@@ -269,9 +269,7 @@ def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
     flat = jnp.ravel(values)
     n = flat.shape[0]
     if n < 1 or count < 1:
-        raise ValueError(
-            f"quantiles: need at least one value and count >= 1, got {n} values, {count=}"
-        )
+        raise ValueError(f"quantiles: need at least one value and count >= 1, got {n} values, {count=}")
     t = np.clip((np.arange(count) + 0.5) / count * n - 0.5, 0, n - 1)
     lo = np.floor(t).astype(np.int64)
     hi = np.minimum(lo + 1, n - 1)
@@ -375,22 +373,15 @@ def _check_image(image, ndim: int, name: str) -> None:
         raise ValueError(f"{name}: expected a float image, got dtype {image.dtype}")
     need = MIN_SIZE[name]
     if min(image.shape[:2]) < need:
-        raise ValueError(
-            f"{name}: needs an image of at least {need}x{need} pixels, got {tuple(image.shape[:2])}"
-        )
+        raise ValueError(f"{name}: needs an image of at least {need}x{need} pixels, got {tuple(image.shape[:2])}")
 
 
 def _validate(image, kind: str, which: tuple[str, ...]) -> None:
     if kind not in AVAILABLE_STATS:
-        raise ValueError(
-            f"image_stats: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}"
-        )
+        raise ValueError(f"image_stats: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
     unknown = [w for w in which if w not in AVAILABLE_STATS[kind]]
     if unknown:
-        raise ValueError(
-            f"image_stats: {unknown} not statistics of kind {kind!r}; "
-            f"available: {AVAILABLE_STATS[kind]}"
-        )
+        raise ValueError(f"image_stats: {unknown} not statistics of kind {kind!r}; available: {AVAILABLE_STATS[kind]}")
     if not which:
         raise ValueError("image_stats: which is empty")
     ndim = 3 if kind == "normal" else 2
@@ -467,9 +458,7 @@ def image_stats(
     _validate(image, kind, which)
     # "photo" statistics are the "height" definitions on luminance: one compiled program serves
     # both.
-    out = _image_stats(
-        image, kind="normal" if kind == "normal" else "height", which=which, window=bool(window)
-    )
+    out = _image_stats(image, kind="normal" if kind == "normal" else "height", which=which, window=bool(window))
     return {name: out[name] for name in which}
 
 
@@ -487,9 +476,7 @@ def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
         return wasserstein1(a, b)
     if name in _RMS_STATS:
         return _safe_sqrt(jnp.mean((a - b) ** 2))
-    raise ValueError(
-        f"stat_distance: unknown statistic {name!r}; known: {_MEAN_ABS_STATS + _RMS_STATS}"
-    )
+    raise ValueError(f"stat_distance: unknown statistic {name!r}; known: {_MEAN_ABS_STATS + _RMS_STATS}")
 
 
 @functools.lru_cache(maxsize=256)
@@ -497,9 +484,7 @@ def stat_shapes(kind: str, size: tuple[int, int]) -> dict[str, tuple[int, ...]]:
     """Shapes of every statistic of ``AVAILABLE_STATS[kind]`` that an image of ``size = (H, W)``
     pixels allows (``MIN_SIZE``), found by ``jax.eval_shape`` (nothing is computed)."""
     if kind not in AVAILABLE_STATS:
-        raise ValueError(
-            f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}"
-        )
+        raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
     height, width = size
     which = tuple(n for n in AVAILABLE_STATS[kind] if min(height, width) >= MIN_SIZE[n])
     shape = (height, width, 3) if kind == "normal" else (height, width)
