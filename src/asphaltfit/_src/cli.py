@@ -18,7 +18,8 @@ from asphaltfit._src.errors import ConfigErrors, UserError
 EPILOG = {
     "fit": "example:\n  asphaltfit fit configs/asphalt.toml --out out/fit\n"
     "  asphaltfit fit configs/asphalt.toml --reference scan.png --steps 400 --size 256 --out out/scan\n"
-    "  asphaltfit fit configs/asphalt.toml --out out/fit --resume   # continue after a kill",
+    "  asphaltfit fit configs/asphalt.toml --out out/fit --resume   # continue after a kill\n"
+    "  asphaltfit fit configs/asphalt.toml --reference 'references/*_height.json' --out out/library",
     "stats": "example:\n  asphaltfit stats ../shared/references/polyhaven_asphalt_02/asphalt_02_disp_1k.jpg"
     " --kind height --out asphalt_02.json",
     "export": "example:\n  asphaltfit export out/demo/fitted.toml --out out/textures --size 2048 --height-bits 16"
@@ -47,7 +48,11 @@ def _parser() -> argparse.ArgumentParser:
 
     f = verb("fit", "fit a config's octave coefficients to a reference's statistics")
     f.add_argument("config")
-    f.add_argument("--reference", help="an image or fingerprint JSON (overrides the config's first target)")
+    f.add_argument(
+        "--reference",
+        help="an image or fingerprint JSON (overrides the config's first target); a folder or glob fits each"
+        " reference in it as one batch sharded over the devices, writing OUT/<name>/fitted.toml",
+    )
     f.add_argument("--steps", type=int, help="optimizer steps (default: fit.steps)")
     f.add_argument("--size", type=int, help="fitting resolution in pixels (default: fit.size)")
     f.add_argument("--out", default="out/fit", help="output folder (default: out/fit)")
@@ -97,6 +102,8 @@ def _cmd_fit(a) -> int:
         raise UserError("--steps", f"expected a positive integer, got {a.steps}")
     if a.size is not None and not 16 <= a.size <= 8192:
         raise UserError("--size", f"expected 16..8192 pixels, got {a.size}")
+    if a.reference is not None and (Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")):
+        return _batch_fit(cfg, a)
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
     result = run_fit(
@@ -119,6 +126,23 @@ def _cmd_fit(a) -> int:
         print("asphaltfit: interrupted; kept what was reached (continue with --resume)", file=sys.stderr)
         return 130
     return 1 if result.stopped else 0
+
+
+def _batch_fit(cfg, a) -> int:
+    import jax
+
+    from asphaltfit._src.batch import expand_references, run_batch_fit
+
+    if os.environ.get("ASPHALTFIT_DISTRIBUTED") == "1":
+        jax.distributed.initialize()  # coordinator, process count and id from the environment
+    refs = expand_references(a.reference)
+    res = run_batch_fit(cfg, refs, a.out, steps=a.steps, size=a.size, progress=not a.quiet)
+    for name in res["names"]:
+        h = res["history"][name]
+        if h:
+            print(f"{name}: loss {h[0]['loss']:.4g} -> {h[-1]['loss']:.4g} ({len(h)} steps)")
+        print(f"wrote {Path(a.out) / name / 'fitted.toml'}")
+    return 0
 
 
 def _export_after_fit(out: Path, a):

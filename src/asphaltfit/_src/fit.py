@@ -88,6 +88,8 @@ class Fit:
     texture: Callable[[dict, jax.Array], jax.Array]
     names: tuple[str, ...]  # metric names, "kind.statistic"
     size: int
+    step_refs: Callable[[FitState, Any], tuple[FitState, dict]]  # step with the references as an argument
+    refs: tuple  # per target, {statistic: array}: the references ``step`` closes over
 
 
 def _check_reference_kind(fp: dict, kind: str, path: str):
@@ -248,7 +250,7 @@ def make_fit(
             h = tone.apply_tone(h, jnp.asarray(_resample_curve(cfg.tone, len(cfg.tone)), dtype))
         return h
 
-    def loss(p, key):
+    def loss_refs(p, key, refs):
         h = texture(p, key)
         depth = jnp.exp(p["log_depth"]) if "log_depth" in p else jnp.asarray(depth0, dtype)
         normals = normal_map(h, depth=depth, stencil=cfg.stencil, wrap=cfg.wrap) if needs_normals else None
@@ -268,10 +270,12 @@ def make_fit(
     def init() -> FitState:
         return FitState(params0, tx.init(params0), jnp.zeros((), jnp.int32), jax.random.PRNGKey(fc.seed))
 
-    @jax.jit
-    def step(state: FitState):
+    def loss(p, key):
+        return loss_refs(p, key, refs)
+
+    def step_refs(state: FitState, refs):
         key, sub = jax.random.split(state.key)
-        (value, dists), grads = jax.value_and_grad(loss, has_aux=True)(state.params, sub)
+        (value, dists), grads = jax.value_and_grad(loss_refs, has_aux=True)(state.params, sub, refs)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         new_params = optax.apply_updates(state.params, updates)
         leaves = [value] + jax.tree_util.tree_leaves(grads) + jax.tree_util.tree_leaves(new_params)
@@ -281,6 +285,8 @@ def make_fit(
         opt_state = jax.tree_util.tree_map(lambda n, o: jnp.where(ok, n, o), opt_state, state.opt_state)
         metrics = {"loss": value, "finite": ok, **dists}
         return FitState(params, opt_state, state.step + ok.astype(jnp.int32), key), metrics
+
+    step = jax.jit(lambda state: step_refs(state, refs))
 
     def decode(p) -> dict:
         hp = octave_params(p, jax.random.PRNGKey(0))
@@ -295,7 +301,7 @@ def make_fit(
             out["depth"] = float(np.exp(np.asarray(p["log_depth"])))
         return out
 
-    return Fit(init, step, decode, loss, texture, names, size)
+    return Fit(init, step, decode, loss, texture, names, size, step_refs, tuple(refs))
 
 
 def _resample_curve(curve, knots: int) -> np.ndarray:

@@ -1,0 +1,140 @@
+"""Batch fits: one fit per reference, vmapped over references and sharded over the available devices.
+
+A material library fits many references with the same octave structure. The fit step is ``vmap``-ed over
+a leading batch axis of the state and of the reference statistics; the batch is laid out over a 1-D
+device mesh (``jax.sharding.Mesh``, axis ``"batch"``) with ``NamedSharding(mesh, P("batch"))`` and
+``jax.shard_map`` runs each device's slice of references on that device; no home-made scheduler. The batch is padded
+to a multiple of the device count by repeating the last reference (the padding is dropped).
+
+On one host with several GPUs the devices are found automatically; across hosts, call
+``jax.distributed.initialize()`` first (``asphaltfit fit`` does when ``ASPHALTFIT_DISTRIBUTED=1``), and
+every host runs the same command. For testing on a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=4``
+makes four CPU devices.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from asphaltfit._src import config as config_lib
+from asphaltfit._src import files
+from asphaltfit._src.errors import UserError
+from asphaltfit._src.fit import _Progress, fitted_document, make_fit, reference_stats, write_history
+
+__all__ = ["expand_references", "run_batch_fit", "batch_mesh"]
+
+_SUFFIXES = (".json", ".png", ".jpg", ".jpeg", ".tif", ".tiff", ".npy")
+
+
+def expand_references(spec: str) -> list[Path]:
+    """A folder (its images and fingerprints), a glob pattern, or one file -> sorted reference paths."""
+    p = Path(spec)
+    if p.is_dir():
+        out = sorted(q for q in p.iterdir() if q.suffix.lower() in _SUFFIXES and q.is_file())
+        where = f"folder {p}"
+    elif any(ch in spec for ch in "*?["):
+        out = sorted(Path(q) for q in glob.glob(spec) if Path(q).suffix.lower() in _SUFFIXES)
+        where = f"pattern {spec!r}"
+    else:
+        return [p]
+    if not out:
+        raise UserError(spec, f"no references (images or fingerprint JSONs) in {where}")
+    names = [q.stem for q in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise UserError(spec, f"references share the names {dup}; outputs are written per name")
+    return out
+
+
+def batch_mesh(devices=None) -> Mesh:
+    """A 1-D mesh over ``devices`` (default: all), axis name ``"batch"``."""
+    devices = list(devices if devices is not None else jax.devices())
+    return Mesh(np.asarray(devices), ("batch",))
+
+
+def run_batch_fit(
+    cfg: config_lib.Config,
+    references: list[Path],
+    out_dir: str | os.PathLike,
+    *,
+    steps: int | None = None,
+    size: int | None = None,
+    progress: bool = True,
+    devices=None,
+) -> dict:
+    """Fits ``cfg`` to each reference at once; writes ``out_dir/<name>/fitted.toml`` and ``history.csv``.
+
+    Returns:
+      ``{"names": [...], "states": the final batched FitState (sharded), "history": {name: rows},
+      "mesh": the Mesh, "seconds": float}``.
+    """
+    fc = cfg.fit
+    if fc is None:
+        raise UserError(cfg.path, "no [fit] table: nothing to fit")
+    if len(fc.targets) > 1:
+        raise UserError(cfg.path, "a batch fit replaces the config's one target by each reference; this config has several")
+    kind = fc.targets[0].kind if fc.targets else "height"
+    size = int(size or fc.size)
+    steps = int(steps or fc.steps)
+    out = Path(out_dir)
+    names = [r.stem for r in references]
+    first = make_fit(cfg, size=size, steps=steps, reference=str(references[0]))
+    weights_names = tuple(n.split(".", 1)[1] for n in first.names)
+    stats = [reference_stats(str(r), kind, size, weights_names) for r in references]
+
+    mesh = batch_mesh(devices)
+    n_dev = mesh.devices.size
+    b = len(stats)
+    padded = b + (-b) % n_dev
+    stats = stats + [stats[-1]] * (padded - b)
+    sharding = NamedSharding(mesh, PartitionSpec("batch"))
+    dtype = first.refs[0][weights_names[0]].dtype
+    refs = ({n: jnp.stack([jnp.asarray(s[n], dtype) for s in stats]) for n in weights_names},)
+    state0 = first.init()
+    states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (padded,) + jnp.shape(x)), state0)
+    states, refs = jax.device_put((states, refs), sharding)
+    # shard_map: each device steps its own slice of references (vmapped); no cross-device collectives.
+    # (A plain jit over the sharded batch let XLA gather the statistics' host sort callback across devices.)
+    spec = PartitionSpec("batch")
+    local = jax.shard_map(jax.vmap(first.step_refs), mesh=mesh, in_specs=(spec, spec), out_specs=spec)
+    step = jax.jit(local, in_shardings=(sharding, sharding), out_shardings=sharding)
+
+    bar = _Progress(steps, enabled=progress)
+    history = {n: [] for n in names}
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        states, m = step(states, refs)
+        m = jax.device_get(m)
+        secs = time.perf_counter() - t0
+        for i, name in enumerate(names):
+            if not bool(m["finite"][i]):
+                continue
+            row = {"step": len(history[name]) + 1, "loss": float(m["loss"][i]), "seconds": secs}
+            row.update({k: float(m[k][i]) for k in first.names})
+            history[name].append(row)
+        bar.update(len(history[names[0]]), float(np.mean(m["loss"][:b])), secs)
+    bar.close()
+    params = jax.device_get(states.params)
+    for i, (name, ref) in enumerate(zip(names, references, strict=True)):
+        folder = out / name
+        folder.mkdir(parents=True, exist_ok=True)
+        values = first.decode({k: jnp.asarray(v[i]) for k, v in params.items()})
+        raw_t = cfg.raw.get("fit", {}).get("targets", [])
+        target = {"reference": str(Path(ref).resolve()), "kind": kind}
+        if raw_t and isinstance(raw_t[0], dict) and "weights" in raw_t[0]:
+            target["weights"] = raw_t[0]["weights"]
+        doc = fitted_document(cfg, values, folder, [target])
+        files.write_text(folder / "fitted.toml", config_lib.dump_config(doc))
+        write_history(folder / "history.csv", history[name], first.names)
+    if progress:
+        print(f"batch: {b} references on {n_dev} device(s), {steps} steps in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return {"names": names, "states": states, "history": history, "mesh": mesh, "seconds": time.perf_counter() - t0}
