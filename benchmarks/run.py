@@ -630,6 +630,16 @@ def main(argv=None) -> int:
     )
     md += [f"- {x}" for x in notes] + [""]
 
+    if not a.quick:  # batch fits over 1, 2 and 4 forced CPU devices, each in its own process
+        from benchmarks import batch as batch_bench
+
+        md += ["### 3. Batch fits over devices", "", batch_bench.run(), ""]
+        md.append(
+            "Forced CPU devices share the same 2 cores and sort through XLA instead of NumPy, so they test"
+            " the sharded layout, not a speed-up; on several GPUs each device steps its own references."
+        )
+        md.append("")
+
     def speedup(d, n=1024):
         mine = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("asphaltfit")), None)
         base = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("GLM C++")), None)

@@ -68,7 +68,8 @@ SCRIPT = textwrap.dedent(
 # 2.5e-2 apart); the comparison is of the same steps, not of the optimizer's chaos.
 def test_sharded_batch_equals_fitting_each_alone(tmp_path):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    r = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path)], capture_output=True, text=True, env=env, timeout=300)
+    cmd = [sys.executable, "-c", SCRIPT, str(tmp_path)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["devices"] == [0, 1, 2, 3]  # the batch is split over all four devices

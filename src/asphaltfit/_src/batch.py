@@ -14,6 +14,7 @@ makes four CPU devices.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import sys
@@ -29,6 +30,7 @@ from asphaltfit._src import config as config_lib
 from asphaltfit._src import files
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import _Progress, fitted_document, make_fit, reference_stats, write_history
+from asphaltfit._src.stats import device_sort
 
 __all__ = ["expand_references", "run_batch_fit", "batch_mesh"]
 
@@ -81,7 +83,9 @@ def run_batch_fit(
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
     if len(fc.targets) > 1:
-        raise UserError(cfg.path, "a batch fit replaces the config's one target by each reference; this config has several")
+        raise UserError(
+            cfg.path, "a batch fit replaces the config's one target by each reference; this config has several"
+        )
     kind = fc.targets[0].kind if fc.targets else "height"
     size = int(size or fc.size)
     steps = int(steps or fc.steps)
@@ -112,7 +116,9 @@ def run_batch_fit(
     history = {n: [] for n in names}
     t0 = time.perf_counter()
     for _ in range(steps):
-        states, m = step(states, refs)
+        # the first call traces: with several devices the statistics then sort on them, not on the host
+        with device_sort() if n_dev > 1 else contextlib.nullcontext():
+            states, m = step(states, refs)
         m = jax.device_get(m)
         secs = time.perf_counter() - t0
         for i, name in enumerate(names):
@@ -136,5 +142,6 @@ def run_batch_fit(
         files.write_text(folder / "fitted.toml", config_lib.dump_config(doc))
         write_history(folder / "history.csv", history[name], first.names)
     if progress:
-        print(f"batch: {b} references on {n_dev} device(s), {steps} steps in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        secs = time.perf_counter() - t0
+        print(f"batch: {b} references on {n_dev} device(s), {steps} steps in {secs:.1f} s", file=sys.stderr)
     return {"names": names, "states": states, "history": history, "mesh": mesh, "seconds": time.perf_counter() - t0}

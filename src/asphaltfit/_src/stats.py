@@ -78,6 +78,7 @@ Example::
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from collections.abc import Sequence
@@ -237,7 +238,26 @@ def _rank_indices(values: jax.Array, ranks: np.ndarray) -> jax.Array:
     def elsewhere(v):
         return jnp.argsort(v)[ranks].astype(jnp.int32)
 
+    if not _HOST_SORT[0]:
+        return elsewhere(values)
     return lax.platform_dependent(values, cpu=on_cpu, default=elsewhere)
+
+
+# Whether CPU traces may sort through a host callback (read at trace time). Programs sharded over several
+# CPU devices turn it off (``device_sort``): host callbacks from several XLA CPU devices that share one
+# small thread pool were seen to deadlock.
+_HOST_SORT = [True]
+
+
+@contextlib.contextmanager
+def device_sort():
+    """Within this context, traced statistics sort with ``jnp.argsort`` (no host callback)."""
+    old = _HOST_SORT[0]
+    _HOST_SORT[0] = False
+    try:
+        yield
+    finally:
+        _HOST_SORT[0] = old
 
 
 # --------------------------------------------------------------------------------------- statistics
