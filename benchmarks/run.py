@@ -639,6 +639,9 @@ def main(argv=None) -> int:
             " the sharded layout, not a speed-up; on several GPUs each device steps its own references."
         )
         md.append("")
+        from benchmarks import export as export_bench
+
+        md += ["### 4. Large exports (tiled)", "", export_bench.run((2048, 4096, 8192, 16384)), ""]
 
     def speedup(d, n=1024):
         mine = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("asphaltfit")), None)
