@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jaxpr_tools import primitive_counts
 
 from asphaltfit._src.normals import normal_map
 from asphaltfit._src.scene import (
@@ -287,20 +288,7 @@ def test_mipmap_keeps_constant_textures_and_calms_the_far_road():
 
 
 def _primitive_counts(fn, *args):
-    counts = {}
-
-    def walk(jaxpr):
-        for eqn in jaxpr.eqns:
-            counts[eqn.primitive.name] = counts.get(eqn.primitive.name, 0) + 1
-            for p in eqn.params.values():
-                for sub in p if isinstance(p, list | tuple) else [p]:
-                    if hasattr(sub, "eqns"):
-                        walk(sub)
-                    elif hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
-                        walk(sub.jaxpr)
-
-    walk(jax.make_jaxpr(fn)(*args).jaxpr)
-    return counts
+    return dict(primitive_counts(fn, *args))
 
 
 def test_jaxpr_holds_only_the_effects_asked_for():

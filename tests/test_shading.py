@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jaxpr_tools import primitive_counts
 
 from asphaltfit._src.shading import (
     blinn_phong,
@@ -209,20 +210,7 @@ def test_degenerate_directions_give_finite_values_and_gradients(dtype):
 
 
 def _primitive_names(fn, *args):
-    names = []
-
-    def walk(jaxpr):
-        for eqn in jaxpr.eqns:
-            names.append(eqn.primitive.name)
-            for p in eqn.params.values():
-                for sub in p if isinstance(p, list | tuple) else [p]:
-                    if hasattr(sub, "eqns"):
-                        walk(sub)
-                    elif hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
-                        walk(sub.jaxpr)
-
-    walk(jax.make_jaxpr(fn)(*args).jaxpr)
-    return names
+    return list(primitive_counts(fn, *args).elements())
 
 
 def test_terms_switched_off_are_not_traced():
