@@ -146,27 +146,19 @@ def _batch_fit(cfg, a) -> int:
 
 
 def _export_after_fit(out: Path, a):
+    """Textures and a preview beside fitted.toml: before = seed.toml beside the config, else the config."""
     from asphaltfit._src.config import load_config
+    from asphaltfit._src.export import export_textures
+    from asphaltfit._src.preview import write_preview
 
     fitted = load_config(out / "fitted.toml")
-    try:
-        from asphaltfit._src.export import export_textures
-    except ImportError:  # pragma: no cover - during development
-        return
     export_textures(fitted, out, progress=not a.quiet)
-    try:
-        from asphaltfit._src.preview import write_preview
-    except ImportError:  # pragma: no cover
-        return
-    seed = None
-    base = fitted.raw.get("name")
     seed_path = Path(a.config).resolve().parent / "seed.toml"
-    if seed_path.exists() and base != "seed":
-        seed = load_config(seed_path)
+    before = load_config(seed_path if seed_path.exists() else a.config)
     ref = a.reference
     if ref is None and fitted.fit and fitted.fit.targets:
         ref = fitted.fit.targets[0].reference
-    write_preview(out / "preview.png", fitted, reference=ref, compare=seed, history=out / "history.csv")
+    write_preview(out / "preview.png", fitted, reference=ref, compare=before, history=out / "history.csv")
 
 
 def _cmd_stats(a) -> int:
