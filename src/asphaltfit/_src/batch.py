@@ -29,7 +29,14 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import files
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.fit import _Progress, fitted_document, make_fit, reference_stats, write_history
+from asphaltfit._src.fit import (
+    _Progress,
+    fitted_document,
+    make_fit,
+    reference_stats,
+    replacement_target,
+    write_history,
+)
 from asphaltfit._src.stats import device_sort
 
 __all__ = ["expand_references", "run_batch_fit", "batch_mesh"]
@@ -134,11 +141,7 @@ def run_batch_fit(
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         values = first.decode({k: jnp.asarray(v[i]) for k, v in params.items()})
-        raw_t = cfg.raw.get("fit", {}).get("targets", [])
-        target = {"reference": str(Path(ref).resolve()), "kind": kind}
-        if raw_t and isinstance(raw_t[0], dict) and "weights" in raw_t[0]:
-            target["weights"] = raw_t[0]["weights"]
-        doc = fitted_document(cfg, values, folder, [target])
+        doc = fitted_document(cfg, values, folder, [replacement_target(cfg, ref, kind)])
         files.write_text(folder / "fitted.toml", config_lib.dump_config(doc))
         write_history(folder / "history.csv", history[name], first.names)
     if progress:

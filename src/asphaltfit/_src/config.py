@@ -185,6 +185,20 @@ class _Checker:
                 more = f" (did you mean {hint[0]!r}?)" if hint else f" (expected one of {', '.join(allowed)})"
                 self.add(f"{where}.{k}" if where else k, f"unknown key{more}")
 
+    def tables(self, value, where: str, *, required: bool = False):
+        """Yields ``(where[k], table)`` for each table of a TOML array of tables; reports anything else."""
+        if required and (not isinstance(value, list) or not value):
+            self.add(where, f"expected at least one [[{where}]] table")
+            return
+        if not isinstance(value, list):
+            self.add(where, f"expected a list of [[{where}]] tables")
+            return
+        for k, t in enumerate(value):
+            if isinstance(t, dict):
+                yield f"{where}[{k}]", t
+            else:
+                self.add(f"{where}[{k}]", "expected a table")
+
     def table(self, doc: dict, key: str, where: str = "") -> dict:
         v = doc.get(key, {})
         if not isinstance(v, dict):
@@ -244,15 +258,7 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
     supersample = c.number(tex, "supersample", "texture", 1, lo=1, hi=8, integer=True)
 
     octaves = []
-    raw_oct = doc.get("octaves", [])
-    if not isinstance(raw_oct, list) or not raw_oct:
-        c.add("octaves", "expected at least one [[octaves]] table")
-        raw_oct = []
-    for k, o in enumerate(raw_oct):
-        w = f"octaves[{k}]"
-        if not isinstance(o, dict):
-            c.add(w, "expected a table")
-            continue
+    for w, o in c.tables(doc.get("octaves", []), "octaves", required=True):
         c.unknown(o, ("kind", "frequency", "amplitude", "z", "offset", "periodic"), w)
         kind = c.choice(o, "kind", w, "2d", ("2d", "3d"))
         freq = c.number(o, "frequency", w, 0.01, lo=0, lo_open=True, hi=64)
@@ -365,15 +371,7 @@ def _parse_fit(c: _Checker, ft: dict, path: Path) -> FitConfig:
     seed = c.number(ft, "seed", w, d.seed, lo=0, integer=True)
     cks = c.number(ft, "checkpoint_seconds", w, d.checkpoint_seconds, lo=0, lo_open=True)
     targets = []
-    raw_t = ft.get("targets", [])
-    if not isinstance(raw_t, list):
-        c.add("fit.targets", "expected a list of [[fit.targets]] tables")
-        raw_t = []
-    for k, t in enumerate(raw_t):
-        tw = f"fit.targets[{k}]"
-        if not isinstance(t, dict):
-            c.add(tw, "expected a table")
-            continue
+    for tw, t in c.tables(ft.get("targets", []), "fit.targets"):
         c.unknown(t, ("reference", "kind", "weights"), tw)
         ref = t.get("reference")
         if not isinstance(ref, str) or not ref:

@@ -51,7 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 from PIL import Image
 
-from asphaltfit._src import files
+from asphaltfit._src import files, noise
 from asphaltfit._src import height as height_lib
 from asphaltfit._src.config import Config, dump_config
 from asphaltfit._src.errors import UserError
@@ -108,7 +108,7 @@ def _raw_window(params, spec, r0, c0, *, width: int, window: tuple[int, int]):
 
         def one(freq, z, ox, oy, period, kind=kind, periodic=periodic):
             if periodic:
-                ox, oy = height_lib._wrap_traced(ox, period), height_lib._wrap_traced(oy, period)
+                ox, oy = noise._wrap(ox, period), noise._wrap(oy, period)
             x = jnp.broadcast_to((cols * freq + ox)[None, :], grid)
             y = jnp.broadcast_to((rows * freq + oy)[:, None], grid)
             n = height_lib._octave_noise(kind, periodic, spec.variant, x, y, z, period, period)

@@ -323,6 +323,15 @@ class FitResult:
     stopped: str | None  # a message when the fit stopped early (non-finite step)
 
 
+def replacement_target(cfg: config_lib.Config, reference, kind: str) -> dict:
+    """The config's first [[fit.targets]] table with its reference replaced (its weights kept)."""
+    target = {"reference": str(Path(reference).resolve()), "kind": kind}
+    raw = cfg.raw.get("fit", {}).get("targets", [])
+    if raw and isinstance(raw[0], dict) and "weights" in raw[0]:
+        target["weights"] = raw[0]["weights"]
+    return target
+
+
 def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets_override=None) -> dict:
     """The complete config that reproduces the fit's result (``base`` merged in, paths relative)."""
     doc = json.loads(json.dumps(cfg.raw))  # deep copy of plain data
@@ -496,12 +505,9 @@ def run_fit(
     values = fit.decode(state.params)
     targets_override = None
     if reference is not None:
-        kinds = fit.names[0].split(".")[0] if fit.names else "height"
-        targets_override = [{"reference": str(Path(reference).resolve()), "kind": kinds}]
+        kind = fit.names[0].split(".")[0] if fit.names else "height"
         raw_targets = cfg.raw.get("fit", {}).get("targets", [])
-        if raw_targets and isinstance(raw_targets[0], dict) and "weights" in raw_targets[0]:
-            targets_override[0]["weights"] = raw_targets[0]["weights"]
-        targets_override += [dict(t) for t in raw_targets[1:]]
+        targets_override = [replacement_target(cfg, reference, kind)] + [dict(t) for t in raw_targets[1:]]
     doc = fitted_document(cfg, values, out, targets_override)
     files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
     seconds = history[-1]["seconds"] if history else 0.0

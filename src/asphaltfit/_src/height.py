@@ -201,11 +201,6 @@ def _octave_noise(kind: str, periodic: bool, variant: str, x, y, z, px, py):
     return noise._glm3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
 
 
-def _wrap_traced(v, p):
-    safe = jnp.where(p > 0, p, 1.0)
-    return jnp.where(p > 0, v - safe * jnp.floor(v / safe), v)
-
-
 @functools.partial(jax.jit, static_argnames=("spec", "shape"))
 def _noise_basis(params: HeightParams, spec: HeightSpec, shape: tuple[int, int]):
     h, w = shape
@@ -224,7 +219,7 @@ def _noise_basis(params: HeightParams, spec: HeightSpec, shape: tuple[int, int])
 
         def one(freq, z, ox, oy, period, kind=kind, periodic=periodic):
             if periodic:  # offsets wrapped by the period keep float32 coordinates small and exact
-                ox, oy = _wrap_traced(ox, period), _wrap_traced(oy, period)
+                ox, oy = noise._wrap(ox, period), noise._wrap(oy, period)
             x = jnp.broadcast_to((cols * freq + ox)[None, :], grid_shape)
             y = jnp.broadcast_to((rows * freq + oy)[:, None], grid_shape)
             n = _octave_noise(kind, periodic, spec.variant, x, y, z, period, period)

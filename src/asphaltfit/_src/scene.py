@@ -162,22 +162,15 @@ class Scene:
         object.__setattr__(self, "background", _tupled(self.background))
 
 
-jax.tree_util.register_dataclass(Camera, data_fields=["position", "look_at", "fov_deg"], meta_fields=["kind"])
-jax.tree_util.register_dataclass(Light, data_fields=["direction", "color"], meta_fields=[])
-jax.tree_util.register_dataclass(
-    Scene,
-    data_fields=[
-        "camera",
-        "lights",
-        "repeat",
-        "ambient",
-        "base_color",
-        "specular",
-        "shininess",
-        "background",
-    ],
-    meta_fields=["effects", "width", "height", "mip_levels"],
-)
+def _register(cls, meta: tuple[str, ...]):
+    """Registers ``cls`` as a pytree: ``meta`` fields are static, every other field is a leaf."""
+    data = [f.name for f in dataclasses.fields(cls) if f.name not in meta]
+    jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(meta))
+
+
+_register(Camera, ("kind",))
+_register(Light, ())
+_register(Scene, ("effects", "width", "height", "mip_levels"))
 
 
 def default_scene() -> Scene:
@@ -430,22 +423,9 @@ def _render(scene: Scene, tex, *, size, dtype):
 # TOML tables
 
 
-_SCENE_KEYS = (
-    "effects",
-    "width",
-    "height",
-    "mip_levels",
-    "camera",
-    "lights",
-    "repeat",
-    "ambient",
-    "base_color",
-    "specular",
-    "shininess",
-    "background",
-)
-_CAMERA_KEYS = ("kind", "position", "look_at", "fov_deg")
-_LIGHT_KEYS = ("direction", "color")
+_SCENE_KEYS = tuple(f.name for f in dataclasses.fields(Scene))  # a config key per field
+_CAMERA_KEYS = tuple(f.name for f in dataclasses.fields(Camera))
+_LIGHT_KEYS = tuple(f.name for f in dataclasses.fields(Light))
 
 
 class _Bad(Exception):

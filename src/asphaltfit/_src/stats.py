@@ -94,23 +94,17 @@ QUANTILE_COUNT = 64
 _BINOMIAL = (1.0 / 16, 4.0 / 16, 6.0 / 16, 4.0 / 16, 1.0 / 16)  # [1, 4, 6, 4, 1] / 16, sums to 1
 
 # Every statistic a kind offers, in a fixed order; the smallest short side (pixels) each accepts.
+_SCALAR_IMAGE_STATS = (
+    "band_power_db",
+    "quantiles",
+    "slope_quantiles",
+    "pyramid_var_db",
+    "pyramid_skew",
+    "pyramid_kurt",
+)
 AVAILABLE_STATS: dict[str, tuple[str, ...]] = {
-    "height": (
-        "band_power_db",
-        "quantiles",
-        "slope_quantiles",
-        "pyramid_var_db",
-        "pyramid_skew",
-        "pyramid_kurt",
-    ),
-    "photo": (
-        "band_power_db",
-        "quantiles",
-        "slope_quantiles",
-        "pyramid_var_db",
-        "pyramid_skew",
-        "pyramid_kurt",
-    ),
+    "height": _SCALAR_IMAGE_STATS,  # heights and photo luminance are both [H, W] scalar images
+    "photo": _SCALAR_IMAGE_STATS,
     "normal": ("normal_band_power_db", "tilt_quantiles", "nx_quantiles", "ny_quantiles"),
 }
 # pyramid_var_db is left out of the defaults: it measures what band_power_db already does.

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from asphaltfit._src import tone as tone_lib
 from asphaltfit._src.config import Config
-from asphaltfit._src.height import check_aliasing, height_field, height_params, normalize_minmax
+from asphaltfit._src.height import _safe_ratio, check_aliasing, height_field, height_params, normalize_minmax
 from asphaltfit._src.normals import normal_map
 from asphaltfit._src.scene import render
 
@@ -32,8 +32,7 @@ def finish_height(cfg: Config, raw: jax.Array, lo=None, hi=None) -> jax.Array:
     if lo is None:
         h = normalize_minmax(raw)
     else:
-        rng = hi - lo
-        h = jnp.where(rng > 0, (raw - lo) / jnp.where(rng > 0, rng, 1.0), jnp.zeros_like(raw))
+        h = _safe_ratio(raw - lo, hi - lo, 0.0)  # the same guarded division as normalize_minmax
     if cfg.tone:
         h = tone_lib.apply_tone(h, jnp.asarray(cfg.tone, h.dtype))
     return h
