@@ -4,7 +4,6 @@ atomicity."""
 from __future__ import annotations
 
 import copy
-import io
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -13,8 +12,10 @@ import pytest
 from PIL import Image
 
 from asphaltfit._src import export as export_lib
+from asphaltfit._src.texture import raw_height, raw_height_tiled, texture_params, texture_spec
 from asphaltfit._src.config import load_config, parse_config
-from asphaltfit._src.export import export_textures, srgb_encode
+from asphaltfit._src.color import srgb_encode_u8 as srgb_encode
+from asphaltfit._src.export import export_textures
 from asphaltfit._src.normals import decode_normals, encode_normals, normal_map
 from asphaltfit._src.texture import texture_height, texture_render
 
@@ -107,10 +108,9 @@ def test_tiled_export_equals_one_shot(tmp_path):
         for key in ("height", "normal", "render"):
             assert tiled[key].read_bytes() == whole[key].read_bytes(), (name, key)
         # and both are the in-memory pipeline's texture, bit for bit before quantization
-        raw = export_lib.raw_height_tiled(cfg, 96, tile=32)
-        from asphaltfit._src.texture import raw_height
-
-        assert np.array_equal(raw, np.asarray(raw_height(cfg, 96)))
+        spec, params = texture_spec(cfg), texture_params(cfg)
+        raw = raw_height_tiled(spec, params, 96, tile=32)
+        assert np.array_equal(raw, np.asarray(raw_height(spec, params, 96)))
 
 
 def _seam_ratio(h: np.ndarray) -> float:
@@ -202,15 +202,3 @@ def test_bad_arguments(small_scene, tmp_path):
     with pytest.raises(UserError, match="size"):
         export_textures(small_scene, tmp_path, size=2, progress=False)
     assert list(tmp_path.iterdir()) == []
-
-
-def test_progress_bar_lines():
-    stream = io.StringIO()
-    bar = export_lib._Progress(total=10, label="export 8192x8192", enabled=True, stream=stream)
-    for _ in range(10):
-        bar.step(1, "noise")
-    bar.close()
-    lines = stream.getvalue().splitlines()
-    assert lines[0].startswith("export 8192x8192 [") and "noise" in lines[0]
-    assert lines[-1].rstrip().endswith("s") and "100%" in lines[-1]
-    assert len(lines) <= 12  # not a terminal: one line per 10%

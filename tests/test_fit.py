@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from asphaltfit._src import config as config_lib
-from asphaltfit._src.fit import make_fit, run_fit
+from asphaltfit._src.fit import make_fit
+from asphaltfit._src.fit_loop import run_fit
 from asphaltfit._src.stats import image_stats
 from asphaltfit._src.texture import texture_height
 

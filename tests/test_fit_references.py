@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from asphaltfit._src import config as config_lib
-from asphaltfit._src.fit import make_fit, reference_stats
+from asphaltfit._src.fit import make_fit
+from asphaltfit._src.references import reference_stats
 from asphaltfit._src.stats import image_stats, stat_distance
 from asphaltfit._src.texture import texture_height
 

@@ -32,7 +32,8 @@ import pytest
 from PIL import Image
 
 from asphaltfit._src.config import load_config, parse_config
-from asphaltfit._src.export import export_textures, srgb_encode
+from asphaltfit._src.color import srgb_encode_u8 as srgb_encode
+from asphaltfit._src.export import export_textures
 from asphaltfit._src.glsl import glsl_source, road_shader_source
 from asphaltfit._src.normals import normal_map
 from asphaltfit._src.texture import texture_height
@@ -119,9 +120,9 @@ def test_height_and_normal_match_export(gl, path):
 
 
 def _raw_range(cfg, size):
-    from asphaltfit._src.export import raw_height_tiled
+    from asphaltfit._src.texture import raw_height_tiled, texture_params, texture_spec
 
-    raw = raw_height_tiled(cfg, size)
+    raw = raw_height_tiled(texture_spec(cfg), texture_params(cfg), size)
     return float(raw.min()), float(raw.max())
 
 

@@ -4,10 +4,12 @@ Every step (noise, height field, normal map, shading, statistics) is a pure, jit
 differentiable JAX function; ``asphaltfit fit CONFIG`` tunes octave coefficients with optax.
 """
 
+from asphaltfit._src.bases import BASES, NoiseBasis
 from asphaltfit._src.config import Config, load_config
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fingerprint import fingerprint_from_image, read_fingerprint, stats_at, write_fingerprint
-from asphaltfit._src.fit import FitState, make_fit, run_fit
+from asphaltfit._src.fit import FitState, make_fit
+from asphaltfit._src.fit_loop import run_fit
 from asphaltfit._src.height import (
     ALIAS_FREQUENCY,
     HeightParams,
@@ -28,7 +30,16 @@ from asphaltfit._src.noise import simplex2, simplex3, wrap_offset
 from asphaltfit._src.normals import STENCILS, decode_normals, encode_normals, normal_map
 from asphaltfit._src.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
 from asphaltfit._src.shading import blinn_phong, road_tangent_frame, tangent_to_world
-from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS, image_stats, stat_distance
+from asphaltfit._src.stats import (
+    AVAILABLE_STATS,
+    DEFAULT_STATS,
+    STATISTICS,
+    Statistic,
+    image_stats,
+    register_statistic,
+    stat_distance,
+)
+from asphaltfit._src.texture import TextureParams, TextureSpec, target_images, texture_params, texture_spec
 
 __version__ = "0.1.0"
 
@@ -80,4 +91,14 @@ __all__ = [
     "simplex3",
     "standardize",
     "wrap_offset",
+    "STATISTICS",
+    "Statistic",
+    "register_statistic",
+    "TextureParams",
+    "TextureSpec",
+    "target_images",
+    "texture_params",
+    "texture_spec",
+    "BASES",
+    "NoiseBasis",
 ]

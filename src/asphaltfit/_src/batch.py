@@ -29,14 +29,10 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import files
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.fit import (
-    _Progress,
-    fitted_document,
-    make_fit,
-    reference_stats,
-    replacement_target,
-    write_history,
-)
+from asphaltfit._src.fit import make_fit
+from asphaltfit._src.fit_loop import fitted_document, replacement_target, write_history
+from asphaltfit._src.progress import Progress
+from asphaltfit._src.references import reference_stats
 from asphaltfit._src.stats import device_sort
 
 __all__ = ["expand_references", "run_batch_fit", "batch_mesh"]
@@ -119,7 +115,8 @@ def run_batch_fit(
     local = jax.shard_map(jax.vmap(first.step_refs), mesh=mesh, in_specs=(spec, spec), out_specs=spec)
     step = jax.jit(local, in_shardings=(sharding, sharding), out_shardings=sharding)
 
-    bar = _Progress(steps, enabled=progress)
+    bar = Progress(steps, "batch fit", enabled=progress)
+    bar.phase("compiling")
     history = {n: [] for n in names}
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -134,7 +131,7 @@ def run_batch_fit(
             row = {"step": len(history[name]) + 1, "loss": float(m["loss"][i]), "seconds": secs}
             row.update({k: float(m[k][i]) for k in first.names})
             history[name].append(row)
-        bar.update(len(history[names[0]]), float(np.mean(m["loss"][:b])), secs)
+        bar.update(len(history[names[0]]), mean_loss=f"{float(np.mean(m['loss'][:b])):.4g}")
     bar.close()
     params = jax.device_get(states.params)
     for i, (name, ref) in enumerate(zip(names, references, strict=True)):

@@ -95,7 +95,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _cmd_fit(a) -> int:
     from asphaltfit._src.config import load_config
-    from asphaltfit._src.fit import run_fit
+    from asphaltfit._src.fit_loop import run_fit
 
     cfg = load_config(a.config)
     if a.steps is not None and a.steps < 1:

@@ -19,7 +19,7 @@ itself.
 * with ``glsl=FILE``: ``glsl_source`` of the config, its constants measured at the export size.
 
 Large sizes (8192 x 8192 on a 24 GiB, 2-core machine): nothing holds the full ``(K, H, W)`` noise
-basis. The raw octave sum is evaluated in square tiles (``_raw_window``: the same lattice
+basis. The raw octave sum is evaluated in square tiles (``texture.raw_height_tiled``: the same lattice
 coordinates, in the same float32 arithmetic, as ``height_field`` on the full grid, so tiles join bit
 for bit); the global min/max come from that first pass; the normal map is computed per tile from the
 finished height with a halo of 1 pixel (2 for the 5 x 5 stencils) taken with wrap-around
@@ -39,32 +39,30 @@ the files.
 from __future__ import annotations
 
 import contextlib
-import functools
 import math
 import os
-import sys
-import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from PIL import Image
 
-from asphaltfit._src import files, noise
-from asphaltfit._src import height as height_lib
+from asphaltfit._src import files
+from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.config import Config, dump_config
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.normals import decode_normals, encode_normals, normal_map
-from asphaltfit._src.texture import finish_height, texture_render
+from asphaltfit._src.glsl import glsl_source
+from asphaltfit._src.height import check_aliasing
+from asphaltfit._src.normals import HALO, decode_normals, encode_normals, normal_map
+from asphaltfit._src.progress import Progress
+from asphaltfit._src.texture import finish_height, raw_height_tiled, texture_params, texture_render, texture_spec
 
-__all__ = ["export_textures", "raw_height_tiled", "srgb_encode", "DEFAULT_TILE"]
+__all__ = ["export_textures", "DEFAULT_TILE"]
 
 #: Tile side in pixels for the tiled passes: a 1024^2 tile of 7 octaves needs a few hundred MiB.
 DEFAULT_TILE = 1024
 #: Exports with at least this many pixels show a progress bar (when ``progress=True``).
 _PROGRESS_PIXELS = 2048 * 2048
-_HALO = {"sobel5": 2, "prewitt5": 2}
 # zlib level 3: noise textures barely compress; against Pillow's default 6, level 3 writes a 4096^2
 # 16-bit height and RGB normal map in 3.9 s instead of 10 s, for files 1% (height) and 24% (normal)
 # larger.
@@ -74,99 +72,17 @@ _PNG_LEVEL = 3
 _NORMAL_TILE = 256  # every other stencil reads the 3 x 3 neighbourhood
 
 
-# ----------------------------------------------------------------------------------------- raw
-# tiles
-@functools.partial(jax.jit, static_argnames=("spec", "width", "window"))
-def _raw_window(params, spec, r0, c0, *, width: int, window: tuple[int, int]):
-    """The raw octave sum on pixel rows ``r0 .. r0 + h`` and columns ``c0 .. c0 + w`` of a
-    ``width``-wide grid.
-
-    The same coordinates and float operations as ``height._noise_basis`` on the full grid (pixel
-    index as float, plus sub-pixel offsets, times ``frequency * base_size / width``, plus offset),
-    so each value is the one ``height_field(params, spec, (H, width))`` gives at that pixel. ``r0``,
-    ``c0``: traced int32 scalars (moving the window does not recompile).
-    """
-    h, w = window
-    s = spec.supersample
-    dtype = params.frequency.dtype
-    scale = spec.base_size / width
-    sub = (jnp.arange(s, dtype=dtype) + 0.5) / s - 0.5
-    cols = ((c0 + jnp.arange(w, dtype=jnp.int32)).astype(dtype)[:, None] + sub[None, :]).reshape(-1)
-    rows = ((r0 + jnp.arange(h, dtype=jnp.int32)).astype(dtype)[:, None] + sub[None, :]).reshape(-1)
-    grid = (h * s, w * s)
-    parts, order = [], []
-    for kind, periodic, idx in spec.groups:
-        ix = np.asarray(idx)
-        periods = jnp.asarray([spec.periods[k] for k in idx], dtype)
-        xs = (
-            params.frequency[ix] * scale,
-            params.z[ix],
-            params.offset[ix, 0],
-            params.offset[ix, 1],
-            periods,
-        )
-
-        def one(freq, z, ox, oy, period, kind=kind, periodic=periodic):
-            if periodic:
-                ox, oy = noise._wrap(ox, period), noise._wrap(oy, period)
-            x = jnp.broadcast_to((cols * freq + ox)[None, :], grid)
-            y = jnp.broadcast_to((rows * freq + oy)[:, None], grid)
-            n = height_lib._octave_noise(kind, periodic, spec.variant, x, y, z, period, period)
-            if s > 1:
-                n = n.reshape(h, s, w, s).mean(axis=(1, 3))
-            return n
-
-        parts.append(jax.vmap(one)(*xs))
-        order.extend(idx)
-    basis = jnp.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]
-    inverse = np.argsort(np.asarray(order))
-    if not np.array_equal(inverse, np.arange(len(order))):
-        basis = basis[inverse]
-    return height_lib.combine(params.amplitude, basis)
-
-
-def _tiles(n: int, tile: int) -> list[tuple[int, int]]:
+# ----------------------------------------------------------------------------------------- tiles
+def _bands(n: int, tile: int) -> list[tuple[int, int]]:
     return [(a, min(a + tile, n)) for a in range(0, n, tile)]
 
 
-def raw_height_tiled(cfg: Config, size: int, *, tile: int = DEFAULT_TILE, on_tile=None) -> np.ndarray:
-    """The config's raw (un-normalized) octave sum at ``size`` x ``size`` pixels, computed tile by
-    tile.
-
-    Equals ``texture.raw_height(cfg, size)`` exactly (same float32 operations per pixel) while
-    holding only one tile's noise basis at a time.
-
-    Args:
-      cfg: the config.
-      size: width and height in pixels.
-      tile: tile side in pixels.
-      on_tile: optional callback, called once after each tile.
-
-    Returns:
-      ``[size, size]`` float32 NumPy array.
-    """
-    size, tile = int(size), int(tile)
-    if size < 1 or tile < 1:
-        raise ValueError(f"raw_height_tiled: size and tile must be positive, got {size=}, {tile=}")
-    height_lib.check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
-    params = height_lib.height_params(cfg.octaves, dtype=jnp.float32)
-    spec = cfg.spec
-    out = np.empty((size, size), np.float32)
-    for r0, r1 in _tiles(size, tile):
-        for c0, c1 in _tiles(size, tile):
-            win = _raw_window(params, spec, jnp.int32(r0), jnp.int32(c0), width=size, window=(r1 - r0, c1 - c0))
-            out[r0:r1, c0:c1] = np.asarray(win)
-            if on_tile is not None:
-                on_tile()
-    return out
-
-
-def _finish_tiled(cfg: Config, raw: np.ndarray, lo, hi, tile: int, on_tile=None) -> np.ndarray:
-    """``finish_height`` (normalize by the global ``lo``/``hi``, tone) in place, row band by row
-    band."""
+def _finish_tiled(spec, params, raw: np.ndarray, lo, hi, tile: int, on_tile=None) -> np.ndarray:
+    """``texture.finish_height`` (normalize by the global ``lo``/``hi``, tone) in place, row band by
+    row band."""
     lo_j, hi_j = jnp.float32(lo), jnp.float32(hi)
-    for r0, r1 in _tiles(raw.shape[0], tile):
-        raw[r0:r1] = np.asarray(finish_height(cfg, jnp.asarray(raw[r0:r1]), lo_j, hi_j))
+    for r0, r1 in _bands(raw.shape[0], tile):
+        raw[r0:r1] = np.asarray(finish_height(spec, params, jnp.asarray(raw[r0:r1]), lo_j, hi_j))
         if on_tile is not None:
             on_tile()
     return raw
@@ -176,16 +92,16 @@ def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, 
     """RGB8 ``encode_normals(normal_map(height))``, tile by tile with a wrapped or replicated
     halo."""
     n_rows, n_cols = height.shape
-    halo = _HALO.get(cfg.stencil, 1)
+    halo = HALO[cfg.stencil]
     out = np.empty((n_rows, n_cols, 3), np.uint8)
 
     def index(a, b, n):
         ix = np.arange(a - halo, b + halo)
         return np.mod(ix, n) if cfg.wrap else np.clip(ix, 0, n - 1)
 
-    for r0, r1 in _tiles(n_rows, tile):
+    for r0, r1 in _bands(n_rows, tile):
         rows = index(r0, r1, n_rows)
-        for c0, c1 in _tiles(n_cols, tile):
+        for c0, c1 in _bands(n_cols, tile):
             block = height[np.ix_(rows, index(c0, c1, n_cols))]
             n = normal_map(jnp.asarray(block), depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
             n = n[halo:-halo, halo:-halo]
@@ -196,28 +112,6 @@ def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, 
 
 
 # ----------------------------------------------------------------------------------------- writing
-def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """Linear RGB -> clipped to [0, 1] -> sRGB-encoded RGB8 (IEC 61966-2-1), as ``render.png``
-    stores it."""
-    c = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
-    s = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
-    return np.round(s * 255.0).astype(np.uint8)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _finish_file(f) -> None:
-    """Flushes and fsyncs; temporary files are created 0600, so give the usual 0666 & ~umask
-    first."""
-    f.flush()
-    os.fchmod(f.fileno(), 0o666 & ~_umask())
-    os.fsync(f.fileno())
-
-
 def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
     """Encodes ``array`` (uint8 ``L``/``RGB``, or uint16 ``I;16``) as a PNG into ``path`` (a
     temporary file)."""
@@ -226,61 +120,13 @@ def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
         raise ValueError(f"_write_png: expected an array for mode {mode}, got {image.mode}")
     with open(path, "wb") as f:
         image.save(f, format="PNG", compress_level=_PNG_LEVEL)
-        _finish_file(f)
+        files.sync(f)
 
 
 def _write_text(path: Path, text: str) -> None:
     with open(path, "w", encoding="utf-8") as f:
         f.write(text)
-        _finish_file(f)
-
-
-class _Progress:
-    """A one-line progress bar on stderr (redrawn in place on a terminal, every 10% otherwise)."""
-
-    def __init__(self, total: float, label: str, enabled: bool, stream=None):
-        self.stream = stream if stream is not None else sys.stderr
-        self.total, self.label, self.enabled = float(total), label, enabled
-        self.done, self.t0, self.phase = 0.0, time.perf_counter(), ""
-        self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.shown_decile = -1
-
-    def step(self, amount: float = 1.0, phase: str | None = None) -> None:
-        if phase is not None:
-            self.phase = phase
-        self.done = min(self.total, self.done + amount)
-        self._draw()
-
-    def _draw(self, final: bool = False) -> None:
-        if not self.enabled:
-            return
-        frac = self.done / self.total if self.total else 1.0
-        decile = int(frac * 10)
-        if not self.tty and not final and decile == self.shown_decile:
-            return
-        self.shown_decile = decile
-        width = 30
-        bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
-        elapsed = time.perf_counter() - self.t0
-        eta = f", {elapsed / frac - elapsed:4.0f} s left" if 0 < frac < 1 else ""
-        line = f"{self.label} [{bar}] {frac * 100:3.0f}% {self.phase:<14s} {elapsed:5.1f} s{eta}"
-        self.stream.write(("\r" + line + "\033[K") if self.tty else line + "\n")
-        self.stream.flush()
-
-    def abort(self) -> None:
-        """Ends an unfinished bar's line (the error message then starts on its own line)."""
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.done = self.total
-            self.phase = "done"
-            self._draw(final=True)
-            if self.tty:
-                self.stream.write("\n")
-                self.stream.flush()
+        files.sync(f)
 
 
 def _config_text(cfg: Config, size: int) -> str:
@@ -354,52 +200,52 @@ def export_textures(
 
     n_tiles = math.ceil(size / tile) ** 2
     n_bands = math.ceil(size / tile)
-    bar = _Progress(
-        total=2 * n_tiles + n_bands + 4 * n_tiles / 4 + 1,
-        label=f"export {size}x{size}",
-        enabled=bool(progress) and size * size >= _PROGRESS_PIXELS,
-    )
+    spec, params = texture_spec(cfg), texture_params(cfg)
+    check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
+    show = bool(progress) and size * size >= _PROGRESS_PIXELS
+    bar = Progress(2 * n_tiles + n_bands + n_tiles + 1, f"export {size}x{size}", enabled=show)
     try:
         with contextlib.ExitStack() as stack:
             tmp = {k: stack.enter_context(files.atomic_path(p)) for k, p in paths.items()}
             # pass 1: raw octave sum, global range
-            raw = raw_height_tiled(cfg, size, tile=tile, on_tile=lambda: bar.step(1, "noise"))
+            bar.phase("noise")
+            raw = raw_height_tiled(spec, params, size, tile=tile, on_tile=bar.advance)
             lo, hi = float(raw.min()), float(raw.max())
-            height = _finish_tiled(cfg, raw, lo, hi, tile, on_tile=lambda: bar.step(1, "height"))
+            bar.phase("height")
+            height = _finish_tiled(spec, params, raw, lo, hi, tile, on_tile=bar.advance)
             del raw  # normalized in place
             levels = float(2**height_bits - 1)
             coded = np.round(np.clip(height, 0.0, 1.0) * levels)
             coded = coded.astype(np.uint8 if height_bits == 8 else np.uint16)
+            bar.phase("height.png")
             _write_png(tmp["height"], coded, "L" if height_bits == 8 else "I;16")
             del coded
-            bar.step(n_tiles / 4, "height.png")
+            bar.advance(n_tiles / 4)
             # pass 2: normals from the finished height, tile by tile
             n_tile = min(tile, _NORMAL_TILE)
             per = (tile / n_tile) ** 2 if tile > n_tile else 1.0  # progress units: noise tiles' worth
-            rgb = _normals_tiled(cfg, height, n_tile, normal_convention, on_tile=lambda: bar.step(1 / per, "normals"))
+            bar.phase("normals")
+            rgb = _normals_tiled(cfg, height, n_tile, normal_convention, on_tile=lambda: bar.advance(1 / per))
+            bar.phase("normal.png")
             _write_png(tmp["normal"], rgb, "RGB")
-            bar.step(n_tiles / 4, "normal.png")
+            bar.advance(n_tiles / 4)
             if "glsl" in tmp:
-                from asphaltfit._src.glsl import glsl_source
-
                 _write_text(tmp["glsl"], glsl_source(cfg, size=size, raw_range=(lo, hi)))
             del height
             # the scene, from what normal.png stores
+            bar.phase("render")
             normals = decode_normals(jnp.asarray(rgb), convention=normal_convention, bits=8)
             del rgb
             image = np.asarray(texture_render(cfg, normals))
             del normals
-            bar.step(n_tiles / 4, "render")
-            _write_png(tmp["render"], srgb_encode(image), "RGB")
+            bar.advance(n_tiles / 4)
+            _write_png(tmp["render"], srgb_encode_u8(image), "RGB")
             _write_text(tmp["config"], _config_text(cfg, size))
-            bar.step(n_tiles / 4 + 1, "files")
+            bar.advance(n_tiles / 4 + 1)
             # leaving the stack renames every temporary file onto its name (or removes them all on
             # error)
     except OSError as e:
-        bar.abort()
         raise UserError(str(out), f"cannot write the export ({e.strerror or e})") from None
-    except BaseException:
-        bar.abort()
-        raise
-    bar.close()
+    finally:
+        bar.close()
     return paths

@@ -12,6 +12,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+__all__ = ["atomic_path", "sync", "write_bytes", "write_text", "save_image"]
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
@@ -32,13 +34,18 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
+def sync(f) -> None:
+    """Flushes an open file and fsyncs it: call before its ``atomic_path`` is renamed."""
+    f.flush()
+    os.fsync(f.fileno())
+
+
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Writes ``data`` to ``path`` atomically (fsync before the rename)."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            sync(f)
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:

@@ -38,7 +38,7 @@ import numpy as np
 from asphaltfit._src import stats as stats_lib
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.files import write_text
-from asphaltfit._src.images import read_image, resample
+from asphaltfit._src.images import read_image, resample, unit_normals
 
 FORMAT = "asphaltfit-fingerprint"
 VERSION = 1
@@ -239,9 +239,8 @@ def measure(image: np.ndarray, kind: str, size: int) -> dict[str, np.ndarray]:
     directly. Unlike ``fingerprint_from_image`` it does not refuse ``size`` above the image's.
     """
     small = resample(image, size).astype(np.float64)
-    if kind == "normal":  # renormalize the averaged vectors; an exactly cancelled one becomes +z
-        length = np.linalg.norm(small, axis=-1, keepdims=True)
-        small = np.where(length > 0, small / np.where(length > 0, length, 1), np.asarray([0.0, 0, 1]))
+    if kind == "normal":
+        small = unit_normals(small)
     which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
     with jax.enable_x64():
         out = stats_lib.image_stats(small, kind=kind, which=which, window=False)

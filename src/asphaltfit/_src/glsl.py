@@ -35,185 +35,13 @@ import math
 
 import numpy as np
 
+from asphaltfit._src.bases import basis, glsl_float
 from asphaltfit._src.config import Config
-from asphaltfit._src.normals import _RING8, _SEPARABLE, _Stencil
+from asphaltfit._src.normals import RING8, SEPARABLE_KERNELS, Stencil
+from asphaltfit._src.shading import view_matrix
+from asphaltfit._src.texture import raw_height_tiled, texture_params, texture_spec
 
 __all__ = ["glsl_source", "road_shader_source"]
-
-
-def _f(v) -> str:
-    """A GLSL float literal that parses to exactly float32(v)."""
-    v32 = np.float32(v)
-    if not np.isfinite(v32):
-        raise ValueError(f"cannot write {v!r} as a GLSL float")
-    return np.format_float_scientific(v32, unique=True)
-
-
-_NOISE = """\
-// ---- noise: ports of asphaltfit/_src/noise.py (float32, same operations in the same order) ----
-// GLM 0.9.9 simplex(vec2): Gustavson & McEwan simplex noise,
-// permutation polynomial mod289((34x + 1) x).
-const float ASPHALT_G2 = 2.1132487e-01;     // (3 - sqrt(3)) / 6: unskew factor
-const float ASPHALT_F2 = 3.660254e-01;      // (sqrt(3) - 1) / 2: skew factor
-const float ASPHALT_G2X2M1 = -5.7735026e-01; // -1 + 2 * G2
-const float ASPHALT_INV41 = 2.4390243e-02;  // 1 / 41: 41 gradients on a line, folded onto a diamond
-const float ASPHALT_TIS_A = 1.7928429e+00;  // taylorInvSqrt(r) = A - B r: 1/sqrt(r) around r = 0.7
-const float ASPHALT_TIS_B = 8.537347e-01;
-// GLM's n_ = 0.142857142857 rounded to float32 (just above 1/7)
-const float ASPHALT_INV7 = 1.4285715e-01;
-
-float asphalt_mod289(float x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
-vec3 asphalt_mod289(vec3 x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
-vec4 asphalt_mod289(vec4 x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
-vec3 asphalt_permute(vec3 x) { return asphalt_mod289((x * 34.0 + 1.0) * x); }
-vec4 asphalt_permute(vec4 x) { return asphalt_mod289((x * 34.0 + 1.0) * x); }
-
-float asphalt_glm2(vec2 v) {  // in [-1, 1]
-    float s = v.x * ASPHALT_F2 + v.y * ASPHALT_F2;
-    vec2 i = floor(v + s);
-    float t = i.x * ASPHALT_G2 + i.y * ASPHALT_G2;
-    vec2 x0 = v - i + t;
-    vec2 i1 = (x0.x > x0.y) ? vec2(1.0, 0.0) : vec2(0.0, 1.0);
-    vec2 x1 = x0 + ASPHALT_G2 - i1;
-    vec2 x2 = x0 + ASPHALT_G2X2M1;
-    i = i - 289.0 * floor(i / 289.0);  // glm::mod(i, 289)
-    vec3 p = asphalt_permute(asphalt_permute(i.y + vec3(0.0, i1.y, 1.0))
-                             + i.x + vec3(0.0, i1.x, 1.0));
-    vec3 m = max(0.5 - vec3(x0.x * x0.x + x0.y * x0.y, x1.x * x1.x + x1.y * x1.y,
-                            x2.x * x2.x + x2.y * x2.y), 0.0);
-    m = m * m;
-    m = m * m;
-    vec3 gx = 2.0 * fract(p * ASPHALT_INV41) - 1.0;
-    vec3 h = abs(gx) - 0.5;
-    vec3 a0 = gx - floor(gx + 0.5);
-    m = m * (ASPHALT_TIS_A - ASPHALT_TIS_B * (a0 * a0 + h * h));
-    vec3 g = vec3(a0.x * x0.x + h.x * x0.y, a0.y * x1.x + h.y * x1.y, a0.z * x2.x + h.z * x2.y);
-    return 130.0 * (m.x * g.x + m.y * g.y + m.z * g.z);
-}
-
-// GLM 0.9.9 simplex(vec3) with kernel (radius2 - r^2)^4 and output scale: GLM is (0.6, 42, false);
-// the "fixed" variant (webgl-noise 2020) is (0.5, 105, true), with a strict third comparison.
-float asphalt_glm3(vec3 v, float radius2, float scale, bool strict_ties) {  // in [-1, 1]
-    const float G3 = 1.0 / 6.0;
-    const float F3 = 1.0 / 3.0;
-    float s = v.x * F3 + v.y * F3 + v.z * F3;
-    vec3 i = floor(v + s);
-    float t = i.x * G3 + i.y * G3 + i.z * G3;
-    vec3 x0 = v - i + t;
-    vec3 g = step(x0.yzx, x0);  // 1 where x0 >= its cyclic successor
-    if (strict_ties) g.z = (x0.z > x0.x) ? 1.0 : 0.0;
-    vec3 l = 1.0 - g;
-    vec3 i1 = min(g, l.zxy);
-    vec3 i2 = max(g, l.zxy);
-    vec3 x1 = x0 - i1 + G3;
-    vec3 x2 = x0 - i2 + F3;
-    vec3 x3 = x0 - 0.5;
-    i = asphalt_mod289(i);
-    vec4 p = asphalt_permute(asphalt_permute(asphalt_permute(
-        i.z + vec4(0.0, i1.z, i2.z, 1.0)) + i.y + vec4(0.0, i1.y, i2.y, 1.0))
-        + i.x + vec4(0.0, i1.x, i2.x, 1.0));
-    float ns_z = ASPHALT_INV7;
-    float ns_x = ns_z * 2.0;
-    float ns_y = ns_z * 0.5 - 1.0;
-    vec4 j = p - 49.0 * floor(p * ns_z * ns_z);  // mod(p, 7 * 7)
-    vec4 x_ = floor(j * ns_z);
-    vec4 y_ = floor(j - 7.0 * x_);  // mod(j, 7)
-    vec4 gx = x_ * ns_x + ns_y;
-    vec4 gy = y_ * ns_x + ns_y;
-    vec4 gz = 1.0 - abs(gx) - abs(gy);
-    vec4 sh = -step(gz, vec4(0.0));
-    gx = gx + (floor(gx) * 2.0 + 1.0) * sh;
-    gy = gy + (floor(gy) * 2.0 + 1.0) * sh;
-    vec4 norm = ASPHALT_TIS_A - ASPHALT_TIS_B * (gx * gx + gy * gy + gz * gz);
-    gx *= norm;
-    gy *= norm;
-    gz *= norm;
-    vec4 m = max(radius2 - vec4(dot(x0, x0), dot(x1, x1), dot(x2, x2), dot(x3, x3)), 0.0);
-    m = m * m;
-    vec4 d = vec4(gx.x * x0.x + gy.x * x0.y + gz.x * x0.z, gx.y * x1.x + gy.y * x1.y + gz.y * x1.z,
-                  gx.z * x2.x + gy.z * x2.y + gz.z * x2.z, gx.w * x3.x + gy.w * x3.y + gz.w * x3.z);
-    m = m * m;
-    return scale * (m.x * d.x + m.y * d.y + m.z * d.z + m.w * d.w);
-}
-
-// v mod period (period > 0), corrected into [0, period): lattice vertices must wrap exactly.
-float asphalt_wrap(float v, float period) {
-    float r = v - period * floor(v / period);
-    if (r >= period) r -= period;
-    if (r < 0.0) r += period;
-    return r;
-}
-
-float asphalt_hash289(float i) { return i - 289.0 * floor(i / 289.0); }
-
-// psrdnoise2 (alpha = 0): periodic simplex noise on an axis-aligned hexagonal lattice;
-// f(x + px, y) = f(x, y + py) = f(x, y) (py even). In [-1, 1].
-float asphalt_psrd2(vec2 x, vec2 period) {
-    float u = x.x + x.y * 0.5;
-    float i0u = floor(u);
-    float i0v = floor(x.y);
-    float o1u = (u - i0u >= x.y - i0v) ? 1.0 : 0.0;
-    float o1v = 1.0 - o1u;
-    vec2 v0 = vec2(i0u - i0v * 0.5, i0v);
-    vec2 corner[3] = vec2[3](v0, vec2(v0.x + o1u - o1v * 0.5, v0.y + o1v),
-                             vec2(v0.x + 0.5, v0.y + 1.0));
-    float total = 0.0;
-    for (int k = 0; k < 3; ++k) {
-        vec2 v = corner[k];
-        float xw = asphalt_wrap(v.x, period.x);
-        float yw = asphalt_wrap(v.y, period.y);
-        float iu = floor(xw + 0.5 * yw + 0.5);  // back to lattice space, rounding away wrap errors
-        float iv = floor(yw + 0.5);
-        float h = asphalt_hash289(iu);
-        h = asphalt_hash289((h * 51.0 + 2.0) * h + iv);
-        h = asphalt_hash289((h * 34.0 + 10.0) * h);
-        float psi = h * 0.07482;
-        vec2 d = x - v;
-        float w = max(0.8 - (d.x * d.x + d.y * d.y), 0.0);
-        float w2 = w * w;
-        total += (w2 * w2) * (cos(psi) * d.x + sin(psi) * d.y);
-    }
-    return 10.9 * total;
-}
-
-float asphalt_psrd_permute(float i) {
-    float im = asphalt_hash289(i);
-    return asphalt_hash289((im * 34.0 + 10.0) * im);
-}
-
-// psrdnoise3 (alpha = 0) on the body-centred cubic lattice, periodic in x and y (not z).
-// Scale 37.8 = 39.5 / 1.045 keeps it inside [-1, 1].
-float asphalt_psrd3(vec3 x, vec2 period) {
-    vec3 uvw = vec3(x.y + x.z, x.x + x.z, x.x + x.y);
-    vec3 i0 = floor(uvw);
-    vec3 f0 = uvw - i0;
-    vec3 g_ = vec3(f0.y >= f0.x ? 1.0 : 0.0, f0.z >= f0.y ? 1.0 : 0.0, f0.z >= f0.x ? 1.0 : 0.0);
-    vec3 l_ = 1.0 - g_;
-    vec3 g = vec3(l_.z, g_.x, g_.y);
-    vec3 l = vec3(l_.x, l_.y, g_.z);
-    vec3 o1 = min(g, l);
-    vec3 o2 = max(g, l);
-    vec3 lattice[4] = vec3[4](i0, i0 + o1, i0 + o2, i0 + 1.0);
-    float total = 0.0;
-    for (int k = 0; k < 4; ++k) {
-        vec3 i = lattice[k];
-        vec3 v = vec3(0.5 * (-i.x + i.y + i.z), 0.5 * (i.x - i.y + i.z), 0.5 * (i.x + i.y - i.z));
-        vec3 d = x - v;
-        vec3 vw = vec3(asphalt_wrap(v.x, period.x), asphalt_wrap(v.y, period.y), v.z);
-        vec3 iw = vec3(floor(vw.y + vw.z + 0.5), floor(vw.x + vw.z + 0.5),
-                       floor(vw.x + vw.y + 0.5));
-        float h = asphalt_psrd_permute(
-            asphalt_psrd_permute(asphalt_psrd_permute(iw.z) + iw.y) + iw.x);
-        float theta = h * 3.883222077;
-        float sz = h * -0.006920415 + 0.996539792;
-        float szp = sqrt(1.0 - sz * sz);
-        vec3 gr = vec3(cos(theta) * szp, sin(theta) * szp, sz);
-        float w = max(0.5 - (d.x * d.x + d.y * d.y + d.z * d.z), 0.0);
-        total += (w * w * w) * (gr.x * d.x + gr.y * d.y + gr.z * d.z);
-    }
-    return 37.8 * total;
-}
-"""
 
 
 def _octave_call(o, k: int, size: int, base_size: int, variant: str, period: int) -> tuple[str, str]:
@@ -226,28 +54,16 @@ def _octave_call(o, k: int, size: int, base_size: int, variant: str, period: int
         oy = np.float32(oy - p32 * np.floor(oy / p32))
     decl = (
         f"// octave {k}: {o.frequency:.9g} cells/pixel at {base_size} px, per texel here\n"
-        f"const float ASPHALT_FREQ{k} = {_f(freq)};\n"
-        f"const vec2 ASPHALT_OFFSET{k} = vec2({_f(ox)}, {_f(oy)});\n"
+        f"const float ASPHALT_FREQ{k} = {glsl_float(freq)};\n"
+        f"const vec2 ASPHALT_OFFSET{k} = vec2({glsl_float(ox)}, {glsl_float(oy)});\n"
     )
     xy = f"(px * ASPHALT_FREQ{k} + ASPHALT_OFFSET{k})"
-    if o.kind == "2d":
-        if period:
-            expr = f"asphalt_psrd2({xy}, vec2({_f(period)}))"
-        else:
-            expr = f"asphalt_glm2({xy})"
-    else:
-        z = _f(o.z)
-        if period:
-            expr = f"asphalt_psrd3(vec3({xy}, {z}), vec2({_f(period)}))"
-        elif variant == "glm":
-            expr = f"asphalt_glm3(vec3({xy}, {z}), 0.6, 42.0, false)"
-        else:
-            expr = f"asphalt_glm3(vec3({xy}, {z}), 0.5, 105.0, true)"
+    expr = basis(o.kind).glsl_call(xy, o.z, period, variant)
     return decl, expr
 
 
 def _normal_source(cfg: Config, size: int) -> str:
-    depth = _f(cfg.depth)
+    depth = glsl_float(cfg.depth)
     head = (
         f"// Tangent-space normal ({cfg.stencil} stencil, depth {cfg.depth:g} texel spacings per\n"
         "// unit height) from heights at neighbouring texels: x = +u, y = toward v = 0 (texture\n"
@@ -258,9 +74,9 @@ def _normal_source(cfg: Config, size: int) -> str:
         f"    const float DEPTH = {depth};\n"
     )
     # tangent (x, y) offset (dx, dy) is texel (row - dy, column + dx): p + (dx, -dy)
-    if cfg.stencil == _Stencil.TRIANGLES8.value:
+    if cfg.stencil == Stencil.TRIANGLES8.value:
         lines = ["    float h0 = asphalt_height_texel(p);", "    vec3 e[8];"]
-        for i, (dx, dy) in enumerate(_RING8):
+        for i, (dx, dy) in enumerate(RING8):
             lines.append(
                 f"    e[{i}] = vec3({dx:.1f}, {dy:.1f},"
                 f" DEPTH * (asphalt_height_texel(p + vec2({dx:.1f}, {-dy:.1f})) - h0));"
@@ -273,7 +89,7 @@ def _normal_source(cfg: Config, size: int) -> str:
             "}",
         ]
         return head + "\n".join(lines) + "\n"
-    deriv, smooth = _SEPARABLE[_Stencil(cfg.stencil)]
+    deriv, smooth = SEPARABLE_KERNELS[Stencil(cfg.stencil)]
     radius = len(deriv) // 2
     offsets = range(-radius, radius + 1)
     scale = sum(k * d for k, d in zip(offsets, deriv, strict=True)) * sum(smooth)
@@ -310,7 +126,7 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
         that size.
       raw_range: ``(min, max)`` of the raw octave sum used to normalize; when ``None`` it is
       measured
-        over the texel grid at ``cfg.size`` (tiled, ``export.raw_height_tiled``).
+        over the texel grid at ``cfg.size`` (tiled, ``texture.raw_height_tiled``).
 
     Returns:
       GLSL 3.30+ source (no ``#version`` line: paste or include it), starting with a comment block
@@ -324,9 +140,7 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
     if size < 1:
         raise ValueError(f"glsl_source: size must be positive, got {size}")
     if raw_range is None:
-        from asphaltfit._src.export import raw_height_tiled
-
-        raw = raw_height_tiled(cfg, cfg.size)
+        raw = raw_height_tiled(texture_spec(cfg), texture_params(cfg), cfg.size)
         raw_range = (float(raw.min()), float(raw.max()))
         measured = f"measured over the {cfg.size} x {cfg.size} texel grid of texture.size"
     else:
@@ -339,7 +153,7 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
     for k, (o, period) in enumerate(zip(cfg.octaves, spec.periods, strict=True)):
         decl, expr = _octave_call(o, k, size, spec.base_size, spec.variant, period)
         decls.append(decl)
-        terms.append(f"    raw += {_f(o.amplitude)} * {expr};")
+        terms.append(f"    raw += {glsl_float(o.amplitude)} * {expr};")
         octave_lines.append(
             f"//   {k}: {o.kind} "
             f"{f'periodic ({period} cells)' if period else 'GLM ' + spec.variant:<20s}"
@@ -349,7 +163,7 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
     if s == 1:
         sum_code = "    vec2 px = p;\n    float raw = 0.0;\n" + "\n".join(terms)
     else:  # box average of s x s samples per texel, as height.py's supersampling
-        sub_list = ", ".join(_f((i + 0.5) / s - 0.5) for i in range(s))
+        sub_list = ", ".join(glsl_float((i + 0.5) / s - 0.5) for i in range(s))
         sum_code = (
             f"    const float SUB[{s}] = float[{s}]({sub_list});\n"
             "    float raw = 0.0;\n"
@@ -357,18 +171,18 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
             "        vec2 px = p + vec2(SUB[b], SUB[a]);\n"
             "        float r = 0.0;\n"
             + "\n".join("    " + t.replace("raw +=", "r +=") for t in terms)
-            + f"\n        raw += r * {_f(1.0 / (s * s))};\n    }}"
+            + f"\n        raw += r * {glsl_float(1.0 / (s * s))};\n    }}"
         )
     tone = ""
     tone_call = "h"
     if cfg.tone:
         kn = len(cfg.tone)
-        knots = ", ".join(_f(c) for c in cfg.tone)
+        knots = ", ".join(glsl_float(c) for c in cfg.tone)
         tone = (
             f"// Tone curve: {kn} knots at evenly spaced inputs, linear between them.\n"
             f"const float ASPHALT_TONE[{kn}] = float[{kn}]({knots});\n"
             "float asphalt_tone(float h) {\n"
-            f"    float x = clamp(h, 0.0, 1.0) * {_f(kn - 1)};\n"
+            f"    float x = clamp(h, 0.0, 1.0) * {glsl_float(kn - 1)};\n"
             f"    int i = clamp(int(floor(x)), 0, {kn - 2});\n"
             "    float t = x - float(i);\n"
             "    return ASPHALT_TONE[i] * (1.0 - t) + ASPHALT_TONE[i + 1] * t;\n"
@@ -419,9 +233,9 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
         ]
     )
     consts = (
-        f"const float ASPHALT_SIZE = {_f(size)};  // texels per texture side\n"
-        f"const float ASPHALT_RAW_MIN = {_f(lo)};\n"
-        f"const float ASPHALT_RAW_MAX = {_f(hi)};\n" + "".join(decls)
+        f"const float ASPHALT_SIZE = {glsl_float(size)};  // texels per texture side\n"
+        f"const float ASPHALT_RAW_MIN = {glsl_float(lo)};\n"
+        f"const float ASPHALT_RAW_MAX = {glsl_float(hi)};\n" + "".join(decls)
     )
     height_fn = (
         "// The config's height: octave sum at texel coordinates (texel centres at integers),\n"
@@ -435,11 +249,12 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
         + wrap_uv
         + "    return asphalt_height_texel(uv * ASPHALT_SIZE - 0.5);\n}\n\n"
     )
-    return header + _NOISE + "\n" + consts + "\n" + tone + height_fn + _normal_source(cfg, size)
+    sources = dict.fromkeys(basis(o.kind).glsl_source for o in cfg.octaves)  # each shared source once
+    return header + "\n".join(sources) + "\n" + consts + "\n" + tone + height_fn + _normal_source(cfg, size)
 
 
 def _scene_vec(v) -> str:
-    return "vec3(" + ", ".join(_f(x) for x in np.asarray(v, np.float64).reshape(3)) + ")"
+    return "vec3(" + ", ".join(glsl_float(x) for x in np.asarray(v, np.float64).reshape(3)) + ")"
 
 
 def road_shader_source(scene, texture_size: int) -> str:
@@ -456,7 +271,6 @@ def road_shader_source(scene, texture_size: int) -> str:
       scene: a pinhole-camera :class:`Scene`.
       texture_size: side of the (square) normal texture in texels.
     """
-    from asphaltfit._src.shading import view_matrix
 
     if scene.camera.kind != "pinhole":
         raise ValueError("road_shader_source: only the pinhole camera is ported")
@@ -482,7 +296,7 @@ def road_shader_source(scene, texture_size: int) -> str:
                 "        float hl = length(Hv);\n"
                 "        if (cos_l > 0.0 && hl > 0.0) {\n"
                 "            float c_h = max(dot(N, Hv / hl), 0.0);\n"
-                f"            if (c_h > 1e-19) spec += C * exp({_f(scene.shininess)} * log(c_h));\n"
+                f"            if (c_h > 1e-19) spec += C * exp({glsl_float(scene.shininess)} * log(c_h));\n"
                 "        }\n"
                 if "specular" in effects
                 else ""
@@ -501,19 +315,19 @@ def road_shader_source(scene, texture_size: int) -> str:
 // wrapping bilinear normal map.
 uniform sampler2D normal_map;
 out vec4 frag;
-const float W = {_f(scene.width)};
-const float H = {_f(scene.height)};
+const float W = {glsl_float(scene.width)};
+const float H = {glsl_float(scene.height)};
 const int TEX = {int(texture_size)};
 const vec3 POS = {_scene_vec(cam.position)};
 const vec3 RIGHT = {_scene_vec(right)};
 const vec3 UP = {_scene_vec(up)};
 const vec3 BACK = {_scene_vec(back)};
-const float SY = {_f(tan_half)};
-const float SX = {_f(tan_half * scene.width / scene.height)};
-const float REPEAT = {_f(scene.repeat)};
+const float SY = {glsl_float(tan_half)};
+const float SX = {glsl_float(tan_half * scene.width / scene.height)};
+const float REPEAT = {glsl_float(scene.repeat)};
 const vec3 BASE = {_scene_vec(scene.base_color)};
-const float AMBIENT = {_f(scene.ambient)};
-const float SPECULAR = {_f(scene.specular)};
+const float AMBIENT = {glsl_float(scene.ambient)};
+const float SPECULAR = {glsl_float(scene.specular)};
 
 vec3 texel(int r, int c) {{
     vec3 n = texelFetch(normal_map, ivec2(c, r), 0).rgb * 2.0 - 1.0;  // coded c / 255 -> [-1, 1]

@@ -34,7 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import noise
+from asphaltfit._src import bases, noise
+from asphaltfit._src.numerics import safe_ratio
 
 __all__ = [
     "Octave",
@@ -189,40 +190,33 @@ def check_aliasing(spec: HeightSpec, frequencies: Sequence[float], width: int) -
     return bad
 
 
-def _octave_noise(kind: str, periodic: bool, variant: str, x, y, z, px, py):
-    if kind == "2d":
-        if periodic:
-            return noise._psrd2(x, y, px, py)
-        return noise._glm2(x, y)
-    if periodic:
-        return noise._psrd3(x, y, z, px, py, 0.0)
-    if variant == "glm":
-        return noise._glm3(x, y, z, radius2=0.6, scale=42.0)
-    return noise._glm3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
-
-
-@functools.partial(jax.jit, static_argnames=("spec", "shape"))
-def _noise_basis(params: HeightParams, spec: HeightSpec, shape: tuple[int, int]):
-    h, w = shape
+@functools.partial(jax.jit, static_argnames=("spec", "width", "window"))
+def _noise_window(params: HeightParams, spec: HeightSpec, r0, c0, *, width: int, window: tuple[int, int]):
+    """Each octave's unit noise on pixel rows ``r0 .. r0 + h``, columns ``c0 .. c0 + w`` of a grid
+    ``width`` pixels wide: (K, h, w). ``r0``, ``c0`` are traced int32 (moving the window does not
+    recompile); pixel indices are exact integers in float32 up to 2^24, so a window's values equal the
+    full grid's at the same pixels, bit for bit."""
+    h, w = window
     s = spec.supersample
     dtype = params.frequency.dtype
-    scale = spec.base_size / w
+    scale = spec.base_size / width
     sub = (jnp.arange(s, dtype=dtype) + 0.5) / s - 0.5  # sub-pixel sample positions
-    cols = (jnp.arange(w, dtype=dtype)[:, None] + sub[None, :]).reshape(-1)
-    rows = (jnp.arange(h, dtype=dtype)[:, None] + sub[None, :]).reshape(-1)
+    cols = ((c0 + jnp.arange(w, dtype=jnp.int32)).astype(dtype)[:, None] + sub[None, :]).reshape(-1)
+    rows = ((r0 + jnp.arange(h, dtype=jnp.int32)).astype(dtype)[:, None] + sub[None, :]).reshape(-1)
     grid_shape = (h * s, w * s)
     parts, order = [], []
     for kind, periodic, idx in spec.groups:
         ix = np.asarray(idx)
         periods = jnp.asarray([spec.periods[k] for k in idx], dtype)
         xs = (params.frequency[ix] * scale, params.z[ix], params.offset[ix, 0], params.offset[ix, 1], periods)
+        kernel = bases.basis(kind).kernel
 
-        def one(freq, z, ox, oy, period, kind=kind, periodic=periodic):
+        def one(freq, z, ox, oy, period, kernel=kernel, periodic=periodic):
             if periodic:  # offsets wrapped by the period keep float32 coordinates small and exact
-                ox, oy = noise._wrap(ox, period), noise._wrap(oy, period)
+                ox, oy = noise.wrap_lattice(ox, period), noise.wrap_lattice(oy, period)
             x = jnp.broadcast_to((cols * freq + ox)[None, :], grid_shape)
             y = jnp.broadcast_to((rows * freq + oy)[:, None], grid_shape)
-            n = _octave_noise(kind, periodic, spec.variant, x, y, z, period, period)
+            n = kernel(x, y, z, period, periodic=periodic, variant=spec.variant)
             if s > 1:
                 n = n.reshape(h, s, w, s).mean(axis=(1, 3))
             return n
@@ -235,14 +229,31 @@ def _noise_basis(params: HeightParams, spec: HeightSpec, shape: tuple[int, int])
     return basis[inverse] if not np.array_equal(inverse, np.arange(len(order))) else basis
 
 
-def noise_basis(params: HeightParams, spec: HeightSpec, shape: int | tuple[int, int]) -> jax.Array:
+def noise_basis(
+    params: HeightParams,
+    spec: HeightSpec,
+    shape: int | tuple[int, int],
+    *,
+    origin: tuple[int, int] = (0, 0),
+    width: int | None = None,
+) -> jax.Array:
     """Each octave's unit-amplitude noise on the pixel grid: a (K, H, W) array.
 
     ``height_field`` is ``tensordot(amplitude, noise_basis)``: amplitudes enter linearly, so a fit whose
     only free octave parameters are amplitudes differentiates a tensordot, never the noise, and can
     compute the basis once for a fixed noise realization.
+
+    Args:
+      params: octave parameters (traced).
+      spec: static structure.
+      shape: ``N`` or ``(H, W)``: the pixels to evaluate.
+      origin: ``(row, column)`` of the first pixel: a window of a larger grid (tiled exports).
+      width: the full grid's width in pixels (frequencies scale with it); ``W`` when ``None``.
     """
-    return _noise_basis(params, spec, _shape2(shape))
+    shape = _shape2(shape)
+    width = shape[1] if width is None else int(width)
+    r0, c0 = (jnp.int32(v) for v in origin)
+    return _noise_window(params, spec, r0, c0, width=width, window=shape)
 
 
 def _shape2(shape) -> tuple[int, int]:
@@ -275,11 +286,6 @@ def combine(amplitude: jax.Array, basis: jax.Array) -> jax.Array:
     return jnp.tensordot(amplitude.astype(basis.dtype), basis, axes=1)
 
 
-def _safe_ratio(num, den, threshold):
-    ok = den > threshold
-    return jnp.where(ok, num / jnp.where(ok, den, 1.0), jnp.zeros_like(num))
-
-
 def normalize_minmax(h: jax.Array) -> jax.Array:
     """Maps ``h`` to [0, 1] by its min and range, as the original did; a flat field maps to zeros.
 
@@ -297,7 +303,7 @@ def normalize_minmax(h: jax.Array) -> jax.Array:
     h = h / jnp.where(peak > 0, peak, 1.0)
     lo, hi = jnp.min(h), jnp.max(h)
     tiny = jnp.finfo(h.dtype).eps * 4  # relative to the peak now: a range below this is flat
-    return _safe_ratio(h - lo, hi - lo, tiny)
+    return safe_ratio(h - lo, hi - lo, tiny)
 
 
 def standardize(h: jax.Array) -> jax.Array:
@@ -311,7 +317,7 @@ def standardize(h: jax.Array) -> jax.Array:
     var = jnp.mean(d * d)
     tiny = jnp.sqrt(jnp.finfo(h.dtype).tiny)
     sd = jnp.sqrt(jnp.where(var > tiny * tiny, var, 1.0))  # sqrt'(0) is infinite: guard it too
-    return _safe_ratio(d, jnp.where(var > tiny * tiny, sd, 0.0), tiny)
+    return safe_ratio(d, jnp.where(var > tiny * tiny, sd, 0.0), tiny)
 
 
 def quantize(h: jax.Array, *, bits: int = 8) -> jax.Array:

@@ -39,12 +39,12 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from asphaltfit._src.color import luminance, srgb_decode
 from asphaltfit._src.errors import UserError
 
 MIN_SIDE = 16
 KINDS = ("height", "normal", "photo")
 CONVENTIONS = ("opengl", "directx")
-LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)  # Rec.709 / sRGB primaries, sum to 1
 
 _NPY_MAGIC = b"\x93NUMPY"
 
@@ -116,15 +116,6 @@ def _reason(e: BaseException) -> str:
     return text[0] if text else type(e).__name__
 
 
-def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 sRGB decoding of coded values in [0, 1]."""
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def _luminance(rgb: np.ndarray) -> np.ndarray:
-    return rgb @ np.asarray(LUMA_WEIGHTS)
-
-
 # ------------------------------------------------------------------------------------------- public
 def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl") -> np.ndarray:
     """Reads a height map, normal map or photo as float32 (module docstring for every convention).
@@ -192,7 +183,7 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
         raise UserError(where, what)
 
     if kind == "height":
-        out = _luminance(array) if array.ndim == 3 else array
+        out = luminance(array) if array.ndim == 3 else array
         if not coded:
             lo, hi = float(out.min()), float(out.max())
             if lo < 0 or hi > 1:
@@ -204,8 +195,8 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
                 )
     elif kind == "photo":
         if coded:
-            array = _srgb_to_linear(array)
-        out = _luminance(array) if array.ndim == 3 else array
+            array = srgb_decode(array)
+        out = luminance(array) if array.ndim == 3 else array
     else:
         if array.ndim != 3:
             raise UserError(where, "a normal map needs 3 colour channels (RGB); this image has one")
@@ -260,3 +251,9 @@ def resample(image: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:
     ]
     stacked = np.stack(out, axis=-1)
     return (stacked[..., 0] if image.ndim == 2 else stacked).astype(np.float32)
+
+
+def unit_normals(normals: np.ndarray) -> np.ndarray:
+    """Renormalizes [H, W, 3] normals (area averaging shortens them); an exactly cancelled one becomes +z."""
+    length = np.linalg.norm(normals, axis=-1, keepdims=True)
+    return np.where(length > 0, normals / np.where(length > 0, length, 1), np.asarray([0.0, 0.0, 1.0]))

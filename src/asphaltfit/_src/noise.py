@@ -47,7 +47,16 @@ from collections.abc import Sequence
 import jax
 import jax.numpy as jnp
 
-__all__ = ["simplex2", "simplex3", "wrap_offset"]
+__all__ = [
+    "simplex2",
+    "simplex3",
+    "wrap_offset",
+    "glm_simplex2",
+    "glm_simplex3",
+    "periodic_simplex2",
+    "periodic_simplex3",
+    "wrap_lattice",
+]
 
 # --- GLM 2D constants -------------------------------------------------------------------------------
 _G2 = 0.211324865405187  # (3 - sqrt(3)) / 6: unskew factor
@@ -88,7 +97,7 @@ def _fract(x):
     return x - jnp.floor(x)
 
 
-def _glm2(x, y):
+def glm_simplex2(x, y):
     """GLM 0.9.9 ``simplex(vec2)``: same operations in the same order."""
     s = x * _F2 + y * _F2  # dot(v, vec2(C.y))
     ix = jnp.floor(x + s)
@@ -119,7 +128,7 @@ def _glm2(x, y):
     return 130.0 * total
 
 
-def _glm3(x, y, z, *, radius2: float, scale: float, strict_ties: bool = False):
+def glm_simplex3(x, y, z, *, radius2: float, scale: float, strict_ties: bool = False):
     """GLM 0.9.9 ``simplex(vec3)`` with kernel ``(radius2 - r^2)^4`` and output ``scale``.
 
     GLM ranks the cell coordinates with three cyclic ``>=`` comparisons. Where all three are equal
@@ -174,7 +183,7 @@ def _glm3(x, y, z, *, radius2: float, scale: float, strict_ties: bool = False):
     return scale * total
 
 
-def _wrap(v, period):
+def wrap_lattice(v, period):
     """``v mod period`` where ``period > 0``; ``v`` unchanged where the period is 0 (no wrapping).
 
     ``v`` are lattice vertices (exact half-integers), so the result must be exact: XLA may divide by
@@ -198,7 +207,7 @@ def _psrd_permute(i):
     return h - 289.0 * jnp.floor(h / 289.0)
 
 
-def _psrd2(x, y, px, py):
+def periodic_simplex2(x, y, px, py):
     """psrdnoise2 (alpha = 0): periodic simplex noise on an axis-aligned hexagonal lattice."""
     u = x + y * 0.5
     i0u = jnp.floor(u)
@@ -213,8 +222,8 @@ def _psrd2(x, y, px, py):
     )
     total = None
     for vx, vy in corners:
-        xw = _wrap(vx, px)
-        yw = _wrap(vy, py)
+        xw = wrap_lattice(vx, px)
+        yw = wrap_lattice(vy, py)
         iu = jnp.floor(xw + 0.5 * yw + 0.5)  # back to lattice space, rounding away wrap errors
         iv = jnp.floor(yw + 0.5)
         h = iu - 289.0 * jnp.floor(iu / 289.0)
@@ -231,7 +240,7 @@ def _psrd2(x, y, px, py):
     return 10.9 * total
 
 
-def _psrd3(x, y, z, px, py, pz):
+def periodic_simplex3(x, y, z, px, py, pz):
     """psrdnoise3 (alpha = 0): periodic simplex noise on the body-centred cubic lattice."""
     # uvw = M x with M = [[0,1,1],[1,0,1],[1,1,0]]; vertices v = M^-1 i with M^-1 = (J - 2I) / 2 ... = Mi
     uvw = (y + z, x + z, x + y)
@@ -266,7 +275,7 @@ def _psrd3(x, y, z, px, py, pz):
     for ic in lattice:
         v = to_x(ic)
         d = (x - v[0], y - v[1], z - v[2])
-        vw = (_wrap(v[0], px), _wrap(v[1], py), _wrap(v[2], pz))
+        vw = (wrap_lattice(v[0], px), wrap_lattice(v[1], py), wrap_lattice(v[2], pz))
         iw = (
             jnp.floor(vw[1] + vw[2] + 0.5),
             jnp.floor(vw[0] + vw[2] + 0.5),
@@ -323,17 +332,17 @@ def _check_period(period, ndim: int, *, two_d: bool) -> tuple[float, ...] | None
 @functools.partial(jax.jit, static_argnames=("period",))
 def _simplex2(x, y, period):
     if period is None:
-        return _glm2(x, y)
-    return _psrd2(x, y, period[0], period[1])
+        return glm_simplex2(x, y)
+    return periodic_simplex2(x, y, period[0], period[1])
 
 
 @functools.partial(jax.jit, static_argnames=("period", "variant"))
 def _simplex3(x, y, z, period, variant):
     if period is not None:
-        return _psrd3(x, y, z, *period)
+        return periodic_simplex3(x, y, z, *period)
     if variant == "glm":
-        return _glm3(x, y, z, radius2=0.6, scale=42.0)
-    return _glm3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
+        return glm_simplex3(x, y, z, radius2=0.6, scale=42.0)
+    return glm_simplex3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
 
 
 def simplex2(x, y, *, period: int | Sequence[int] | None = None) -> jax.Array:

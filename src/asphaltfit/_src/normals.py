@@ -40,10 +40,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["STENCILS", "decode_normals", "encode_normals", "normal_map", "safe_normalize"]
+__all__ = [
+    "STENCILS",
+    "Stencil",
+    "SEPARABLE_KERNELS",
+    "RING8",
+    "HALO",
+    "decode_normals",
+    "encode_normals",
+    "normal_map",
+    "safe_normalize",
+]
 
 
-class _Stencil(enum.Enum):
+class Stencil(enum.Enum):
+    """The normal-map stencils (their ``value`` is the config name)."""
+
     TRIANGLES8 = "triangles8"
     FOUR_SAMPLE = "4sample"
     SOBEL3 = "sobel3"
@@ -53,7 +65,7 @@ class _Stencil(enum.Enum):
     SCHARR3 = "scharr3"
 
 
-STENCILS: tuple[str, ...] = tuple(s.value for s in _Stencil)
+STENCILS: tuple[str, ...] = tuple(s.value for s in Stencil)
 """The stencil names ``normal_map`` accepts."""
 
 # Separable kernels: (derivative profile over offsets -R..R, smoothing profile over offsets -R..R).
@@ -65,17 +77,20 @@ STENCILS: tuple[str, ...] = tuple(s.value for s in _Stencil)
 #   scharr3  d=(-1,0,1)        s=(3,10,3)       2 * 16                 -> 32
 #   prewitt5 d=(-1,-2,0,2,1)   s=(1,1,1,1,1)    8 * 5                  -> 40
 #   sobel5   d=(-1,-2,0,2,1)   s=(1,4,6,4,1)    8 * 16                 -> 128
-_SEPARABLE = {
-    _Stencil.FOUR_SAMPLE: ((-1.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
-    _Stencil.PREWITT3: ((-1.0, 0.0, 1.0), (1.0, 1.0, 1.0)),
-    _Stencil.SOBEL3: ((-1.0, 0.0, 1.0), (1.0, 2.0, 1.0)),
-    _Stencil.SCHARR3: ((-1.0, 0.0, 1.0), (3.0, 10.0, 3.0)),
-    _Stencil.PREWITT5: ((-1.0, -2.0, 0.0, 2.0, 1.0), (1.0, 1.0, 1.0, 1.0, 1.0)),
-    _Stencil.SOBEL5: ((-1.0, -2.0, 0.0, 2.0, 1.0), (1.0, 4.0, 6.0, 4.0, 1.0)),
+SEPARABLE_KERNELS = {
+    Stencil.FOUR_SAMPLE: ((-1.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
+    Stencil.PREWITT3: ((-1.0, 0.0, 1.0), (1.0, 1.0, 1.0)),
+    Stencil.SOBEL3: ((-1.0, 0.0, 1.0), (1.0, 2.0, 1.0)),
+    Stencil.SCHARR3: ((-1.0, 0.0, 1.0), (3.0, 10.0, 3.0)),
+    Stencil.PREWITT5: ((-1.0, -2.0, 0.0, 2.0, 1.0), (1.0, 1.0, 1.0, 1.0, 1.0)),
+    Stencil.SOBEL5: ((-1.0, -2.0, 0.0, 2.0, 1.0), (1.0, 4.0, 6.0, 4.0, 1.0)),
 }
 
 # The original's eight neighbours, counter-clockwise from (1, 0), as (x, y) offsets (y: to row 0).
-_RING8 = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
+RING8 = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
+
+#: Pixels of neighbourhood each stencil reads on every side (tiles need a halo this wide).
+HALO: dict[str, int] = {s.value: 2 if s in (Stencil.SOBEL5, Stencil.PREWITT5) else 1 for s in Stencil}
 
 _CONVENTIONS = ("opengl", "directx")
 
@@ -138,7 +153,7 @@ def normal_map(height, *, depth=1.0, stencil: str = "triangles8", wrap: bool = T
         raise ValueError(f"normal_map: height must be [H, W], got shape {height.shape}")
     dtype = _float_dtype(height, "normal_map")
     try:
-        choice = _Stencil(stencil)
+        choice = Stencil(stencil)
     except ValueError:
         raise ValueError(f"normal_map: unknown stencil {stencil!r}; choose from {STENCILS}") from None
     if not isinstance(wrap, bool):
@@ -150,10 +165,10 @@ def normal_map(height, *, depth=1.0, stencil: str = "triangles8", wrap: bool = T
 
 
 @functools.partial(jax.jit, static_argnames=("stencil", "wrap"))
-def _normal_map(height, depth, *, stencil: _Stencil, wrap: bool):
-    if stencil is _Stencil.TRIANGLES8:
+def _normal_map(height, depth, *, stencil: Stencil, wrap: bool):
+    if stencil is Stencil.TRIANGLES8:
         return _triangles8(height, depth, wrap)
-    deriv, smooth = _SEPARABLE[stencil]
+    deriv, smooth = SEPARABLE_KERNELS[stencil]
     return _separable(height, depth, deriv, smooth, wrap)
 
 
@@ -166,13 +181,13 @@ def _triangles8(height, depth, wrap: bool):
     padded = _pad(height, 1, wrap)
     # Edge vectors n_i - P = (dx_i, dy_i, z_i) with z_i = depth * (h_i - h0); the neighbour at
     # (x, y) offset (dx, dy) is pixel (r - dy, c + dx), as y points toward row 0.
-    z = [depth * (padded[1 - dy : 1 - dy + hgt, 1 + dx : 1 + dx + wid] - height) for dx, dy in _RING8]
+    z = [depth * (padded[1 - dy : 1 - dy + hgt, 1 + dx : 1 + dx + wid] - height) for dx, dy in RING8]
     total = [0.0, 0.0, 0.0]
     # An unrolled loop over [H, W] arrays: XLA fuses it into one pass (7x faster at 1024 x 1024 than
     # [8, H, W] stacks, for 2x the compile time).
     for i in range(8):
         j = (i + 1) % 8
-        (xi, yi), (xj, yj) = _RING8[i], _RING8[j]
+        (xi, yi), (xj, yj) = RING8[i], RING8[j]
         # Face normal cross((xi, yi, zi), (xj, yj, zj)) = (fx, fy, 1): the z part xi*yj - yi*xj is 1
         # for every counter-clockwise pair (each triangle spans half a pixel), so faces point out of
         # the surface and never have zero length.

@@ -23,6 +23,7 @@ entry for it.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import os
 from pathlib import Path
@@ -32,10 +33,14 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from asphaltfit._src import files
+from asphaltfit._src.color import luminance, srgb_encode
 from asphaltfit._src.config import Config
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.images import resample
+from asphaltfit._src.fingerprint import stats_at
+from asphaltfit._src.images import resample, unit_normals
 from asphaltfit._src.normals import encode_normals, normal_map
+from asphaltfit._src.references import fingerprint_kind, is_fingerprint, read_reference
+from asphaltfit._src.scene import Camera, render
 from asphaltfit._src.stats import QUANTILE_COUNT, image_stats
 from asphaltfit._src.texture import texture_height, texture_normals, texture_render
 
@@ -59,13 +64,8 @@ _ROW_STYLE = {
 }
 
 
-def _srgb(linear: np.ndarray) -> np.ndarray:
-    c = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
-
-
-def _luminance(rgb) -> jnp.ndarray:
-    return rgb[..., 0] * 0.2126 + rgb[..., 1] * 0.7152 + rgb[..., 2] * 0.0722
+def _srgb(linear) -> np.ndarray:
+    return srgb_encode(np.clip(np.asarray(linear, np.float64), 0.0, 1.0))
 
 
 def _config_row(cfg: Config, size: int, kind: str) -> dict:
@@ -92,12 +92,8 @@ def _row_stats(cfg: Config, h, n, kind: str) -> dict[str, np.ndarray]:
     elif kind == "normal":
         image = n
     else:  # photo: luminance of the texture seen straight down (top-down camera, config's lights)
-        import dataclasses
-
-        from asphaltfit._src.scene import Camera, render
-
         top = dataclasses.replace(cfg.scene, camera=Camera(kind="topdown"))
-        image = _luminance(render(top, {"normal": n}))
+        image = luminance(render(top, {"normal": n}))
     return {k: np.asarray(v, np.float64) for k, v in image_stats(image, kind=kind, which=which).items()}
 
 
@@ -114,15 +110,12 @@ def _reference_kind(cfg: Config, path: Path, kind: str | None) -> str:
 def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tuple[str, dict]:
     """(kind, row) of a reference: an image (pixels and curves) or a fingerprint JSON (curves
     only)."""
-    if path.suffix.lower() == ".json":
-        from asphaltfit._src.fingerprint import read_fingerprint, stats_at
-
-        fp = read_fingerprint(path)
-        return fp["kind"], {"stats": stats_at(fp, size), "source": fp.get("material", path.name)}
-    from asphaltfit._src.images import read_image, resample
-
+    if is_fingerprint(path):
+        kind = fingerprint_kind(path, "height")
+        ref = read_reference(path, kind)
+        return kind, {"stats": stats_at(ref.fingerprint, size), "source": ref.source}
     kind = _reference_kind(cfg, path, kind)
-    image = resample(read_image(path, kind=kind), size).astype(np.float32)
+    image = resample(read_reference(path, kind).image, size).astype(np.float32)
     row: dict = {"source": path.name}
     if kind == "height":
         h = jnp.asarray(image)
@@ -132,11 +125,7 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
             k: np.asarray(v, np.float64) for k, v in image_stats(h, kind="height", which=_PANELS["height"]).items()
         }
     elif kind == "normal":
-        length = np.linalg.norm(image, axis=-1, keepdims=True)
-        n = jnp.asarray(
-            np.where(length > 0, image / np.where(length > 0, length, 1), [0.0, 0.0, 1.0]),
-            jnp.float32,
-        )
+        n = jnp.asarray(unit_normals(image), jnp.float32)
         row.update(normal=np.asarray(encode_normals(n)), render=_srgb(texture_render(cfg, n)))
         which = tuple(dict.fromkeys(_PANELS["normal"]))
         row["stats"] = {k: np.asarray(v, np.float64) for k, v in image_stats(n, kind="normal", which=which).items()}

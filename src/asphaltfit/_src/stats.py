@@ -79,69 +79,25 @@ Example::
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from asphaltfit._src.numerics import safe_sqrt
+
 EPS = 1e-12
 QUANTILE_COUNT = 64
 
 _BINOMIAL = (1.0 / 16, 4.0 / 16, 6.0 / 16, 4.0 / 16, 1.0 / 16)  # [1, 4, 6, 4, 1] / 16, sums to 1
 
-# Every statistic a kind offers, in a fixed order; the smallest short side (pixels) each accepts.
-_SCALAR_IMAGE_STATS = (
-    "band_power_db",
-    "quantiles",
-    "slope_quantiles",
-    "pyramid_var_db",
-    "pyramid_skew",
-    "pyramid_kurt",
-)
-AVAILABLE_STATS: dict[str, tuple[str, ...]] = {
-    "height": _SCALAR_IMAGE_STATS,  # heights and photo luminance are both [H, W] scalar images
-    "photo": _SCALAR_IMAGE_STATS,
-    "normal": ("normal_band_power_db", "tilt_quantiles", "nx_quantiles", "ny_quantiles"),
-}
-# pyramid_var_db is left out of the defaults: it measures what band_power_db already does.
-DEFAULT_STATS: dict[str, tuple[str, ...]] = {
-    "height": ("band_power_db", "quantiles", "slope_quantiles", "pyramid_skew", "pyramid_kurt"),
-    "normal": ("normal_band_power_db", "tilt_quantiles", "nx_quantiles", "ny_quantiles"),
-    "photo": ("band_power_db", "quantiles", "pyramid_skew", "pyramid_kurt"),
-}
-MIN_SIZE: dict[str, int] = {
-    "band_power_db": 4,  # K = floor(log2 N) - 1 >= 1
-    "normal_band_power_db": 4,
-    "quantiles": 1,
-    "slope_quantiles": 3,  # a central difference needs distinct neighbours
-    "tilt_quantiles": 1,
-    "nx_quantiles": 1,
-    "ny_quantiles": 1,
-    "pyramid_var_db": 16,  # L = floor(log2 N) - 3 >= 1
-    "pyramid_skew": 16,
-    "pyramid_kurt": 16,
-}
-_RMS_STATS = (
-    "band_power_db",
-    "normal_band_power_db",
-    "pyramid_var_db",
-    "pyramid_skew",
-    "pyramid_kurt",
-)
-_MEAN_ABS_STATS = ("quantiles", "slope_quantiles", "tilt_quantiles", "nx_quantiles", "ny_quantiles")
-
 
 # ------------------------------------------------------------------------------------------ helpers
-def _safe_sqrt(x: jax.Array) -> jax.Array:
-    """sqrt(x) for x >= 0 whose gradient is 0 (not Inf/NaN) at x = 0: the nested ``where``."""
-    positive = x > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1)), 0)
-
-
 def _to_db(power: jax.Array) -> jax.Array:
     """``10 log10(power + EPS)``."""
     return 10 * jnp.log10(power + EPS)
@@ -307,7 +263,7 @@ def slope_magnitude(height: jax.Array) -> jax.Array:
     """``|grad h|`` by periodic central differences, height units per pixel, [H, W]."""
     gx = _periodic_filter(height, (-0.5, 0.0, 0.5), axis=1)
     gy = _periodic_filter(height, (-0.5, 0.0, 0.5), axis=0)
-    return _safe_sqrt(gx**2 + gy**2)
+    return safe_sqrt(gx**2 + gy**2)
 
 
 def slope_quantiles(height: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
@@ -319,7 +275,7 @@ def slope_quantiles(height: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Ar
 def tilt(normals: jax.Array) -> jax.Array:
     """Angle from +z, ``atan2(sqrt(nx^2 + ny^2), nz)`` in radians, [H, W]; 0 for a zero vector."""
     nx, ny, nz = normals[..., 0], normals[..., 1], normals[..., 2]
-    rho = _safe_sqrt(nx**2 + ny**2)
+    rho = safe_sqrt(nx**2 + ny**2)
     ok = (rho > 0) | (nz != 0)
     return jnp.where(ok, jnp.arctan2(rho, jnp.where(ok, nz, 1)), 0)
 
@@ -390,12 +346,131 @@ def _check_image(image, ndim: int, name: str) -> None:
         raise ValueError(f"{name}: needs an image of at least {need}x{need} pixels, got {tuple(image.shape[:2])}")
 
 
+# ------------------------------------------------------------------------------------------ registry
+def rms_distance(a: jax.Array, b: jax.Array) -> jax.Array:
+    """``sqrt(mean((a - b)^2))``, gradient 0 (not NaN) where ``a == b``."""
+    return safe_sqrt(jnp.mean((a - b) ** 2))
+
+
+@dataclasses.dataclass(frozen=True)
+class Statistic:
+    """One statistic of the registry.
+
+    Attributes:
+      name: its name in configs, fingerprints and metrics.
+      kinds: the image kinds it measures (``"height"`` and ``"photo"``: [H, W]; ``"normal"``: [H, W, 3]).
+      min_size: the smallest short side (pixels) it accepts.
+      distance: ``(a, b) -> scalar`` in the statistic's own units.
+      compute: ``(image, *, window, shared) -> array``; ``shared`` is a dict, new for every call, in which
+        statistics of one family store intermediates computed once for all of them (the pyramid).
+      default_for: the kinds whose default loss includes it.
+    """
+
+    name: str
+    kinds: tuple[str, ...]
+    min_size: int
+    distance: Callable[[jax.Array, jax.Array], jax.Array]
+    compute: Callable[..., jax.Array]
+    default_for: tuple[str, ...] = ()
+
+
+#: Every statistic, by name, in a fixed order (fingerprints list them in this order).
+STATISTICS: dict[str, Statistic] = {}
+
+
+def register_statistic(stat: Statistic) -> Statistic:
+    """Adds ``stat`` to :data:`STATISTICS` (a name may be registered once)."""
+    if stat.name in STATISTICS:
+        raise ValueError(f"statistic {stat.name!r} is registered already")
+    STATISTICS[stat.name] = stat
+    return stat
+
+
+def _moments(image, shared):
+    if "pyramid_moments" not in shared:
+        shared["pyramid_moments"] = pyramid_moments(image)
+    return shared["pyramid_moments"]
+
+
+_SCALAR = ("height", "photo")  # heights and photo luminance are both [H, W] scalar images
+for _stat in (
+    Statistic(
+        "band_power_db",
+        _SCALAR,
+        4,
+        rms_distance,
+        lambda im, *, window, shared: band_power_db(im, window=window),
+        default_for=_SCALAR,
+    ),
+    Statistic("quantiles", _SCALAR, 1, wasserstein1, lambda im, **_: quantiles(im), default_for=_SCALAR),
+    Statistic(
+        "slope_quantiles", _SCALAR, 3, wasserstein1, lambda im, **_: slope_quantiles(im), default_for=("height",)
+    ),
+    # pyramid_var_db is left out of the defaults: it measures what band_power_db already does.
+    Statistic("pyramid_var_db", _SCALAR, 16, rms_distance, lambda im, *, shared, **_: _moments(im, shared)[0]),
+    Statistic(
+        "pyramid_skew",
+        _SCALAR,
+        16,
+        rms_distance,
+        lambda im, *, shared, **_: _moments(im, shared)[1],
+        default_for=_SCALAR,
+    ),
+    Statistic(
+        "pyramid_kurt",
+        _SCALAR,
+        16,
+        rms_distance,
+        lambda im, *, shared, **_: _moments(im, shared)[2],
+        default_for=_SCALAR,
+    ),
+    Statistic(
+        "normal_band_power_db",
+        ("normal",),
+        4,
+        rms_distance,
+        lambda n, *, window, shared: _to_db(
+            (_band_means(n[..., 0], window=window) + _band_means(n[..., 1], window=window)) / 2
+        ),
+        default_for=("normal",),
+    ),
+    Statistic(
+        "tilt_quantiles", ("normal",), 1, wasserstein1, lambda n, **_: quantiles(tilt(n)), default_for=("normal",)
+    ),
+    Statistic(
+        "nx_quantiles", ("normal",), 1, wasserstein1, lambda n, **_: quantiles(n[..., 0]), default_for=("normal",)
+    ),
+    Statistic(
+        "ny_quantiles", ("normal",), 1, wasserstein1, lambda n, **_: quantiles(n[..., 1]), default_for=("normal",)
+    ),
+):
+    register_statistic(_stat)
+
+KINDS = ("height", "normal", "photo")
+
+
+def available_stats(kind: str) -> tuple[str, ...]:
+    """The statistics that measure images of ``kind``, in registry order."""
+    return tuple(n for n, s in STATISTICS.items() if kind in s.kinds)
+
+
+def default_stats(kind: str) -> tuple[str, ...]:
+    """The statistics of ``kind``'s default loss."""
+    return tuple(n for n, s in STATISTICS.items() if kind in s.default_for)
+
+
+# Views of the registry, for callers that index by kind or name.
+AVAILABLE_STATS: dict[str, tuple[str, ...]] = {k: available_stats(k) for k in KINDS}
+DEFAULT_STATS: dict[str, tuple[str, ...]] = {k: default_stats(k) for k in KINDS}
+MIN_SIZE: dict[str, int] = {n: s.min_size for n, s in STATISTICS.items()}
+
+
 def _validate(image, kind: str, which: tuple[str, ...]) -> None:
-    if kind not in AVAILABLE_STATS:
-        raise ValueError(f"image_stats: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
-    unknown = [w for w in which if w not in AVAILABLE_STATS[kind]]
+    if kind not in KINDS:
+        raise ValueError(f"image_stats: kind must be one of {sorted(KINDS)}, got {kind!r}")
+    unknown = [w for w in which if w not in STATISTICS or kind not in STATISTICS[w].kinds]
     if unknown:
-        raise ValueError(f"image_stats: {unknown} not statistics of kind {kind!r}; available: {AVAILABLE_STATS[kind]}")
+        raise ValueError(f"image_stats: {unknown} not statistics of kind {kind!r}; available: {available_stats(kind)}")
     if not which:
         raise ValueError("image_stats: which is empty")
     ndim = 3 if kind == "normal" else 2
@@ -405,41 +480,10 @@ def _validate(image, kind: str, which: tuple[str, ...]) -> None:
         _check_image(image, ndim, name)
 
 
-@functools.partial(jax.jit, static_argnames=("kind", "which", "window"))
-def _image_stats(image, *, kind, which, window):
-    out = {}
-    if kind == "normal":
-        nx, ny = image[..., 0], image[..., 1]
-        for name in which:
-            if name == "normal_band_power_db":
-                both = _band_means(nx, window=window) + _band_means(ny, window=window)
-                out[name] = _to_db(both / 2)
-            elif name == "tilt_quantiles":
-                out[name] = quantiles(tilt(image))
-            elif name == "nx_quantiles":
-                out[name] = quantiles(nx)
-            elif name == "ny_quantiles":
-                out[name] = quantiles(ny)
-        return out
-    moments = None
-    for name in which:
-        if name == "band_power_db":
-            out[name] = band_power_db(image, window=window)
-        elif name == "quantiles":
-            out[name] = quantiles(image)
-        elif name == "slope_quantiles":
-            out[name] = slope_quantiles(image)
-        else:  # the pyramid moments, computed once for all three
-            if moments is None:
-                moments = dict(
-                    zip(
-                        ("pyramid_var_db", "pyramid_skew", "pyramid_kurt"),
-                        pyramid_moments(image),
-                        strict=True,
-                    )
-                )
-            out[name] = moments[name]
-    return out
+@functools.partial(jax.jit, static_argnames=("which", "window"))
+def _image_stats(image, *, which, window):
+    shared: dict = {}
+    return {name: STATISTICS[name].compute(image, window=window, shared=shared) for name in which}
 
 
 def image_stats(
@@ -456,8 +500,8 @@ def image_stats(
     Args:
       image: "height" or "photo": [H, W] float; "normal": [H, W, 3] float unit vectors.
       kind: static, "height", "normal" or "photo".
-      which: static sequence of names from ``AVAILABLE_STATS[kind]`` (``DEFAULT_STATS[kind]`` is a
-        good start).
+      which: static sequence of names from ``available_stats(kind)`` (``default_stats(kind)`` is a good
+        start).
       window: static; Hann-taper the band-power FFTs (photos that do not tile).
 
     Returns:
@@ -470,9 +514,8 @@ def image_stats(
     which = tuple(which)
     image = jnp.asarray(image) if not isinstance(image, jax.Array) else image
     _validate(image, kind, which)
-    # "photo" statistics are the "height" definitions on luminance: one compiled program serves
-    # both.
-    out = _image_stats(image, kind="normal" if kind == "normal" else "height", which=which, window=bool(window))
+    # "photo" statistics are the "height" definitions on luminance: one compiled program serves both.
+    out = _image_stats(image, which=which, window=bool(window))
     return {name: out[name] for name in which}
 
 
@@ -486,18 +529,16 @@ def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
     b = jnp.asarray(b)
     if a.shape != b.shape:
         raise ValueError(f"stat_distance({name!r}): shapes differ, {a.shape} vs {b.shape}")
-    if name in _MEAN_ABS_STATS:
-        return wasserstein1(a, b)
-    if name in _RMS_STATS:
-        return _safe_sqrt(jnp.mean((a - b) ** 2))
-    raise ValueError(f"stat_distance: unknown statistic {name!r}; known: {_MEAN_ABS_STATS + _RMS_STATS}")
+    if name not in STATISTICS:
+        raise ValueError(f"stat_distance: unknown statistic {name!r}; known: {tuple(STATISTICS)}")
+    return STATISTICS[name].distance(a, b)
 
 
 @functools.lru_cache(maxsize=256)
 def stat_shapes(kind: str, size: tuple[int, int]) -> dict[str, tuple[int, ...]]:
     """Shapes of every statistic of ``AVAILABLE_STATS[kind]`` that an image of ``size = (H, W)``
     pixels allows (``MIN_SIZE``), found by ``jax.eval_shape`` (nothing is computed)."""
-    if kind not in AVAILABLE_STATS:
+    if kind not in KINDS:
         raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
     height, width = size
     which = tuple(n for n in AVAILABLE_STATS[kind] if min(height, width) >= MIN_SIZE[n])

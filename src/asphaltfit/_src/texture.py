@@ -1,54 +1,209 @@
-"""A config's textures: the normalized, toned height map, its normal map and its rendered scene.
+"""The one texture pipeline: a static description and traced parameters in, the image a target compares.
 
-The same pipeline the fit differentiates (``fit.py``), evaluated with a config's concrete values:
-``height = tone(normalize_minmax(sum_k a_k noise_k))``, ``normals = normal_map(height, depth)``,
-``image = render(scene, {"normal": normals})``. Heights are [0, 1] floats; see ``height.py`` for the
-pixel grid and ``normals.py`` for the normal convention.
+Every verb (fit, export, preview, batch) makes its textures here and nowhere else::
+
+    raw     = sum_k a_k noise_k(x, y)                 # height.py, over the noise-basis registry
+    height  = tone(normalize(raw))                    # [0, 1], what height.png stores
+    normals = normal_map(height, depth, stencil)      # what normal.png stores (OpenGL tangent space)
+
+:class:`TextureSpec` is static and hashable (octave structure, tone-curve length, stencil, wrap): it is
+closed over at trace time, so a change of structure is a new program and a change of a number is not.
+:class:`TextureParams` is a pytree of the traced numbers a fit may free. ``target_images(spec, params,
+kinds, size)`` returns the image each target kind is compared with; the kind switch lives in
+:data:`TARGET_KINDS` alone, and only what the requested kinds need is computed (a height target never
+builds the normal map).
+
+Conventions: images are (H, W) (heights) or (H, W, 3) (normals), row 0 at the top; see ``height.py``
+for the pixel grid and ``normals.py`` for the normal convention. Heights are [0, 1] floats, not
+quantized. ``raw_height_tiled`` is the same raw sum computed window by window (exports at 16K pixels):
+windows join bit for bit.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from asphaltfit._src import tone as tone_lib
-from asphaltfit._src.config import Config
-from asphaltfit._src.height import _safe_ratio, check_aliasing, height_field, height_params, normalize_minmax
+from asphaltfit._src.height import (
+    HeightParams,
+    HeightSpec,
+    check_aliasing,
+    combine,
+    height_params,
+    noise_basis,
+    normalize_minmax,
+)
 from asphaltfit._src.normals import normal_map
+from asphaltfit._src.numerics import safe_ratio
 from asphaltfit._src.scene import render
 
-__all__ = ["texture_height", "texture_normals", "texture_render", "raw_height"]
+__all__ = [
+    "TextureSpec",
+    "TextureParams",
+    "TARGET_KINDS",
+    "texture_spec",
+    "texture_params",
+    "raw_height",
+    "raw_height_tiled",
+    "finish_height",
+    "target_images",
+    "texture_height",
+    "texture_normals",
+    "texture_render",
+]
 
 
-def raw_height(cfg: Config, shape, *, dtype=jnp.float32) -> jax.Array:
-    """The un-normalized octave sum of ``cfg`` on an (H, W) grid (``shape`` = N or (H, W))."""
-    width = shape if isinstance(shape, int) else shape[1]
-    check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], int(width))
-    return height_field(height_params(cfg.octaves, dtype=dtype), cfg.spec, shape)
+@dataclasses.dataclass(frozen=True)
+class TextureSpec:
+    """The static structure of a texture (hashable).
+
+    Attributes:
+      height: the octave structure (``height.HeightSpec``).
+      tone_knots: knots of the tone curve; 0 for none.
+      stencil: the normal-map stencil (``normals.STENCILS``).
+      wrap: whether the normal map wraps at the edges (the texture tiles).
+    """
+
+    height: HeightSpec
+    tone_knots: int
+    stencil: str
+    wrap: bool
 
 
-def finish_height(cfg: Config, raw: jax.Array, lo=None, hi=None) -> jax.Array:
+class TextureParams(NamedTuple):
+    """The traced numbers of a texture (a pytree)."""
+
+    height: HeightParams  # octave amplitudes (K,), frequencies (K,), z (K,), offsets (K, 2)
+    tone: jax.Array  # (tone_knots,) curve outputs at evenly spaced inputs; (0,) for no curve
+    depth: jax.Array  # () normal-map depth: the height of 1.0 in pixel spacings
+
+
+def texture_spec(cfg, *, tone_knots: int | None = None) -> TextureSpec:
+    """The static structure of config ``cfg`` (``tone_knots`` overrides the curve's length)."""
+    knots = len(cfg.tone or ()) if tone_knots is None else int(tone_knots)
+    return TextureSpec(height=cfg.spec, tone_knots=knots, stencil=cfg.stencil, wrap=cfg.wrap)
+
+
+def texture_params(cfg, *, dtype=jnp.float32) -> TextureParams:
+    """The config's numbers as traced parameters."""
+    return TextureParams(
+        height=height_params(cfg.octaves, dtype=dtype),
+        tone=jnp.asarray(cfg.tone if cfg.tone else np.zeros(0), dtype),
+        depth=jnp.asarray(cfg.depth, dtype),
+    )
+
+
+def raw_height(
+    spec: TextureSpec,
+    params: TextureParams,
+    shape: int | tuple[int, int],
+    *,
+    origin: tuple[int, int] = (0, 0),
+    width: int | None = None,
+) -> jax.Array:
+    """The un-normalized octave sum on an (H, W) grid, or a window of a ``width``-wide grid at ``origin``."""
+    return combine(params.height.amplitude, noise_basis(params.height, spec.height, shape, origin=origin, width=width))
+
+
+def finish_height(spec: TextureSpec, params: TextureParams, raw: jax.Array, lo=None, hi=None) -> jax.Array:
     """Normalizes a raw field to [0, 1] (by its own min/max, or the given global ``lo``/``hi``) and tones it."""
     if lo is None:
         h = normalize_minmax(raw)
     else:
-        h = _safe_ratio(raw - lo, hi - lo, 0.0)  # the same guarded division as normalize_minmax
-    if cfg.tone:
-        h = tone_lib.apply_tone(h, jnp.asarray(cfg.tone, h.dtype))
+        h = safe_ratio(raw - lo, hi - lo, 0.0)  # the same guarded division as normalize_minmax
+    if spec.tone_knots:
+        h = tone_lib.apply_tone(h, params.tone)
     return h
 
 
-def texture_height(cfg: Config, size: int | None = None, *, dtype=jnp.float32) -> jax.Array:
+def _height_target(spec, params, height, cache):
+    return height
+
+
+def _normal_target(spec, params, height, cache):
+    if "normal" not in cache:
+        cache["normal"] = normal_map(height, depth=params.depth, stencil=spec.stencil, wrap=spec.wrap)
+    return cache["normal"]
+
+
+#: The image each target kind is compared with: ``(spec, params, height, cache) -> image``; ``cache`` is
+#: a dict shared by the kinds of one call, so intermediates (the normal map) are computed once.
+TARGET_KINDS: dict[str, Callable] = {"height": _height_target, "normal": _normal_target}
+
+
+def target_images(
+    spec: TextureSpec,
+    params: TextureParams,
+    kinds: Sequence[str],
+    size: int,
+    *,
+    basis: jax.Array | None = None,
+) -> dict[str, jax.Array]:
+    """The images targets of ``kinds`` compare with, at ``size`` x ``size`` pixels.
+
+    Args:
+      spec: static structure.
+      params: traced numbers.
+      kinds: static target kinds (keys of :data:`TARGET_KINDS`).
+      size: static pixels per side.
+      basis: a precomputed (K, size, size) noise basis (a fit whose noise does not move computes it
+        once); computed from ``params`` when ``None``.
+
+    Returns:
+      ``{kind: image}``.
+    """
+    unknown = [k for k in kinds if k not in TARGET_KINDS]
+    if unknown:
+        raise ValueError(f"target_images: unknown kinds {unknown}; known: {sorted(TARGET_KINDS)}")
+    if basis is None:
+        basis = noise_basis(params.height, spec.height, size)
+    height = finish_height(spec, params, combine(params.height.amplitude, basis))
+    cache: dict = {}
+    return {k: TARGET_KINDS[k](spec, params, height, cache) for k in kinds}
+
+
+def raw_height_tiled(
+    spec: TextureSpec, params: TextureParams, size: int, *, tile: int = 1024, on_tile=None
+) -> np.ndarray:
+    """The raw octave sum at ``size`` x ``size`` pixels, computed tile by tile (a [size, size] float32 array).
+
+    Equals ``raw_height(spec, params, size)`` exactly (the same float32 operations per pixel) while
+    holding only one tile's noise basis at a time. ``on_tile`` is called after each tile.
+    """
+    size, tile = int(size), int(tile)
+    if size < 1 or tile < 1:
+        raise ValueError(f"raw_height_tiled: size and tile must be positive, got {size=}, {tile=}")
+    out = np.empty((size, size), np.float32)
+    for r0 in range(0, size, tile):
+        r1 = min(r0 + tile, size)
+        for c0 in range(0, size, tile):
+            c1 = min(c0 + tile, size)
+            window = raw_height(spec, params, (r1 - r0, c1 - c0), origin=(r0, c0), width=size)
+            out[r0:r1, c0:c1] = np.asarray(window)
+            if on_tile is not None:
+                on_tile()
+    return out
+
+
+# --- a config's textures, with its concrete values ---------------------------------------------------
+def texture_height(cfg, size: int | None = None, *, dtype=jnp.float32) -> jax.Array:
     """The config's [0, 1] height map at ``size`` pixels (default ``texture.size``)."""
     size = int(size or cfg.size)
-    return finish_height(cfg, raw_height(cfg, size, dtype=dtype))
+    check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
+    return target_images(texture_spec(cfg), texture_params(cfg, dtype=dtype), ("height",), size)["height"]
 
 
-def texture_normals(cfg: Config, height: jax.Array) -> jax.Array:
+def texture_normals(cfg, height: jax.Array) -> jax.Array:
     """The config's tangent-space normal map of ``height`` (its depth, stencil and wrap)."""
     return normal_map(height, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
 
 
-def texture_render(cfg: Config, normals: jax.Array) -> jax.Array:
+def texture_render(cfg, normals: jax.Array) -> jax.Array:
     """The config's scene rendered with ``normals`` (linear RGB, not clipped)."""
     return render(cfg.scene, {"normal": normals})

@@ -1,0 +1,271 @@
+"""Noise bases: the registry of octave kinds a height field can sum (kind -> JAX kernel, GLSL port).
+
+An octave's ``kind`` in a config names an entry of :data:`BASES`. Each entry says how to evaluate one
+octave's unit-amplitude noise on lattice coordinates, whether it has a periodic (tileable) form, and how
+the GLSL writer calls its port. ``height.py`` evaluates octaves only through this registry and
+``glsl.py`` writes only what it finds here, refusing a kind without a GLSL port instead of writing
+another noise in its place.
+
+Kernel signature (traced arrays, lattice units; ``variant`` and ``periodic`` are static)::
+
+    kernel(x, y, z, period, *, periodic: bool, variant: str) -> noise values in [-1, 1]
+
+``period`` is the octave's period in lattice cells along x and y (a traced scalar; ignored when
+``periodic`` is False). 2D kinds ignore ``z``.
+
+Adding a noise kind: write its JAX kernel (in ``noise.py`` or its own module), its GLSL port, add one
+:class:`NoiseBasis` here, and test it against an independent oracle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from asphaltfit._src import noise
+
+__all__ = ["NoiseBasis", "BASES", "basis", "glsl_float"]
+
+
+def glsl_float(v) -> str:
+    """A GLSL float literal that parses to exactly float32(v)."""
+    v32 = np.float32(v)
+    if not np.isfinite(v32):
+        raise ValueError(f"cannot write {v!r} as a GLSL float")
+    return np.format_float_scientific(v32, unique=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseBasis:
+    """One octave kind.
+
+    Attributes:
+      kind: the config's ``kind`` string.
+      dims: 2 (a plane) or 3 (a z-slice of a volume).
+      kernel: ``(x, y, z, period, *, periodic, variant) -> values`` (module docstring).
+      periodic: whether a periodic form exists (``periodic = true`` in a config).
+      glsl_source: GLSL functions the calls need (several kinds may share one source).
+      glsl_call: ``(xy, z, period, variant) -> str``: the GLSL expression of the unit noise at the
+        ``vec2`` expression ``xy`` (``z``: the slice as a float; ``period``: cells, 0 = not periodic).
+    """
+
+    kind: str
+    dims: int
+    kernel: Callable
+    periodic: bool
+    glsl_source: str
+    glsl_call: Callable[[str, float, int, str], str]
+
+
+def _simplex2_kernel(x, y, z, period, *, periodic: bool, variant: str):
+    del z, variant  # a plane; GLM's 2D kernel has one variant
+    if periodic:
+        return noise.periodic_simplex2(x, y, period, period)
+    return noise.glm_simplex2(x, y)
+
+
+def _simplex3_kernel(x, y, z, period, *, periodic: bool, variant: str):
+    if periodic:
+        return noise.periodic_simplex3(x, y, z, period, period, 0.0)
+    if variant == "glm":
+        return noise.glm_simplex3(x, y, z, radius2=0.6, scale=42.0)
+    return noise.glm_simplex3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
+
+
+def _simplex2_glsl(xy: str, z: float, period: int, variant: str) -> str:
+    if period:
+        return f"asphalt_psrd2({xy}, vec2({glsl_float(period)}))"
+    return f"asphalt_glm2({xy})"
+
+
+def _simplex3_glsl(xy: str, z: float, period: int, variant: str) -> str:
+    zs = glsl_float(z)
+    if period:
+        return f"asphalt_psrd3(vec3({xy}, {zs}), vec2({glsl_float(period)}))"
+    if variant == "glm":
+        return f"asphalt_glm3(vec3({xy}, {zs}), 0.6, 42.0, false)"
+    return f"asphalt_glm3(vec3({xy}, {zs}), 0.5, 105.0, true)"
+
+
+_SIMPLEX_GLSL = """\
+// ---- noise: ports of asphaltfit/_src/noise.py (float32, same operations in the same order) ----
+// GLM 0.9.9 simplex(vec2): Gustavson & McEwan simplex noise,
+// permutation polynomial mod289((34x + 1) x).
+const float ASPHALT_G2 = 2.1132487e-01;     // (3 - sqrt(3)) / 6: unskew factor
+const float ASPHALT_F2 = 3.660254e-01;      // (sqrt(3) - 1) / 2: skew factor
+const float ASPHALT_G2X2M1 = -5.7735026e-01; // -1 + 2 * G2
+const float ASPHALT_INV41 = 2.4390243e-02;  // 1 / 41: 41 gradients on a line, folded onto a diamond
+const float ASPHALT_TIS_A = 1.7928429e+00;  // taylorInvSqrt(r) = A - B r: 1/sqrt(r) around r = 0.7
+const float ASPHALT_TIS_B = 8.537347e-01;
+// GLM's n_ = 0.142857142857 rounded to float32 (just above 1/7)
+const float ASPHALT_INV7 = 1.4285715e-01;
+
+float asphalt_mod289(float x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
+vec3 asphalt_mod289(vec3 x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
+vec4 asphalt_mod289(vec4 x) { return x - floor(x * (1.0 / 289.0)) * 289.0; }
+vec3 asphalt_permute(vec3 x) { return asphalt_mod289((x * 34.0 + 1.0) * x); }
+vec4 asphalt_permute(vec4 x) { return asphalt_mod289((x * 34.0 + 1.0) * x); }
+
+float asphalt_glm2(vec2 v) {  // in [-1, 1]
+    float s = v.x * ASPHALT_F2 + v.y * ASPHALT_F2;
+    vec2 i = floor(v + s);
+    float t = i.x * ASPHALT_G2 + i.y * ASPHALT_G2;
+    vec2 x0 = v - i + t;
+    vec2 i1 = (x0.x > x0.y) ? vec2(1.0, 0.0) : vec2(0.0, 1.0);
+    vec2 x1 = x0 + ASPHALT_G2 - i1;
+    vec2 x2 = x0 + ASPHALT_G2X2M1;
+    i = i - 289.0 * floor(i / 289.0);  // glm::mod(i, 289)
+    vec3 p = asphalt_permute(asphalt_permute(i.y + vec3(0.0, i1.y, 1.0))
+                             + i.x + vec3(0.0, i1.x, 1.0));
+    vec3 m = max(0.5 - vec3(x0.x * x0.x + x0.y * x0.y, x1.x * x1.x + x1.y * x1.y,
+                            x2.x * x2.x + x2.y * x2.y), 0.0);
+    m = m * m;
+    m = m * m;
+    vec3 gx = 2.0 * fract(p * ASPHALT_INV41) - 1.0;
+    vec3 h = abs(gx) - 0.5;
+    vec3 a0 = gx - floor(gx + 0.5);
+    m = m * (ASPHALT_TIS_A - ASPHALT_TIS_B * (a0 * a0 + h * h));
+    vec3 g = vec3(a0.x * x0.x + h.x * x0.y, a0.y * x1.x + h.y * x1.y, a0.z * x2.x + h.z * x2.y);
+    return 130.0 * (m.x * g.x + m.y * g.y + m.z * g.z);
+}
+
+// GLM 0.9.9 simplex(vec3) with kernel (radius2 - r^2)^4 and output scale: GLM is (0.6, 42, false);
+// the "fixed" variant (webgl-noise 2020) is (0.5, 105, true), with a strict third comparison.
+float asphalt_glm3(vec3 v, float radius2, float scale, bool strict_ties) {  // in [-1, 1]
+    const float G3 = 1.0 / 6.0;
+    const float F3 = 1.0 / 3.0;
+    float s = v.x * F3 + v.y * F3 + v.z * F3;
+    vec3 i = floor(v + s);
+    float t = i.x * G3 + i.y * G3 + i.z * G3;
+    vec3 x0 = v - i + t;
+    vec3 g = step(x0.yzx, x0);  // 1 where x0 >= its cyclic successor
+    if (strict_ties) g.z = (x0.z > x0.x) ? 1.0 : 0.0;
+    vec3 l = 1.0 - g;
+    vec3 i1 = min(g, l.zxy);
+    vec3 i2 = max(g, l.zxy);
+    vec3 x1 = x0 - i1 + G3;
+    vec3 x2 = x0 - i2 + F3;
+    vec3 x3 = x0 - 0.5;
+    i = asphalt_mod289(i);
+    vec4 p = asphalt_permute(asphalt_permute(asphalt_permute(
+        i.z + vec4(0.0, i1.z, i2.z, 1.0)) + i.y + vec4(0.0, i1.y, i2.y, 1.0))
+        + i.x + vec4(0.0, i1.x, i2.x, 1.0));
+    float ns_z = ASPHALT_INV7;
+    float ns_x = ns_z * 2.0;
+    float ns_y = ns_z * 0.5 - 1.0;
+    vec4 j = p - 49.0 * floor(p * ns_z * ns_z);  // mod(p, 7 * 7)
+    vec4 x_ = floor(j * ns_z);
+    vec4 y_ = floor(j - 7.0 * x_);  // mod(j, 7)
+    vec4 gx = x_ * ns_x + ns_y;
+    vec4 gy = y_ * ns_x + ns_y;
+    vec4 gz = 1.0 - abs(gx) - abs(gy);
+    vec4 sh = -step(gz, vec4(0.0));
+    gx = gx + (floor(gx) * 2.0 + 1.0) * sh;
+    gy = gy + (floor(gy) * 2.0 + 1.0) * sh;
+    vec4 norm = ASPHALT_TIS_A - ASPHALT_TIS_B * (gx * gx + gy * gy + gz * gz);
+    gx *= norm;
+    gy *= norm;
+    gz *= norm;
+    vec4 m = max(radius2 - vec4(dot(x0, x0), dot(x1, x1), dot(x2, x2), dot(x3, x3)), 0.0);
+    m = m * m;
+    vec4 d = vec4(gx.x * x0.x + gy.x * x0.y + gz.x * x0.z, gx.y * x1.x + gy.y * x1.y + gz.y * x1.z,
+                  gx.z * x2.x + gy.z * x2.y + gz.z * x2.z, gx.w * x3.x + gy.w * x3.y + gz.w * x3.z);
+    m = m * m;
+    return scale * (m.x * d.x + m.y * d.y + m.z * d.z + m.w * d.w);
+}
+
+// v mod period (period > 0), corrected into [0, period): lattice vertices must wrap exactly.
+float asphalt_wrap(float v, float period) {
+    float r = v - period * floor(v / period);
+    if (r >= period) r -= period;
+    if (r < 0.0) r += period;
+    return r;
+}
+
+float asphalt_hash289(float i) { return i - 289.0 * floor(i / 289.0); }
+
+// psrdnoise2 (alpha = 0): periodic simplex noise on an axis-aligned hexagonal lattice;
+// f(x + px, y) = f(x, y + py) = f(x, y) (py even). In [-1, 1].
+float asphalt_psrd2(vec2 x, vec2 period) {
+    float u = x.x + x.y * 0.5;
+    float i0u = floor(u);
+    float i0v = floor(x.y);
+    float o1u = (u - i0u >= x.y - i0v) ? 1.0 : 0.0;
+    float o1v = 1.0 - o1u;
+    vec2 v0 = vec2(i0u - i0v * 0.5, i0v);
+    vec2 corner[3] = vec2[3](v0, vec2(v0.x + o1u - o1v * 0.5, v0.y + o1v),
+                             vec2(v0.x + 0.5, v0.y + 1.0));
+    float total = 0.0;
+    for (int k = 0; k < 3; ++k) {
+        vec2 v = corner[k];
+        float xw = asphalt_wrap(v.x, period.x);
+        float yw = asphalt_wrap(v.y, period.y);
+        float iu = floor(xw + 0.5 * yw + 0.5);  // back to lattice space, rounding away wrap errors
+        float iv = floor(yw + 0.5);
+        float h = asphalt_hash289(iu);
+        h = asphalt_hash289((h * 51.0 + 2.0) * h + iv);
+        h = asphalt_hash289((h * 34.0 + 10.0) * h);
+        float psi = h * 0.07482;
+        vec2 d = x - v;
+        float w = max(0.8 - (d.x * d.x + d.y * d.y), 0.0);
+        float w2 = w * w;
+        total += (w2 * w2) * (cos(psi) * d.x + sin(psi) * d.y);
+    }
+    return 10.9 * total;
+}
+
+float asphalt_psrd_permute(float i) {
+    float im = asphalt_hash289(i);
+    return asphalt_hash289((im * 34.0 + 10.0) * im);
+}
+
+// psrdnoise3 (alpha = 0) on the body-centred cubic lattice, periodic in x and y (not z).
+// Scale 37.8 = 39.5 / 1.045 keeps it inside [-1, 1].
+float asphalt_psrd3(vec3 x, vec2 period) {
+    vec3 uvw = vec3(x.y + x.z, x.x + x.z, x.x + x.y);
+    vec3 i0 = floor(uvw);
+    vec3 f0 = uvw - i0;
+    vec3 g_ = vec3(f0.y >= f0.x ? 1.0 : 0.0, f0.z >= f0.y ? 1.0 : 0.0, f0.z >= f0.x ? 1.0 : 0.0);
+    vec3 l_ = 1.0 - g_;
+    vec3 g = vec3(l_.z, g_.x, g_.y);
+    vec3 l = vec3(l_.x, l_.y, g_.z);
+    vec3 o1 = min(g, l);
+    vec3 o2 = max(g, l);
+    vec3 lattice[4] = vec3[4](i0, i0 + o1, i0 + o2, i0 + 1.0);
+    float total = 0.0;
+    for (int k = 0; k < 4; ++k) {
+        vec3 i = lattice[k];
+        vec3 v = vec3(0.5 * (-i.x + i.y + i.z), 0.5 * (i.x - i.y + i.z), 0.5 * (i.x + i.y - i.z));
+        vec3 d = x - v;
+        vec3 vw = vec3(asphalt_wrap(v.x, period.x), asphalt_wrap(v.y, period.y), v.z);
+        vec3 iw = vec3(floor(vw.y + vw.z + 0.5), floor(vw.x + vw.z + 0.5),
+                       floor(vw.x + vw.y + 0.5));
+        float h = asphalt_psrd_permute(
+            asphalt_psrd_permute(asphalt_psrd_permute(iw.z) + iw.y) + iw.x);
+        float theta = h * 3.883222077;
+        float sz = h * -0.006920415 + 0.996539792;
+        float szp = sqrt(1.0 - sz * sz);
+        vec3 gr = vec3(cos(theta) * szp, sin(theta) * szp, sz);
+        float w = max(0.5 - (d.x * d.x + d.y * d.y + d.z * d.z), 0.0);
+        total += (w * w * w) * (gr.x * d.x + gr.y * d.y + gr.z * d.z);
+    }
+    return 37.8 * total;
+}
+"""
+
+
+#: Every octave kind, by its config name.
+BASES: dict[str, NoiseBasis] = {
+    "2d": NoiseBasis("2d", 2, _simplex2_kernel, True, _SIMPLEX_GLSL, _simplex2_glsl),
+    "3d": NoiseBasis("3d", 3, _simplex3_kernel, True, _SIMPLEX_GLSL, _simplex3_glsl),
+}
+
+
+def basis(kind: str) -> NoiseBasis:
+    """The registry entry of ``kind``; ValueError naming the known kinds otherwise."""
+    try:
+        return BASES[kind]
+    except KeyError:
+        raise ValueError(f"unknown octave kind {kind!r}; known: {sorted(BASES)}") from None

@@ -1,0 +1,213 @@
+"""The fit loop with its outputs: checkpoints, resume, history, signals and the fitted config.
+
+``run_fit(cfg, out_dir)`` steps ``fit.make_fit``'s pure ``step`` to completion and writes, in
+``out_dir``: ``fitted.toml`` (a complete config that reproduces the result), ``history.csv`` (loss and
+every statistic's distance per step) and ``checkpoint.npz`` (the whole ``FitState``, written every
+``fit.checkpoint_seconds``, so ``resume=True`` continues where a killed fit stopped and reproduces the
+uninterrupted fit exactly). SIGINT and SIGTERM stop after the current step, keeping what was reached.
+Every file is written atomically (``files.py``).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from asphaltfit._src import config as config_lib
+from asphaltfit._src import files
+from asphaltfit._src.errors import UserError
+from asphaltfit._src.fit import FitState, make_fit
+from asphaltfit._src.progress import Progress
+
+__all__ = ["FitResult", "run_fit", "fitted_document", "replacement_target", "write_history"]
+
+
+@dataclasses.dataclass
+class FitResult:
+    fitted: dict  # the fitted config document
+    history: list[dict]
+    steps: int
+    seconds: float
+    interrupted: bool
+    stopped: str | None  # a message when the fit stopped early (non-finite step)
+
+
+def replacement_target(cfg: config_lib.Config, reference, kind: str) -> dict:
+    """The config's first [[fit.targets]] table with its reference replaced (its weights kept)."""
+    target = {"reference": str(Path(reference).resolve()), "kind": kind}
+    raw = cfg.raw.get("fit", {}).get("targets", [])
+    if raw and isinstance(raw[0], dict) and "weights" in raw[0]:
+        target["weights"] = raw[0]["weights"]
+    return target
+
+
+def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets_override=None) -> dict:
+    """The complete config that reproduces the fit's result (``base`` merged in, paths relative)."""
+    doc = json.loads(json.dumps(cfg.raw))  # deep copy of plain data
+    doc.pop("base", None)
+    octs = doc.get("octaves", [])
+    for k, o in enumerate(octs):
+        o["amplitude"] = round(values["amplitude"][k], 8)
+        if not o.get("periodic", False):
+            o["frequency"] = round(values["frequency"][k], 10)
+        o["z"] = round(values["z"][k], 8)
+    if "tone" in values:
+        doc["tone"] = {"curve": values["tone"]}
+    if "depth" in values:
+        doc.setdefault("normal", {})["depth"] = round(values["depth"], 6)
+    fit = doc.get("fit")
+    if isinstance(fit, dict):
+        targets = targets_override if targets_override is not None else fit.get("targets", [])
+        for t in targets:
+            if isinstance(t.get("reference"), str):
+                ref = Path(t["reference"])
+                if not ref.is_absolute():
+                    ref = (Path(cfg.path).resolve().parent / ref).resolve()
+                t["reference"] = os.path.relpath(ref, out_dir.resolve())
+        fit["targets"] = targets
+    return doc
+
+
+def _digest(cfg: config_lib.Config, size: int, reference: str | None) -> str:
+    doc = json.loads(json.dumps(cfg.raw))
+    doc.get("fit", {}).pop("steps", None)
+    blob = json.dumps([doc, size, reference], sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _save_checkpoint(path: Path, state: FitState, history: list[dict], digest: str):
+    leaves = jax.tree_util.tree_leaves(state)
+    buf = io.BytesIO()
+    np.savez(
+        buf,
+        digest=np.asarray(digest),
+        history=np.asarray(json.dumps(history)),
+        **{f"leaf{i}": np.asarray(v) for i, v in enumerate(leaves)},
+    )
+    files.write_bytes(path, buf.getvalue())
+
+
+def _load_checkpoint(path: Path, template: FitState, digest: str) -> tuple[FitState, list[dict]]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["digest"]) != digest:
+                raise UserError(
+                    str(path), "checkpoint belongs to another config, size or reference; remove it or drop --resume"
+                )
+            leaves_t, treedef = jax.tree_util.tree_flatten(template)
+            leaves = [z[f"leaf{i}"] for i in range(len(leaves_t))]
+            history = json.loads(str(z["history"]))
+    except UserError:
+        raise
+    except Exception as e:  # corrupt, truncated, foreign file
+        raise UserError(str(path), f"unreadable checkpoint ({type(e).__name__}); remove it or drop --resume") from None
+    for a, b in zip(leaves, leaves_t, strict=True):
+        if a.shape != np.shape(b):
+            raise UserError(str(path), "checkpoint does not match this fit's parameters; remove it or drop --resume")
+    leaves = [jnp.asarray(a, dtype=jnp.asarray(b).dtype) for a, b in zip(leaves, leaves_t, strict=True)]
+    return jax.tree_util.tree_unflatten(treedef, leaves), history
+
+
+def write_history(path: Path, history: list[dict], names: tuple[str, ...]):
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["step", "loss", *names, "seconds"])
+    for row in history:
+        w.writerow([row["step"], f"{row['loss']:.6g}", *(f"{row[n]:.6g}" for n in names), f"{row['seconds']:.3f}"])
+    files.write_text(path, buf.getvalue())
+
+
+def run_fit(
+    cfg: config_lib.Config,
+    out_dir: str | os.PathLike,
+    *,
+    steps: int | None = None,
+    size: int | None = None,
+    reference: str | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> FitResult:
+    """Runs a fit to completion, writing ``fitted.toml``, ``history.csv`` and ``checkpoint.npz`` to ``out_dir``.
+
+    A checkpoint is written every ``fit.checkpoint_seconds``; ``resume=True`` continues from it. Ctrl-C
+    (SIGINT) and SIGTERM stop cleanly after the current step, keeping what was reached.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fc = cfg.fit
+    if fc is None:
+        raise UserError(cfg.path, "no [fit] table: nothing to fit")
+    total_steps = int(steps or fc.steps)
+    fit = make_fit(cfg, size=size, steps=total_steps, reference=reference)
+    digest = _digest(cfg, fit.size, reference)
+    ckpt = out / "checkpoint.npz"
+    state = fit.init()
+    history: list[dict] = []
+    if resume and ckpt.exists():
+        state, history = _load_checkpoint(ckpt, state, digest)
+    elif resume:
+        print(f"asphaltfit: no checkpoint in {out}; starting a new fit", file=sys.stderr)
+
+    stop = {"signal": None}
+
+    def handler(signum, frame):
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
+    bar = Progress(total_steps, "fit", enabled=progress)
+    bar.phase("compiling")
+    t_offset = history[-1]["seconds"] if history else 0.0
+    t0 = time.perf_counter()
+    last_ckpt = time.monotonic()
+    stopped = None
+    try:
+        while int(state.step) < total_steps and stop["signal"] is None:
+            state, m = fit.step(state)
+            m = jax.device_get(m)
+            if not bool(m["finite"]):
+                stopped = (
+                    f"fit stopped at step {int(state.step)}: the loss or its gradient is not finite;"
+                    " kept the last finite parameters (try a lower fit.learning_rate)"
+                )
+                break
+            row = {"step": int(state.step), "loss": float(m["loss"]), "seconds": t_offset + time.perf_counter() - t0}
+            row.update({n: float(m[n]) for n in fit.names})
+            history.append(row)
+            bar.update(row["step"], loss=f"{row['loss']:.4g}")
+            if time.monotonic() - last_ckpt >= fc.checkpoint_seconds:
+                _save_checkpoint(ckpt, state, history, digest)
+                write_history(out / "history.csv", history, fit.names)
+                last_ckpt = time.monotonic()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        bar.close()
+    _save_checkpoint(ckpt, state, history, digest)
+    write_history(out / "history.csv", history, fit.names)
+    values = fit.decode(state.params)
+    targets_override = None
+    if reference is not None:
+        kind = fit.names[0].split(".")[0] if fit.names else "height"
+        raw_targets = cfg.raw.get("fit", {}).get("targets", [])
+        targets_override = [replacement_target(cfg, reference, kind)] + [dict(t) for t in raw_targets[1:]]
+    doc = fitted_document(cfg, values, out, targets_override)
+    files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
+    seconds = history[-1]["seconds"] if history else 0.0
+    return FitResult(doc, history, int(state.step), seconds, stop["signal"] is not None, stopped)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
