@@ -21,7 +21,7 @@ itself.
 Large sizes (8192 x 8192 on a 24 GiB, 2-core machine): nothing holds the full ``(K, H, W)`` noise
 basis. The raw octave sum is evaluated in square tiles (``texture.raw_height_tiled``: the same lattice
 coordinates, in the same float32 arithmetic, as ``height_field`` on the full grid, so tiles join bit
-for bit); the global min/max come from that first pass; the normal map is computed per tile from the
+for bit wherever the size is a multiple of 8, else within 1 float32 ulp in a tile's last column); the global min/max come from that first pass; the normal map is computed per tile from the
 finished height with a halo of 1 pixel (2 for the 5 x 5 stencils) taken with wrap-around
 (``normal.wrap = true``) or edge replication, so it equals ``normal_map`` of the full height. Host
 memory is then about 4 + 4 + 3 bytes per pixel (raw/height float32, height PNG buffer, normal RGB8)

@@ -263,8 +263,8 @@ def _shape2(shape) -> tuple[int, int]:
     return shape
 
 
-def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int, int]) -> jax.Array:
-    """The raw weighted sum of octaves on an (H, W) pixel grid.
+def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int, int], **window) -> jax.Array:
+    """The raw weighted sum of octaves on an (H, W) pixel grid (``window``: ``noise_basis``'s origin, width).
 
     Args:
       params: amplitudes, frequencies, z slices and offsets (traced; differentiable).
@@ -278,7 +278,7 @@ def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int,
       >>> octs = [Octave("3d", 1 / 64, 1.0, z=0.5), Octave("2d", 1 / 8, 0.3)]
       >>> h = height_field(height_params(octs), height_spec(octs, base_size=256), 256)
     """
-    return combine(params.amplitude, noise_basis(params, spec, shape))
+    return combine(params.amplitude, noise_basis(params, spec, shape, **window))
 
 
 def combine(amplitude: jax.Array, basis: jax.Array) -> jax.Array:

@@ -393,55 +393,70 @@ def _moments(image, shared):
 
 
 _SCALAR = ("height", "photo")  # heights and photo luminance are both [H, W] scalar images
+
+
+def _moment(index: int):
+    return lambda image, *, shared, **_: _moments(image, shared)[index]
+
+
+def _normal_band_power_db(normals, *, window, shared):
+    del shared
+    both = _band_means(normals[..., 0], window=window) + _band_means(normals[..., 1], window=window)
+    return _to_db(both / 2)
+
+
 for _stat in (
     Statistic(
-        "band_power_db",
-        _SCALAR,
-        4,
-        rms_distance,
-        lambda im, *, window, shared: band_power_db(im, window=window),
+        name="band_power_db",
+        kinds=_SCALAR,
+        min_size=4,  # K = floor(log2 N) - 1 >= 1
+        distance=rms_distance,
+        compute=lambda image, *, window, shared: band_power_db(image, window=window),
         default_for=_SCALAR,
     ),
-    Statistic("quantiles", _SCALAR, 1, wasserstein1, lambda im, **_: quantiles(im), default_for=_SCALAR),
     Statistic(
-        "slope_quantiles", _SCALAR, 3, wasserstein1, lambda im, **_: slope_quantiles(im), default_for=("height",)
+        name="quantiles",
+        kinds=_SCALAR,
+        min_size=1,
+        distance=wasserstein1,
+        compute=lambda image, **_: quantiles(image),
+        default_for=_SCALAR,
+    ),
+    Statistic(
+        name="slope_quantiles",
+        kinds=_SCALAR,
+        min_size=3,  # a central difference needs distinct neighbours
+        distance=wasserstein1,
+        compute=lambda image, **_: slope_quantiles(image),
+        default_for=("height",),
     ),
     # pyramid_var_db is left out of the defaults: it measures what band_power_db already does.
-    Statistic("pyramid_var_db", _SCALAR, 16, rms_distance, lambda im, *, shared, **_: _moments(im, shared)[0]),
-    Statistic(
-        "pyramid_skew",
-        _SCALAR,
-        16,
-        rms_distance,
-        lambda im, *, shared, **_: _moments(im, shared)[1],
-        default_for=_SCALAR,
+    *(
+        Statistic(
+            name=name,
+            kinds=_SCALAR,
+            min_size=16,  # L = floor(log2 N) - 3 >= 1
+            distance=rms_distance,
+            compute=_moment(index),
+            default_for=() if name == "pyramid_var_db" else _SCALAR,
+        )
+        for index, name in enumerate(("pyramid_var_db", "pyramid_skew", "pyramid_kurt"))
     ),
     Statistic(
-        "pyramid_kurt",
-        _SCALAR,
-        16,
-        rms_distance,
-        lambda im, *, shared, **_: _moments(im, shared)[2],
-        default_for=_SCALAR,
-    ),
-    Statistic(
-        "normal_band_power_db",
-        ("normal",),
-        4,
-        rms_distance,
-        lambda n, *, window, shared: _to_db(
-            (_band_means(n[..., 0], window=window) + _band_means(n[..., 1], window=window)) / 2
-        ),
+        name="normal_band_power_db",
+        kinds=("normal",),
+        min_size=4,
+        distance=rms_distance,
+        compute=_normal_band_power_db,
         default_for=("normal",),
     ),
-    Statistic(
-        "tilt_quantiles", ("normal",), 1, wasserstein1, lambda n, **_: quantiles(tilt(n)), default_for=("normal",)
-    ),
-    Statistic(
-        "nx_quantiles", ("normal",), 1, wasserstein1, lambda n, **_: quantiles(n[..., 0]), default_for=("normal",)
-    ),
-    Statistic(
-        "ny_quantiles", ("normal",), 1, wasserstein1, lambda n, **_: quantiles(n[..., 1]), default_for=("normal",)
+    *(
+        Statistic(name=name, kinds=("normal",), min_size=1, distance=wasserstein1, compute=fn, default_for=("normal",))
+        for name, fn in (
+            ("tilt_quantiles", lambda normals, **_: quantiles(tilt(normals))),
+            ("nx_quantiles", lambda normals, **_: quantiles(normals[..., 0])),
+            ("ny_quantiles", lambda normals, **_: quantiles(normals[..., 1])),
+        )
     ),
 ):
     register_statistic(_stat)

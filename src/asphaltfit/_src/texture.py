@@ -35,6 +35,7 @@ from asphaltfit._src.height import (
     HeightSpec,
     check_aliasing,
     combine,
+    height_field,
     height_params,
     noise_basis,
     normalize_minmax,
@@ -99,16 +100,10 @@ def texture_params(cfg, *, dtype=jnp.float32) -> TextureParams:
     )
 
 
-def raw_height(
-    spec: TextureSpec,
-    params: TextureParams,
-    shape: int | tuple[int, int],
-    *,
-    origin: tuple[int, int] = (0, 0),
-    width: int | None = None,
-) -> jax.Array:
-    """The un-normalized octave sum on an (H, W) grid, or a window of a ``width``-wide grid at ``origin``."""
-    return combine(params.height.amplitude, noise_basis(params.height, spec.height, shape, origin=origin, width=width))
+def raw_height(spec: TextureSpec, params: TextureParams, shape: int | tuple[int, int], **window) -> jax.Array:
+    """The un-normalized octave sum on an (H, W) grid; ``window``: ``origin=(row, col)`` and ``width`` of a
+    larger grid (``height.noise_basis``)."""
+    return height_field(params.height, spec.height, shape, **window)
 
 
 def finish_height(spec: TextureSpec, params: TextureParams, raw: jax.Array, lo=None, hi=None) -> jax.Array:
