@@ -32,15 +32,21 @@ def test_version_and_help_examples(capsys):
     [
         (
             "[texture]\nsize = 512\nvarient = 'glm'\n[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n",
-            "texture.varient: unknown key (did you mean 'variant'?)",
+            'texture.varient: unknown key; expected one of size, variant, supersample; try variant = "glm"',
         ),
-        ("[[octaves]]\nkind='4d'\nfrequency=0.1\namplitude=1\n", "octaves[0].kind: expected one of '2d', '3d'"),
-        ("[[octaves]]\nkind='2d'\nfrequency=-1\namplitude=1\n", "octaves[0].frequency: expected a value > 0"),
+        (
+            "[[octaves]]\nkind='4d'\nfrequency=0.1\namplitude=1\n",
+            'octaves[0].kind: got "4d"; expected one of "2d", "3d"',
+        ),
+        (
+            "[[octaves]]\nkind='2d'\nfrequency=-1\namplitude=1\n",
+            "octaves[0].frequency: got -1; expected a number in (0, 64]",
+        ),
         ("[[octaves]]\nkind='2d'\nfrequency=0.013\namplitude=1\nperiodic=true\n", "whole number of cells"),
         ("this is = not toml [", "not valid TOML"),
         (
             "[[octaves]]\nkind='2d'\nfrequency=0.1\namplitude=1\n[fit]\nfree=['amplitudez']\n",
-            "fit.free: unknown parameter 'amplitudez' (did you mean 'amplitudes'?)",
+            'fit.free: got ["amplitudez"]; expected a list of distinct parameter names',
         ),
     ],
 )

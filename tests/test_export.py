@@ -26,7 +26,7 @@ SIZE = 32  # one size for most tests: every new size compiles the tile, normal a
 def _small(path: Path, doc: dict | None = None):
     """A config with a small render (the scene is not what these tests are about), 64 x 48
     everywhere."""
-    doc = copy.deepcopy(load_config(path).raw if doc is None else doc)
+    doc = copy.deepcopy(load_config(path).doc if doc is None else doc)
     doc["scene"] = {"width": 64, "height": 48}
     return parse_config(doc, path=path)
 
@@ -129,7 +129,7 @@ def _mean_seam_ratio(path: Path, tmp_path: Path, *, exports: int = 4, size: int 
     base = load_config(path)
     ratios = []
     for seed in range(exports):
-        doc = copy.deepcopy(base.raw)
+        doc = copy.deepcopy(base.doc)
         rng = np.random.default_rng(seed)
         for octave in doc["octaves"]:
             octave["offset"] = [float(v) for v in rng.uniform(0.0, 100.0, 2)]

@@ -136,7 +136,7 @@ def test_default_constants_are_measured_at_texture_size():
 
 @pytest.mark.filterwarnings("ignore:octave .* aliases")
 def test_road_scene_matches_render_png(gl, tmp_path):
-    doc = copy.deepcopy(load_config(ROOT / "configs/asphalt.toml").raw)
+    doc = copy.deepcopy(load_config(ROOT / "configs/asphalt.toml").doc)
     # no mipmapping (not ported); camera pitched down 36 degrees (half the 60-degree field of view
     # is 30) so the horizon, where float32 UVs of rays grazing the road lose all precision, is out
     # of view

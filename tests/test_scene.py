@@ -1,13 +1,16 @@
 """Scenes: a float64 NumPy oracle (rays through GLM's lookAt), jaxpr contents, stability, TOML."""
 
 import dataclasses
+import tomllib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import tomli_w
 from jaxpr_tools import primitive_counts
 
+from asphaltfit._src.errors import ConfigErrors
 from asphaltfit._src.normals import normal_map
 from asphaltfit._src.scene import (
     EFFECTS,
@@ -17,8 +20,11 @@ from asphaltfit._src.scene import (
     default_scene,
     mip_pyramid,
     parse_scene,
+    read_scene,
     render,
+    scene_table,
 )
+from asphaltfit._src.validate import Checker
 
 W, H = 64, 48  # output image
 TEX = 32  # texture side
@@ -467,75 +473,50 @@ FULL_TABLE = {
 
 
 def test_parse_scene_full_table_and_defaults():
-    problems = []
-    scene = parse_scene(FULL_TABLE, "scene", problems)
-    assert problems == []
+    scene = parse_scene(FULL_TABLE)
     assert scene.width == 320 and scene.camera.fov_deg == 60.0 and scene.camera.position == (0.0, 1.6, 0.0)
     assert scene.lights[0] == Light((0.3, 0.5, -1.0), (1.0, 1.0, 1.0))
     assert scene.lights[1].color == default_scene().lights[0].color  # missing key: default
-    assert parse_scene({}, "scene", problems) == default_scene() and problems == []
-    assert parse_scene({"lights": []}, "scene", problems).lights == ()
+    assert parse_scene({}) == default_scene()
+    assert parse_scene({"lights": []}).lights == ()
     hash(scene)
 
 
-@pytest.mark.parametrize(
-    "table, message",
-    [
-        (
-            {"camera": {"fov_deg": "wide"}},
-            "scene.camera.fov_deg: expected a number in (0, 180), got 'wide'",
-        ),
-        ({"efects": ["diffuse"]}, "scene: unknown key 'efects' (did you mean 'effects'?)"),
-        (
-            {"effects": ["difuse"]},
-            "scene.effects: expected effect names from 'normal_map', 'diffuse', "
-            "'specular', 'mipmap' (did you mean 'diffuse'?), got ['difuse']",
-        ),
-        (
-            {"effects": ["diffuse", "diffuse"]},
-            "scene.effects: expected a list of distinct effect names",
-        ),
-        ({"width": 320.5}, "scene.width: expected an integer >= 1, got 320.5"),
-        ({"height": True}, "scene.height: expected an integer >= 1, got True"),
-        ({"shininess": 0}, "scene.shininess: expected a number in (0, 10000], got 0"),
-        ({"repeat": -1}, "scene.repeat: expected a number > 0, got -1"),
-        ({"base_color": [1, 2]}, "scene.base_color: expected a list of 3 numbers >= 0, got [1, 2]"),
-        (
-            {"camera": {"kind": "fisheye"}},
-            "scene.camera.kind: expected one of 'pinhole', 'topdown', got 'fisheye'",
-        ),
-        (
-            {"camera": {"postion": [0, 1, 0]}},
-            "scene.camera: unknown key 'postion' (did you mean 'position'?)",
-        ),
-        ({"camera": 3}, "scene.camera: expected a table, got 3"),
-        ({"lights": {"direction": [0, 1, 0]}}, "scene.lights: expected an array of tables"),
-        (
-            {"lights": [{"direction": [0, 0, 0]}]},
-            "scene.lights[0].direction: expected a list of 3 numbers, not all 0",
-        ),
-        (
-            {"lights": [{"colour": [1, 1, 1]}]},
-            "scene.lights[0]: unknown key 'colour' (did you mean 'color'?)",
-        ),
-        ({"ambient": float("nan")}, "scene.ambient: expected a number >= 0, got nan"),
-    ],
-)
-def test_parse_scene_reports_readable_problems(table, message):
-    problems = []
-    assert parse_scene(table, "scene", problems) is None
-    assert len(problems) == 1
-    assert problems[0].startswith(message), problems
-
-
 def test_parse_scene_collects_every_problem():
-    problems = ["an earlier problem"]
+    """Every message's wording is in tests/test_config.py (CASES); here: all of a table's problems at once,
+    with the file and the table's dotted key, through the public function."""
     table = {
         "efects": [],
         "width": "big",
         "camera": {"fov_deg": 180},
         "lights": [{"color": [-1, 0, 0]}],
     }
-    assert parse_scene(table, "scene", problems) is None
-    assert len(problems) == 5 and problems[0] == "an earlier problem"
-    assert parse_scene("nope", "scene", []) is None
+    with pytest.raises(ConfigErrors) as info:
+        parse_scene(table, at="road.scene", path="road.toml")
+    assert [p.key for p in info.value.details] == [
+        "road.scene.efects",
+        "road.scene.width",
+        "road.scene.camera.fov_deg",
+        "road.scene.lights[0].color",
+    ]
+    assert info.value.lines[0].startswith("road.toml: road.scene.efects: unknown key; expected one of effects,")
+    with pytest.raises(ConfigErrors, match='<scene>: scene: got "nope"; expected a table'):
+        parse_scene("nope")
+    checker = Checker()
+    assert read_scene(checker, table) is None and len(checker.problems) == 4
+
+
+@pytest.mark.parametrize(
+    "scene",
+    [
+        default_scene(),
+        Scene(effects=("diffuse",), mip_levels=2, lights=(), camera=Camera(kind="topdown", fov_deg=30.0)),
+        parse_scene(FULL_TABLE),
+    ],
+)
+def test_scene_table_reads_back_as_the_same_scene(scene):
+    table = scene_table(scene)
+    assert parse_scene(table) == scene
+    assert set(table) <= {f.name for f in dataclasses.fields(Scene)}
+    assert set(table) | {"mip_levels"} == {f.name for f in dataclasses.fields(Scene)}  # every key but a None
+    assert parse_scene(tomllib.loads(tomli_w.dumps({"scene": table}))["scene"]) == scene

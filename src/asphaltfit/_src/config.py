@@ -1,8 +1,9 @@
-"""TOML configs: parse, validate (every problem reported at once), and write back.
+"""TOML configs: parse, validate (every problem reported at once), and write back from typed values.
 
 A config describes a texture (octaves, tone curve, normal map), a scene, and optionally a fit::
 
     base = "seed.toml"            # optional: start from another config (tables merge, lists replace)
+    name = "asphalt"              # optional
 
     [texture]
     size = 512                    # base size in pixels: frequencies are lattice cells per pixel here
@@ -33,53 +34,92 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     optimizer = "adam"            # "adam" | "adamw" | "sgd" | "lamb"
     learning_rate = 0.05
     schedule = "constant"         # "constant" | "cosine" | "warmup_cosine"
-    free = ["amplitudes", "tone"] # also "frequencies", "z", "depth"
+    free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal targets)
     realization = "fixed"         # "fixed" | "random" (new offsets every step)
     seed = 0
     checkpoint_seconds = 5.0
 
     [[fit.targets]]
     reference = "../references/asphalt_02_height.json"   # an image or a fingerprint JSON
-    kind = "height"                                       # "height" | "normal" | "photo"
-    weights = { band_power_db = 1.0, quantiles = 20.0 }
+    kind = "height"                                       # "height" | "normal" ("photo": not supported yet)
+    weights = { band_power_db = 1.0, quantiles = 20.0 }   # default: stats.DEFAULT_STATS[kind], each 1.0
 
-Relative paths are relative to the config file. Errors name the file and the key.
+Relative paths are relative to the config file (a base's, relative to the base). Every problem is
+collected and reported at once (:class:`~asphaltfit._src.errors.ConfigErrors`), each as
+``<file>: <dotted.key>: <what was wrong>; expected <what>[; try <TOML>]`` (:mod:`asphaltfit._src.validate`).
+
+:func:`config_document` writes a :class:`Config` back as a complete document (every table, ``base``
+resolved) that :func:`parse_config` reads as the same config.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-import difflib
-import math
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
 
 import tomli_w
 
-from asphaltfit._src.errors import ConfigErrors, UserError
-from asphaltfit._src.height import Octave, height_spec
+from asphaltfit._src import validate
+from asphaltfit._src.errors import ConfigErrors, Problem, UserError
+from asphaltfit._src.height import HeightSpec, Octave, height_spec
+from asphaltfit._src.normals import STENCILS
+from asphaltfit._src.scene import Scene, default_scene, read_scene, scene_table
+from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
 
-__all__ = ["Config", "FitConfig", "Target", "load_config", "parse_config", "dump_config"]
+__all__ = ["Config", "FitConfig", "Target", "config_document", "dump_config", "load_config", "parse_config"]
 
-STENCILS = ("triangles8", "4sample", "sobel3", "sobel5", "prewitt3", "prewitt5", "scharr3")
+VARIANTS = ("glm", "fixed")
+OCTAVE_KINDS = ("2d", "3d")
 OPTIMIZERS = ("adam", "adamw", "sgd", "lamb")
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
 FREE = ("amplitudes", "tone", "frequencies", "z", "depth")
 KINDS = ("height", "normal", "photo")
+SUPPORTED_KINDS = ("height", "normal")  # photo targets are refused at parse time until the fit renders
+REALIZATIONS = ("fixed", "random")
+
+TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "fit")
+TEXTURE_KEYS = ("size", "variant", "supersample")
+OCTAVE_KEYS = ("kind", "frequency", "amplitude", "z", "offset", "periodic")
+TONE_KEYS = ("curve",)
+NORMAL_KEYS = ("depth", "stencil", "wrap")
+FIT_KEYS = (
+    "steps",
+    "size",
+    "optimizer",
+    "learning_rate",
+    "schedule",
+    "free",
+    "realization",
+    "seed",
+    "checkpoint_seconds",
+    "targets",
+)
+TARGET_KEYS = ("reference", "kind", "weights")
 
 
 @dataclasses.dataclass(frozen=True)
 class Target:
-    reference: str  # absolute path to an image or fingerprint
+    """One ``[[fit.targets]]`` table.
+
+    Attributes:
+      reference: path of an image or a fingerprint JSON (absolute once parsed from a file).
+      kind: one of :data:`KINDS`.
+      weights: ``((statistic, weight), ...)``; never empty after parsing (default:
+        ``stats.DEFAULT_STATS[kind]``, each 1.0).
+    """
+
+    reference: str
     kind: str
     weights: tuple[tuple[str, float], ...]
 
 
 @dataclasses.dataclass(frozen=True)
 class FitConfig:
+    """The ``[fit]`` table (module docstring); the defaults are a missing key's."""
+
     steps: int = 300
     size: int = 256
     optimizer: str = "adam"
@@ -94,7 +134,24 @@ class FitConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Config:
+    """A validated config (module docstring). Build with keywords; ``spec`` is derived.
+
+    Attributes:
+      path: the config file, as given (relative references were resolved against its folder).
+      name: the ``name`` key, ``""`` when absent.
+      size, variant, supersample: the ``[texture]`` table.
+      octaves: the ``[[octaves]]`` tables.
+      tone: ``[tone].curve``, or ``None``.
+      depth, stencil, wrap: the ``[normal]`` table.
+      scene: the ``[scene]`` table (:func:`asphaltfit.default_scene` when absent).
+      fit: the ``[fit]`` table, or ``None``.
+      doc: the TOML document it was parsed from, ``base`` merged in (not compared; stale after
+        ``dataclasses.replace``: write a config with :func:`config_document`).
+      spec: ``height_spec`` of the octaves, built once here (and again by ``dataclasses.replace``).
+    """
+
     path: str
+    name: str
     size: int
     variant: str
     supersample: int
@@ -103,16 +160,17 @@ class Config:
     depth: float
     stencil: str
     wrap: bool
-    scene: Any  # asphaltfit Scene
+    scene: Scene
     fit: FitConfig | None
-    raw: dict  # the merged TOML document (base resolved), for writing back
+    doc: dict | None = dataclasses.field(default=None, compare=False, repr=False)
+    spec: HeightSpec = dataclasses.field(init=False, compare=False, repr=False)
 
-    @property
-    def spec(self):
-        return height_spec(self.octaves, base_size=self.size, variant=self.variant, supersample=self.supersample)
+    def __post_init__(self):
+        spec = height_spec(self.octaves, base_size=self.size, variant=self.variant, supersample=self.supersample)
+        object.__setattr__(self, "spec", spec)
 
 
-# --- reading ------------------------------------------------------------------------------------------
+# --- reading --------------------------------------------------------------------------------------------
 
 
 def _read_toml(path: Path) -> dict:
@@ -130,6 +188,7 @@ def _read_toml(path: Path) -> dict:
 
 
 def _merge(base: dict, over: dict) -> dict:
+    """``over`` on top of ``base``: tables merge key by key, anything else (lists included) replaces."""
     out = copy.deepcopy(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
@@ -139,284 +198,331 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _resolve_base(path: Path, doc: dict, seen: tuple[Path, ...] = ()) -> dict:
-    base = doc.get("base")
-    if base is None:
-        return doc
-    if not isinstance(base, str):
-        raise UserError(str(path), f"base: expected a path string, got {base!r}")
-    bpath = (path.parent / base).resolve()
-    if bpath in seen:
-        raise UserError(str(path), f"base: {base!r} includes itself")
-    parent = _resolve_base(bpath, _read_toml(bpath), seen + (bpath,))
-    # relative paths in the base are relative to the base file: make them absolute before merging
-    parent = _absolutize(parent, bpath.parent)
-    merged = _merge(parent, {k: v for k, v in doc.items() if k != "base"})
-    return merged
-
-
 def _absolutize(doc: dict, folder: Path) -> dict:
+    """``doc`` with its target references made absolute (relative to ``folder``)."""
     doc = copy.deepcopy(doc)
-    for t in doc.get("fit", {}).get("targets", []) or []:
-        if isinstance(t, dict) and isinstance(t.get("reference"), str):
+    fit = doc.get("fit")
+    targets = fit.get("targets") if isinstance(fit, dict) else None
+    for t in targets if isinstance(targets, list) else []:
+        if isinstance(t, dict) and isinstance(t.get("reference"), str) and t["reference"]:
             t["reference"] = str((folder / t["reference"]).resolve())
     return doc
 
 
+def _base_problem(path: Path, base, why: str, expected: str) -> ConfigErrors:
+    what = f"got {validate.show(base)}" + (f" ({why})" if why else "")
+    return ConfigErrors(str(path), [Problem(key="base", what=what, expected=expected)])
+
+
+def _resolve_base(doc: dict, path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """``doc`` merged over its ``base`` (recursively); ``base`` is relative to ``path``'s folder."""
+    if "base" not in doc:
+        return doc
+    base = doc["base"]
+    here = path.resolve()
+    if not isinstance(base, str) or not base:
+        raise _base_problem(path, base, "", "the path of a config file, relative to this one")
+    base_path = (here.parent / base).resolve()
+    if base_path == here or base_path in chain:
+        cycle = " -> ".join(p.name for p in (*chain, here, base_path))
+        raise _base_problem(path, base, f"a cycle: {cycle}", "a base that does not include this file again")
+    if not base_path.is_file():
+        raise _base_problem(path, base, f"{base_path} is not a file", "the path of a config file, relative to this one")
+    parent = _resolve_base(_read_toml(base_path), base_path, chain + (here,))
+    # relative paths in the base are relative to the base file: make them absolute before merging
+    parent = _absolutize(parent, base_path.parent)
+    return _merge(parent, {k: v for k, v in doc.items() if k != "base"})
+
+
 def load_config(path: str | os.PathLike) -> Config:
-    """Reads and validates a config file; raises :class:`UserError` listing every problem."""
+    """Reads and validates a config file.
+
+    Raises:
+      UserError: the file (or its base) cannot be read or is not TOML.
+      ConfigErrors: every problem in the config, at once.
+    """
     path = Path(path)
-    doc = _read_toml(path)
-    doc = _resolve_base(path.resolve(), doc)
-    return parse_config(doc, path=path)
-
-
-class _Checker:
-    def __init__(self):
-        self.problems: list[str] = []
-
-    def add(self, key: str, what: str):
-        self.problems.append(f"{key}: {what}")
-
-    def unknown(self, table: dict, allowed: tuple[str, ...], where: str):
-        for k in table:
-            if k not in allowed:
-                hint = difflib.get_close_matches(k, allowed, n=1)
-                more = f" (did you mean {hint[0]!r}?)" if hint else f" (expected one of {', '.join(allowed)})"
-                self.add(f"{where}.{k}" if where else k, f"unknown key{more}")
-
-    def tables(self, value, where: str, *, required: bool = False):
-        """Yields ``(where[k], table)`` for each table of a TOML array of tables; reports anything else."""
-        if required and (not isinstance(value, list) or not value):
-            self.add(where, f"expected at least one [[{where}]] table")
-            return
-        if not isinstance(value, list):
-            self.add(where, f"expected a list of [[{where}]] tables")
-            return
-        for k, t in enumerate(value):
-            if isinstance(t, dict):
-                yield f"{where}[{k}]", t
-            else:
-                self.add(f"{where}[{k}]", "expected a table")
-
-    def table(self, doc: dict, key: str, where: str = "") -> dict:
-        v = doc.get(key, {})
-        if not isinstance(v, dict):
-            self.add(f"{where}{key}", f"expected a table, got {type(v).__name__}")
-            return {}
-        return v
-
-    def number(self, t: dict, key: str, where: str, default, *, lo=None, hi=None, lo_open=False, integer=False):
-        v = t.get(key, default)
-        name = f"{where}.{key}"
-        ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
-        if isinstance(v, bool) or not ok_type:
-            self.add(name, f"expected {'an integer' if integer else 'a number'}, got {v!r}")
-            return default
-        if not math.isfinite(v):
-            self.add(name, f"expected a finite number, got {v!r}")
-            return default
-        if lo is not None and (v <= lo if lo_open else v < lo):
-            self.add(name, f"expected a value {'>' if lo_open else '>='} {lo}, got {v!r}")
-            return default
-        if hi is not None and v > hi:
-            self.add(name, f"expected a value <= {hi}, got {v!r}")
-            return default
-        return v
-
-    def choice(self, t: dict, key: str, where: str, default, choices):
-        v = t.get(key, default)
-        if v not in choices:
-            hint = difflib.get_close_matches(str(v), choices, n=1)
-            more = f" (did you mean {hint[0]!r}?)" if hint else ""
-            self.add(f"{where}.{key}", f"expected one of {', '.join(map(repr, choices))}, got {v!r}{more}")
-            return default
-        return v
-
-    def boolean(self, t: dict, key: str, where: str, default):
-        v = t.get(key, default)
-        if not isinstance(v, bool):
-            self.add(f"{where}.{key}", f"expected true or false, got {v!r}")
-            return default
-        return v
-
-
-TOP = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "fit")
+    return parse_config(_read_toml(path), path=path)
 
 
 def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
-    """Validates a TOML document (already read) and returns a :class:`Config`."""
-    from asphaltfit._src.scene import default_scene, parse_scene
+    """Validates a TOML document (already read) and returns a :class:`Config`.
 
+    ``base`` and relative references are resolved against ``path``'s folder.
+
+    Raises:
+      ConfigErrors: every problem in the document, at once.
+
+    Example:
+      >>> cfg = parse_config({"octaves": [{"kind": "2d", "frequency": 0.0625, "amplitude": 1.0}]})
+    """
+    if not isinstance(doc, dict):
+        raise ValueError(f"parse_config: doc must be a dict (a parsed TOML document), got {type(doc).__name__}")
     path = Path(path)
-    c = _Checker()
-    c.unknown(doc, TOP, "")
-    tex = c.table(doc, "texture")
-    c.unknown(tex, ("size", "variant", "supersample"), "texture")
-    size = c.number(tex, "size", "texture", 512, lo=4, hi=65536, integer=True)
-    variant = c.choice(tex, "variant", "texture", "glm", ("glm", "fixed"))
-    supersample = c.number(tex, "supersample", "texture", 1, lo=1, hi=8, integer=True)
+    doc = _resolve_base(doc, path)
+    c = validate.Checker()
+    c.keys(doc, TOP_KEYS, "")
+    name = c.value(doc, "name", "", validate.text(), default="")
 
-    octaves = []
-    for w, o in c.tables(doc.get("octaves", []), "octaves", required=True):
-        c.unknown(o, ("kind", "frequency", "amplitude", "z", "offset", "periodic"), w)
-        kind = c.choice(o, "kind", w, "2d", ("2d", "3d"))
-        freq = c.number(o, "frequency", w, 0.01, lo=0, lo_open=True, hi=64)
-        amp = c.number(o, "amplitude", w, 1.0, lo=0)
-        z = c.number(o, "z", w, 0.0)
-        off = o.get("offset", [0.0, 0.0])
-        if not (
-            isinstance(off, list)
-            and len(off) == 2
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in off)
-        ):
-            c.add(f"{w}.offset", f"expected two numbers [x, y], got {off!r}")
-            off = [0.0, 0.0]
-        periodic = c.boolean(o, "periodic", w, False)
-        octaves.append(Octave(kind, float(freq), float(amp), float(z), (float(off[0]), float(off[1])), periodic))
-    if octaves and not c.problems:
-        try:
-            height_spec(octaves, base_size=size, variant=variant, supersample=supersample)
-        except ValueError as e:
-            c.add("octaves", str(e))
+    texture = c.table(doc, "texture", "") or {}
+    c.keys(texture, TEXTURE_KEYS, "texture")
+    problems_before = len(c.problems)
+    size = c.value(texture, "size", "texture", validate.integer(lo=4, hi=65536), default=512)
+    size_ok = len(c.problems) == problems_before
+    variant = c.value(texture, "variant", "texture", validate.one_of(VARIANTS), default="glm")
+    supersample = c.value(texture, "supersample", "texture", validate.integer(lo=1, hi=8), default=1)
 
-    tone_t = c.table(doc, "tone")
-    c.unknown(tone_t, ("curve",), "tone")
-    tone = None
-    if "curve" in tone_t:
-        curve = tone_t["curve"]
-        if not (
-            isinstance(curve, list)
-            and len(curve) >= 2
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in curve)
-        ):
-            c.add("tone.curve", "expected a list of at least 2 finite numbers")
-        elif any(b < a for a, b in zip(curve, curve[1:], strict=False)) or curve[-1] <= curve[0]:
-            c.add("tone.curve", "expected a non-decreasing curve with last > first")
-        else:
-            tone = tuple(float(v) for v in curve)
+    octaves = _read_octaves(c, doc, size if size_ok else None)
+    tone = _read_tone(c, doc)
 
-    nt = c.table(doc, "normal")
-    c.unknown(nt, ("depth", "stencil", "wrap"), "normal")
-    depth = c.number(nt, "depth", "normal", 4.0, lo=0)
-    stencil = c.choice(nt, "stencil", "normal", "triangles8", STENCILS)
-    wrap = c.boolean(nt, "wrap", "normal", True)
+    normal = c.table(doc, "normal", "") or {}
+    c.keys(normal, NORMAL_KEYS, "normal")
+    depth = c.value(normal, "depth", "normal", validate.number(lo=0), default=4.0)
+    stencil = c.value(normal, "stencil", "normal", validate.one_of(STENCILS), default="triangles8")
+    wrap = c.value(normal, "wrap", "normal", validate.boolean, default=True)
 
     scene = default_scene()
     if "scene" in doc:
-        st = c.table(doc, "scene")
-        scene = parse_scene(st, "scene", c.problems) if isinstance(doc["scene"], dict) else None
+        scene = read_scene(c, doc["scene"], at="scene")
 
     fit = None
     if "fit" in doc:
-        fit = _parse_fit(c, c.table(doc, "fit"), path)
+        fit_table = c.table(doc, "fit", "")
+        if fit_table is not None:
+            fit = _read_fit(c, fit_table, path, octaves)
 
-    if c.problems:
-        raise ConfigErrors(str(path), c.problems)
+    c.raise_if_any(str(path))
     return Config(
         path=str(path),
-        size=int(size),
+        name=name,
+        size=size,
         variant=variant,
-        supersample=int(supersample),
+        supersample=supersample,
         octaves=tuple(octaves),
         tone=tone,
-        depth=float(depth),
+        depth=depth,
         stencil=stencil,
         wrap=wrap,
         scene=scene,
         fit=fit,
-        raw=doc,
+        doc=doc,
     )
 
 
-def _parse_fit(c: _Checker, ft: dict, path: Path) -> FitConfig:
-    from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
+def _check_period(c: validate.Checker, where: str, kind: str, frequency: float, size: int) -> None:
+    """Checks a periodic octave's frequency as ``height_spec`` does, hinting the closest period that works."""
+    cells = frequency * size
+    period = int(round(cells))
+    whole = period >= 1 and abs(cells - period) <= 1e-6 * max(1.0, cells)
+    if whole and (kind == "3d" or period % 2 == 0):
+        return
+    if kind == "2d":
+        # the hexagonal lattice of 2D simplex noise repeats every two rows: an even period
+        fix = max(2, 2 * int(round(cells / 2))) if not whole else period + 1
+        expected = "an even whole number of cells across texture.size for a periodic 2D octave"
+    else:
+        fix = max(1, period)
+        expected = "a whole number of cells across texture.size for a periodic octave"
+    c.got(
+        f"{where}.frequency",
+        frequency,
+        expected,
+        why=f"{cells:.6g} cells across texture.size = {size}",
+        hint=f"frequency = {validate.toml_value(fix / size)}",
+    )
 
+
+def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> list[Octave]:
+    octaves = []
+    for where, o in c.tables(doc, "octaves", "", required=True):
+        c.keys(o, OCTAVE_KEYS, where)
+        start = len(c.problems)
+        kind = c.value(o, "kind", where, validate.one_of(OCTAVE_KINDS), default="2d")
+        frequency = c.value(o, "frequency", where, validate.number(lo=0, hi=64, lo_open=True), default=0.01)
+        frequency_ok = len(c.problems) == start
+        amplitude = c.value(o, "amplitude", where, validate.number(lo=0), default=1.0)
+        z = c.value(o, "z", where, validate.number(), default=0.0)
+        offset = c.value(o, "offset", where, validate.vector(2), default=(0.0, 0.0))
+        periodic = c.value(o, "periodic", where, validate.boolean, default=False)
+        if periodic and frequency_ok and size is not None:
+            _check_period(c, where, kind, frequency, size)
+        octaves.append(
+            Octave(kind=kind, frequency=frequency, amplitude=amplitude, z=z, offset=offset, periodic=periodic)
+        )
+    return octaves
+
+
+def _curve(x):
+    if not isinstance(x, list | tuple) or len(x) < 2:
+        raise validate.Invalid()
+    values = [validate.number()(v) for v in x]  # raises Invalid for a non-number
+    if any(b < a for a, b in zip(values, values[1:], strict=False)) or values[-1] <= values[0]:
+        raise validate.Invalid()
+    return tuple(values)
+
+
+_CURVE = validate.Check("a non-decreasing list of at least 2 finite numbers, last > first", _curve)
+
+
+def _read_tone(c: validate.Checker, doc: dict) -> tuple[float, ...] | None:
+    tone = c.table(doc, "tone", "") or {}
+    c.keys(tone, TONE_KEYS, "tone")
+    return c.value(tone, "curve", "tone", _CURVE, default=None)
+
+
+def _read_weights(c: validate.Checker, target: dict, where: str, kind: str) -> tuple[tuple[str, float], ...]:
+    defaults = tuple((n, 1.0) for n in DEFAULT_STATS[kind])
+    if "weights" not in target:
+        return defaults
+    weights = c.table(target, "weights", where)
+    at = f"{where}.weights"
+    if weights is None:
+        return defaults
+    if not weights:
+        c.got(at, weights, f"a table of {kind} statistic = weight, e.g. {{ {DEFAULT_STATS[kind][0]} = 1.0 }}")
+        return defaults
+    c.keys(weights, AVAILABLE_STATS[kind], at)
+    out = []
+    for name in weights:
+        if name in AVAILABLE_STATS[kind]:
+            out.append((name, c.value(weights, name, at, validate.number(lo=0), default=0.0)))
+    return tuple(out)
+
+
+def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave]) -> FitConfig:
     w = "fit"
-    c.unknown(
-        ft,
-        (
-            "steps",
-            "size",
-            "optimizer",
-            "learning_rate",
-            "schedule",
-            "free",
-            "realization",
-            "seed",
-            "checkpoint_seconds",
-            "targets",
-        ),
-        w,
-    )
+    c.keys(fit, FIT_KEYS, w)
     d = FitConfig()
-    steps = c.number(ft, "steps", w, d.steps, lo=1, hi=10_000_000, integer=True)
-    size = c.number(ft, "size", w, d.size, lo=16, hi=8192, integer=True)
-    opt = c.choice(ft, "optimizer", w, d.optimizer, OPTIMIZERS)
-    lr = c.number(ft, "learning_rate", w, d.learning_rate, lo=0, lo_open=True, hi=1e3)
-    sched = c.choice(ft, "schedule", w, d.schedule, SCHEDULES)
-    free = ft.get("free", list(d.free))
-    if not (isinstance(free, list) and all(isinstance(v, str) for v in free)):
-        c.add("fit.free", f"expected a list of names, got {free!r}")
-        free = list(d.free)
-    for v in free:
-        if v not in FREE:
-            hint = difflib.get_close_matches(v, FREE, n=1)
-            c.add(
-                "fit.free",
-                f"unknown parameter {v!r}"
-                + (f" (did you mean {hint[0]!r}?)" if hint else f" (expected some of {', '.join(FREE)})"),
-            )
-    real = c.choice(ft, "realization", w, d.realization, ("fixed", "random"))
-    seed = c.number(ft, "seed", w, d.seed, lo=0, integer=True)
-    cks = c.number(ft, "checkpoint_seconds", w, d.checkpoint_seconds, lo=0, lo_open=True)
-    targets = []
-    for tw, t in c.tables(ft.get("targets", []), "fit.targets"):
-        c.unknown(t, ("reference", "kind", "weights"), tw)
-        ref = t.get("reference")
-        if not isinstance(ref, str) or not ref:
-            c.add(f"{tw}.reference", "expected the path of an image or a fingerprint JSON")
-            ref = ""
-        else:
-            ref = str((path.parent / ref).resolve()) if not os.path.isabs(ref) else ref
-        kind = c.choice(t, "kind", tw, "height", KINDS)
-        weights = t.get("weights", {s: 1.0 for s in DEFAULT_STATS[kind]})
-        if not isinstance(weights, dict) or not weights:
-            c.add(f"{tw}.weights", "expected a table of statistic = weight")
-            weights = {}
-        wl = []
-        for name, val in weights.items():
-            if name not in AVAILABLE_STATS[kind]:
-                hint = difflib.get_close_matches(name, AVAILABLE_STATS[kind], n=1)
-                c.add(
-                    f"{tw}.weights.{name}",
-                    f"not a {kind} statistic"
-                    + (
-                        f" (did you mean {hint[0]!r}?)"
-                        if hint
-                        else f" (expected some of {', '.join(AVAILABLE_STATS[kind])})"
-                    ),
-                )
-            elif isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) or val < 0:
-                c.add(f"{tw}.weights.{name}", f"expected a weight >= 0, got {val!r}")
-            else:
-                wl.append((name, float(val)))
-        targets.append(Target(ref, kind, tuple(wl)))
-    return FitConfig(
-        int(steps),
-        int(size),
-        opt,
-        float(lr),
-        sched,
-        tuple(dict.fromkeys(free)),
-        real,
-        int(seed),
-        float(cks),
-        tuple(targets),
+    values = dict(
+        steps=c.value(fit, "steps", w, validate.integer(lo=1, hi=10_000_000), default=d.steps),
+        size=c.value(fit, "size", w, validate.integer(lo=16, hi=8192), default=d.size),
+        optimizer=c.value(fit, "optimizer", w, validate.one_of(OPTIMIZERS), default=d.optimizer),
+        learning_rate=c.value(
+            fit, "learning_rate", w, validate.number(lo=0, hi=1e3, lo_open=True), default=d.learning_rate
+        ),
+        schedule=c.value(fit, "schedule", w, validate.one_of(SCHEDULES), default=d.schedule),
+        free=c.value(fit, "free", w, validate.names(FREE, noun="parameter"), default=d.free),
+        realization=c.value(fit, "realization", w, validate.one_of(REALIZATIONS), default=d.realization),
+        seed=c.value(fit, "seed", w, validate.integer(lo=0), default=d.seed),
+        checkpoint_seconds=c.value(
+            fit, "checkpoint_seconds", w, validate.number(lo=0, lo_open=True), default=d.checkpoint_seconds
+        ),
     )
+    targets = []
+    for where, t in c.tables(fit, "targets", w):
+        c.keys(t, TARGET_KEYS, where)
+        reference = c.value(
+            t,
+            "reference",
+            where,
+            validate.text(expected="the path of an image or a fingerprint JSON", nonempty=True),
+            default=validate.REQUIRED,
+        )
+        if reference is not None and not os.path.isabs(reference):
+            reference = str((path.parent / reference).resolve())
+        start = len(c.problems)
+        kind = c.value(t, "kind", where, validate.one_of(KINDS), default="height")
+        if kind not in SUPPORTED_KINDS and len(c.problems) == start:
+            c.got(
+                f"{where}.kind",
+                kind,
+                "one of " + ", ".join(validate.toml_value(k) for k in SUPPORTED_KINDS),
+                why=f"{kind} targets are not supported yet",
+            )
+        targets.append(Target(reference=reference or "", kind=kind, weights=_read_weights(c, t, where, kind)))
+
+    # The fit as a whole; what runtime overrides (--reference) change is checked again by make_fit.
+    free = values["free"]
+    if "frequencies" in free and octaves and all(o.periodic for o in octaves):
+        c.got(
+            "fit.free",
+            list(free),
+            "free parameters that can move",
+            why='"frequencies", but every octave is periodic: its frequency is fixed to whole cells',
+            hint=f"free = {validate.toml_value([f for f in free if f != 'frequencies'])}",
+        )
+    if "depth" in free and targets and not any(t.kind == "normal" for t in targets):
+        c.got(
+            "fit.free",
+            list(free),
+            'a [[fit.targets]] table with kind = "normal" when "depth" is free',
+            why='"depth", but no target is a normal map: the depth only changes normals',
+            hint=f"free = {validate.toml_value([f for f in free if f != 'depth'])}",
+        )
+    return FitConfig(**values, targets=tuple(targets))
 
 
-# --- writing ------------------------------------------------------------------------------------------
+# --- writing --------------------------------------------------------------------------------------------
+
+
+def _reference(reference: str, relative_to: Path | None) -> str:
+    if relative_to is None or not os.path.isabs(reference):
+        return reference
+    try:
+        return Path(os.path.relpath(reference, relative_to)).as_posix()
+    except ValueError:  # another drive (Windows): no relative path
+        return reference
+
+
+def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None) -> dict:
+    """A complete TOML document of ``cfg``, written from its typed values.
+
+    Every table is written with every key (``base`` resolved; ``[tone]`` and ``[fit]`` only when set,
+    ``name`` when not empty), so that ``parse_config(config_document(cfg), path=cfg.path) == cfg``.
+
+    Args:
+      cfg: the config.
+      relative_to: write absolute target references relative to this folder (where the document will
+        be saved); ``None`` keeps them as they are (absolute once parsed from a file).
+
+    Returns:
+      A dict of plain TOML values, for :func:`dump_config`.
+
+    Example:
+      >>> text = dump_config(config_document(cfg, relative_to="out/fit"))   # out/fit/fitted.toml
+    """
+    folder = None if relative_to is None else Path(relative_to).resolve()
+    doc: dict = {}
+    if cfg.name:
+        doc["name"] = cfg.name
+    doc["texture"] = {"size": cfg.size, "variant": cfg.variant, "supersample": cfg.supersample}
+    doc["octaves"] = [
+        {
+            "kind": o.kind,
+            "frequency": float(o.frequency),
+            "amplitude": float(o.amplitude),
+            "z": float(o.z),
+            "offset": [float(v) for v in o.offset],
+            "periodic": bool(o.periodic),
+        }
+        for o in cfg.octaves
+    ]
+    if cfg.tone is not None:
+        doc["tone"] = {"curve": [float(v) for v in cfg.tone]}
+    doc["normal"] = {"depth": float(cfg.depth), "stencil": cfg.stencil, "wrap": bool(cfg.wrap)}
+    doc["scene"] = scene_table(cfg.scene)
+    if cfg.fit is not None:
+        fc = cfg.fit
+        doc["fit"] = {
+            "steps": fc.steps,
+            "size": fc.size,
+            "optimizer": fc.optimizer,
+            "learning_rate": float(fc.learning_rate),
+            "schedule": fc.schedule,
+            "free": list(fc.free),
+            "realization": fc.realization,
+            "seed": fc.seed,
+            "checkpoint_seconds": float(fc.checkpoint_seconds),
+            "targets": [
+                {
+                    "reference": _reference(t.reference, folder),
+                    "kind": t.kind,
+                    "weights": {name: float(weight) for name, weight in t.weights},
+                }
+                for t in fc.targets
+            ],
+        }
+    return doc
 
 
 def dump_config(doc: dict) -> str:

@@ -3,9 +3,20 @@
 A :class:`UserError` is a mistake in what the user gave us (a config key, an image, a path). The CLI prints
 its message as one line and exits with status 2, without a traceback. Library code raises it (or a plain
 ``ValueError`` for programming errors on Python arguments) before any computation starts.
+
+A config's problems are collected first and raised together as one :class:`ConfigErrors`; each
+:class:`Problem` reads ``<dotted.key>: <what was wrong>; expected <what>[; try <TOML>]``, and the error puts
+the file in front of each line::
+
+    configs/x.toml: texture.varient: unknown key; expected one of size, variant, supersample; try variant = "glm"
 """
 
 from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+__all__ = ["ConfigErrors", "Problem", "UserError"]
 
 
 class UserError(Exception):
@@ -17,10 +28,46 @@ class UserError(Exception):
         super().__init__(f"{self.where}: {self.what}" if self.where else self.what)
 
 
-class ConfigErrors(UserError):
-    """Several configuration problems found at once (reported together, one per line)."""
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """One problem in a config.
 
-    def __init__(self, path: str, problems: list[str]):
-        self.problems = list(problems)
-        joined = "; ".join(self.problems)
-        super().__init__(path, joined)
+    Attributes:
+      key: the dotted key, e.g. ``"texture.size"``, ``"octaves[2].frequency"``,
+        ``"fit.targets[0].weights.quantiles"``.
+      what: what was wrong, e.g. ``'got "big"'``, ``"unknown key"``, ``"missing"``.
+      expected: what was expected, e.g. ``"an integer in [4, 65536]"``.
+      hint: a line of valid TOML to put in the key's table instead (``'variant = "glm"'``), or ``""``.
+    """
+
+    key: str
+    what: str
+    expected: str
+    hint: str = ""
+
+    def __str__(self) -> str:
+        text = f"{self.key}: {self.what}; expected {self.expected}"
+        return f"{text}; try {self.hint}" if self.hint else text
+
+
+class ConfigErrors(UserError):
+    """Every problem found in one config, reported together.
+
+    Attributes:
+      where: the config file.
+      details: the :class:`Problem` s, in document order.
+      problems: the same as text, ``"<dotted.key>: ..."`` (without the file), one per problem.
+      lines: ``"<file>: <dotted.key>: ..."``, one per problem.
+    """
+
+    def __init__(self, path: str, problems: Sequence[Problem]):
+        if not problems:
+            raise ValueError("ConfigErrors needs at least one problem")
+        self.details = tuple(problems)
+        self.problems = [str(p) for p in self.details]
+        self.lines = [f"{path}: {p}" for p in self.problems]
+        if len(self.problems) == 1:
+            what = self.problems[0]
+        else:
+            what = f"{len(self.problems)} problems:\n" + "\n".join(self.lines)
+        super().__init__(path, what)

@@ -13,7 +13,7 @@ itself.
   normal.png* (what a renderer loading the export sees), its linear RGB clipped to [0, 1] and then
   **sRGB encoded** (IEC 61966-2-1: ``12.92 c`` for ``c <= 0.0031308``, else ``1.055 c^(1/2.4) -
   0.055``), RGB8.
-* ``asphaltfit.toml``: the config used (``dump_config(cfg.raw)``, bases merged in, reference paths
+* ``asphaltfit.toml``: the config used (``dump_config(cfg.doc)``, bases merged in, reference paths
   absolute), so ``asphaltfit export DIR/asphaltfit.toml --out DIR2 --size N`` reproduces the export
   exactly.
 * with ``glsl=FILE``: ``glsl_source`` of the config, its constants measured at the export size.
@@ -288,7 +288,7 @@ def _config_text(cfg: Config, size: int) -> str:
         f"# Written by asphaltfit export ({size} x {size} pixels) from {cfg.path}.\n"
         f"# Reproduce: asphaltfit export THIS_FILE --out FOLDER --size {size}\n\n"
     )
-    return head + dump_config(cfg.raw)
+    return head + dump_config(cfg.doc)
 
 
 def export_textures(

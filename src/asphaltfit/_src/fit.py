@@ -326,7 +326,7 @@ class FitResult:
 def replacement_target(cfg: config_lib.Config, reference, kind: str) -> dict:
     """The config's first [[fit.targets]] table with its reference replaced (its weights kept)."""
     target = {"reference": str(Path(reference).resolve()), "kind": kind}
-    raw = cfg.raw.get("fit", {}).get("targets", [])
+    raw = cfg.doc.get("fit", {}).get("targets", [])
     if raw and isinstance(raw[0], dict) and "weights" in raw[0]:
         target["weights"] = raw[0]["weights"]
     return target
@@ -334,7 +334,7 @@ def replacement_target(cfg: config_lib.Config, reference, kind: str) -> dict:
 
 def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets_override=None) -> dict:
     """The complete config that reproduces the fit's result (``base`` merged in, paths relative)."""
-    doc = json.loads(json.dumps(cfg.raw))  # deep copy of plain data
+    doc = json.loads(json.dumps(cfg.doc))  # deep copy of plain data
     doc.pop("base", None)
     octs = doc.get("octaves", [])
     for k, o in enumerate(octs):
@@ -360,7 +360,7 @@ def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets
 
 
 def _digest(cfg: config_lib.Config, size: int, reference: str | None) -> str:
-    doc = json.loads(json.dumps(cfg.raw))
+    doc = json.loads(json.dumps(cfg.doc))
     doc.get("fit", {}).pop("steps", None)
     blob = json.dumps([doc, size, reference], sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
@@ -506,7 +506,7 @@ def run_fit(
     targets_override = None
     if reference is not None:
         kind = fit.names[0].split(".")[0] if fit.names else "height"
-        raw_targets = cfg.raw.get("fit", {}).get("targets", [])
+        raw_targets = cfg.doc.get("fit", {}).get("targets", [])
         targets_override = [replacement_target(cfg, reference, kind)] + [dict(t) for t in raw_targets[1:]]
     doc = fitted_document(cfg, values, out, targets_override)
     files.write_text(out / "fitted.toml", config_lib.dump_config(doc))

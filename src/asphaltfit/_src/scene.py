@@ -30,7 +30,6 @@ traced at all.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import math
 from collections.abc import Mapping
@@ -39,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import shading
+from asphaltfit._src import shading, validate
 from asphaltfit._src.normals import safe_normalize
 
 __all__ = [
@@ -51,7 +50,9 @@ __all__ = [
     "default_scene",
     "mip_pyramid",
     "parse_scene",
+    "read_scene",
     "render",
+    "scene_table",
 ]
 
 EFFECTS: tuple[str, ...] = ("normal_map", "diffuse", "specular", "mipmap")
@@ -427,191 +428,137 @@ _SCENE_KEYS = tuple(f.name for f in dataclasses.fields(Scene))  # a config key p
 _CAMERA_KEYS = tuple(f.name for f in dataclasses.fields(Camera))
 _LIGHT_KEYS = tuple(f.name for f in dataclasses.fields(Light))
 
-
-class _Bad(Exception):
-    """A value that does not fit; the message says what was expected."""
-
-
-def _is_number(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _number(lo=None, hi=None, *, lo_open=False, hi_open=False):
-    if lo is not None and hi is not None:
-        desc = f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-    elif lo is not None:
-        desc = f"a number {'>' if lo_open else '>='} {lo:g}"
-    else:
-        desc = "a finite number"
-
-    def check(x):
-        ok = _is_number(x)
-        if ok and lo is not None:
-            ok = x > lo if lo_open else x >= lo
-        if ok and hi is not None:
-            ok = x < hi if hi_open else x <= hi
-        if not ok:
-            raise _Bad(desc)
-        return float(x)
-
-    return check
+# The check of each key (the defaults are the dataclasses' own).
+_SCENE_CHECKS = {
+    "effects": validate.names(EFFECTS, noun="effect"),
+    "width": validate.integer(lo=1),
+    "height": validate.integer(lo=1),
+    "mip_levels": validate.integer(lo=1),
+    "repeat": validate.number(lo=0, lo_open=True),
+    "ambient": validate.number(lo=0),
+    "base_color": validate.vector(3, nonnegative=True),
+    "specular": validate.number(lo=0),
+    "shininess": validate.number(lo=0, hi=1e4, lo_open=True),
+    "background": validate.vector(3, nonnegative=True),
+}
+_CAMERA_CHECKS = {
+    "kind": validate.one_of(CAMERA_KINDS),
+    "position": validate.vector(3),
+    "look_at": validate.vector(3),
+    "fov_deg": validate.number(lo=0, hi=180, lo_open=True, hi_open=True),
+}
+_LIGHT_CHECKS = {
+    "direction": validate.vector(3, nonzero=True),
+    "color": validate.vector(3, nonnegative=True),
+}
 
 
-def _integer(lo):
-    def check(x):
-        if isinstance(x, bool) or not isinstance(x, int) or x < lo:
-            raise _Bad(f"an integer >= {lo}")
-        return x
+def read_scene(checker: validate.Checker, table: dict, *, at: str = "scene") -> Scene | None:
+    """Reads a ``[scene]`` table (keys: :func:`parse_scene`), adding each problem to ``checker``.
 
-    return check
-
-
-def _vec3(*, nonnegative=False, nonzero=False):
-    desc = "a list of 3 numbers" + (" >= 0" if nonnegative else "") + (", not all 0" if nonzero else "")
-
-    def check(x):
-        if not isinstance(x, list | tuple) or len(x) != 3 or not all(_is_number(e) for e in x):
-            raise _Bad(desc)
-        if (nonnegative and min(x) < 0) or (nonzero and not any(x)):
-            raise _Bad(desc)
-        return tuple(float(e) for e in x)
-
-    return check
-
-
-def _one_of(choices):
-    def check(x):
-        if x not in choices:
-            raise _Bad("one of " + ", ".join(repr(c) for c in choices))
-        return x
-
-    return check
-
-
-def _effects(x):
-    if not isinstance(x, list | tuple) or not all(isinstance(e, str) for e in x):
-        raise _Bad("a list of effect names from " + ", ".join(repr(e) for e in EFFECTS))
-    for e in x:
-        if e not in EFFECTS:
-            raise _Bad(f"effect names from {', '.join(repr(c) for c in EFFECTS)}{_suggest(e, EFFECTS)}")
-    if len(set(x)) != len(x):
-        raise _Bad("a list of distinct effect names")
-    return tuple(x)
-
-
-def _suggest(word, choices) -> str:
-    close = difflib.get_close_matches(str(word), choices, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
-def _show(x) -> str:
-    text = repr(x)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _read(table, key, check, default, where, problems):
-    """``check(table[key])``, or ``default`` when absent; a bad value appends one problem."""
-    if key not in table:
-        return default
-    try:
-        return check(table[key])
-    except _Bad as bad:
-        problems.append(f"{where}.{key}: expected {bad}, got {_show(table[key])}")
-        return default
-
-
-def _unknown_keys(table, allowed, where, problems):
-    for key in table:
-        if key not in allowed:
-            problems.append(f"{where}: unknown key {key!r}{_suggest(key, allowed)}")
-
-
-def _parse_camera(table, where, problems, default: Camera) -> Camera:
+    Returns:
+      The scene, or ``None`` when any problem was found in this table.
+    """
+    start = len(checker.problems)
     if not isinstance(table, dict):
-        problems.append(f"{where}: expected a table, got {_show(table)}")
-        return default
-    _unknown_keys(table, _CAMERA_KEYS, where, problems)
-    return Camera(
-        kind=_read(table, "kind", _one_of(CAMERA_KINDS), default.kind, where, problems),
-        position=_read(table, "position", _vec3(), default.position, where, problems),
-        look_at=_read(table, "look_at", _vec3(), default.look_at, where, problems),
-        fov_deg=_read(
-            table,
-            "fov_deg",
-            _number(0, 180, lo_open=True, hi_open=True),
-            default.fov_deg,
-            where,
-            problems,
-        ),
-    )
-
-
-def _parse_lights(value, where, problems, default: tuple[Light, ...]) -> tuple[Light, ...]:
-    if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
-        problems.append(f"{where}: expected an array of tables ([[{where}]]), got {_show(value)}")
-        return default
-    base = default[0] if default else Light()
-    lights = []
-    for i, table in enumerate(value):
-        at = f"{where}[{i}]"
-        _unknown_keys(table, _LIGHT_KEYS, at, problems)
-        lights.append(
-            Light(
-                direction=_read(table, "direction", _vec3(nonzero=True), base.direction, at, problems),
-                color=_read(table, "color", _vec3(nonnegative=True), base.color, at, problems),
-            )
+        checker.got(at, table, f"a table [{at}]")
+        return None
+    checker.keys(table, _SCENE_KEYS, at)
+    d = default_scene()
+    fields = {
+        key: checker.value(table, key, at, check, default=getattr(d, key)) for key, check in _SCENE_CHECKS.items()
+    }
+    camera = d.camera
+    camera_table = checker.table(table, "camera", at)
+    if camera_table:
+        where = f"{at}.camera"
+        checker.keys(camera_table, _CAMERA_KEYS, where)
+        camera = Camera(
+            **{
+                key: checker.value(camera_table, key, where, check, default=getattr(d.camera, key))
+                for key, check in _CAMERA_CHECKS.items()
+            }
         )
-    return tuple(lights)
+    lights = d.lights
+    if "lights" in table:
+        base = d.lights[0] if d.lights else Light()  # a light's missing keys: the default light's
+        lights = []
+        for where, light_table in checker.tables(table, "lights", at):
+            checker.keys(light_table, _LIGHT_KEYS, where)
+            lights.append(
+                Light(
+                    **{
+                        key: checker.value(light_table, key, where, check, default=getattr(base, key))
+                        for key, check in _LIGHT_CHECKS.items()
+                    }
+                )
+            )
+        lights = tuple(lights)
+    if len(checker.problems) > start:
+        return None
+    return Scene(camera=camera, lights=lights, **fields)
 
 
-def parse_scene(table: dict, where: str, problems: list[str]) -> Scene | None:
-    """Builds a :class:`Scene` from a TOML ``[scene]`` table, collecting every problem at once.
+def parse_scene(table: dict, *, at: str = "scene", path: str = "<scene>") -> Scene:
+    """Builds a :class:`Scene` from a TOML ``[scene]`` table, reporting every problem at once.
 
     Keys (all optional, defaults from :func:`default_scene`): ``effects`` (list from
     :data:`EFFECTS`), ``width``, ``height``, ``mip_levels`` (integers >= 1), ``repeat`` (> 0),
     ``ambient``, ``specular`` (>= 0), ``shininess`` (in (0, 1e4]), ``base_color``, ``background`` (3
     numbers >= 0), a ``[scene.camera]`` table (``kind``, ``position``, ``look_at``, ``fov_deg`` in
     (0, 180)) and ``[[scene.lights]]`` tables (``direction`` toward the light, not all 0; ``color``
-    >= 0). An empty ``lights`` list means no lights.
+    >= 0; a missing key takes the default light's). An empty ``lights`` list means no lights.
+    :func:`scene_table` writes the table back.
 
     Args:
       table: the parsed ``[scene]`` table.
-      where: the table's key path for messages, e.g. ``"scene"``.
-      problems: list that each problem is appended to, one readable line each
-        (``"scene.camera.fov_deg: expected a number in (0, 180), got 'wide'"``).
+      at: the table's dotted key for messages.
+      path: the file named in messages.
 
-    Returns:
-      The scene, or ``None`` when any problem was found in this table.
+    Raises:
+      ConfigErrors: every problem, e.g. ``<scene>: scene.camera.fov_deg: got "wide"; expected a number
+        in (0, 180)``.
+
+    Example:
+      >>> parse_scene({"camera": {"fov_deg": 45.0}}).camera.fov_deg
+      45.0
     """
-    start = len(problems)
-    if not isinstance(table, dict):
-        problems.append(f"{where}: expected a table, got {_show(table)}")
-        return None
-    _unknown_keys(table, _SCENE_KEYS, where, problems)
-    d = default_scene()
+    checker = validate.Checker()
+    scene = read_scene(checker, table, at=at)
+    checker.raise_if_any(path)
+    return scene
 
-    def read(key, check):
-        return _read(table, key, check, getattr(d, key), where, problems)
 
-    nonneg = _number(0)
-    fields = dict(
-        effects=read("effects", _effects),
-        width=read("width", _integer(1)),
-        height=read("height", _integer(1)),
-        mip_levels=read("mip_levels", _integer(1)),
-        repeat=read("repeat", _number(0, lo_open=True)),
-        ambient=read("ambient", nonneg),
-        base_color=read("base_color", _vec3(nonnegative=True)),
-        specular=read("specular", nonneg),
-        shininess=read("shininess", _number(0, 1e4, lo_open=True)),
-        background=read("background", _vec3(nonnegative=True)),
+def _float(x) -> float:
+    return float(np.asarray(x))
+
+
+def _floats(x) -> list[float]:
+    return [float(v) for v in np.asarray(x, np.float64).reshape(-1)]
+
+
+def scene_table(scene: Scene) -> dict:
+    """The ``[scene]`` table that :func:`parse_scene` reads back as ``scene`` (numbers as Python floats).
+
+    Every key is written (``mip_levels`` only when set: TOML has no ``None``).
+    """
+    table: dict = {"effects": list(scene.effects), "width": scene.width, "height": scene.height}
+    if scene.mip_levels is not None:
+        table["mip_levels"] = scene.mip_levels
+    table.update(
+        repeat=_float(scene.repeat),
+        ambient=_float(scene.ambient),
+        base_color=_floats(scene.base_color),
+        specular=_float(scene.specular),
+        shininess=_float(scene.shininess),
+        background=_floats(scene.background),
     )
-    camera = d.camera
-    if "camera" in table:
-        camera = _parse_camera(table["camera"], f"{where}.camera", problems, d.camera)
-    lights = d.lights
-    if "lights" in table:
-        lights = _parse_lights(table["lights"], f"{where}.lights", problems, d.lights)
-    if len(problems) > start:
-        return None
-    return Scene(camera=camera, lights=lights, **fields)
+    cam = scene.camera
+    table["camera"] = {
+        "kind": cam.kind,
+        "position": _floats(cam.position),
+        "look_at": _floats(cam.look_at),
+        "fov_deg": _float(cam.fov_deg),
+    }
+    table["lights"] = [{"direction": _floats(light.direction), "color": _floats(light.color)} for light in scene.lights]
+    return table

@@ -1,0 +1,334 @@
+"""One validator for every TOML table: walk a table, collect every problem, report them all at once.
+
+A reader walks its table with a :class:`Checker`::
+
+    c = Checker()
+    c.keys(table, ("size", "variant"), "texture")                  # unknown keys, with a hint
+    size = c.value(table, "size", "texture", integer(lo=4), default=512)
+    ...
+    c.raise_if_any(path)                                           # one ConfigErrors with every problem
+
+A *check* (:class:`Check`) converts a TOML value or raises :class:`Invalid`; on failure the checker
+records a :class:`~asphaltfit._src.errors.Problem` and returns the default, so the walk goes on and finds
+the next problem. Every problem reads ``<dotted.key>: <what was wrong>; expected <what>[; try <TOML>]``:
+values are shown as TOML (``"big"``, ``true``, ``[1, 2]``), and a hint after "try" is a line of valid TOML
+for the key's table (``frequency = 0.009765625``, never ``5/512``), e.g. the closest allowed key with the
+value that was given, or the closest allowed choice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import tomli_w
+
+from asphaltfit._src.errors import ConfigErrors, Problem
+
+__all__ = [
+    "REQUIRED",
+    "Check",
+    "Checker",
+    "Invalid",
+    "boolean",
+    "closest",
+    "integer",
+    "names",
+    "number",
+    "one_of",
+    "show",
+    "text",
+    "toml_key",
+    "toml_value",
+    "vector",
+]
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()
+"""``Checker.value(..., default=REQUIRED)``: a missing key is a problem."""
+
+_NO_SUGGESTION: Any = object()
+
+
+class Invalid(Exception):
+    """Raised by a check: the value does not fit.
+
+    Args:
+      expected: what was expected, when it says more than the check's own ``expected``.
+      suggestion: a corrected value (any TOML value) for the hint, if one is close.
+    """
+
+    def __init__(self, expected: str = "", *, suggestion: Any = _NO_SUGGESTION):
+        super().__init__(expected)
+        self.expected = expected
+        self.suggestion = suggestion
+
+
+@dataclasses.dataclass(frozen=True)
+class Check:
+    """What a value must be (``expected``, for messages) and how to convert it (raises :class:`Invalid`)."""
+
+    expected: str
+    convert: Callable[[Any], Any]
+
+    def __call__(self, value: Any) -> Any:
+        return self.convert(value)
+
+
+# --- TOML text ------------------------------------------------------------------------------------------
+
+
+def toml_key(key: str) -> str:
+    """``key`` as a TOML key: bare when it can be, else a quoted string."""
+    key = str(key)
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else toml_value(key)
+
+
+def toml_value(value: Any) -> str:
+    """``value`` as inline TOML: ``"glm"``, ``0.009765625``, ``true``, ``[1, 2]``, ``{ quantiles = 20.0 }``.
+
+    Raises:
+      TypeError: ``value`` has no TOML form (``None``, an object).
+    """
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        return "{ " + ", ".join(f"{toml_key(k)} = {toml_value(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    return tomli_w.dumps({"v": value}).removeprefix("v = ").rstrip("\n")
+
+
+def show(value: Any) -> str:
+    """A value for a message: its TOML form (its ``repr`` when it has none), at most 60 characters."""
+    try:
+        shown = toml_value(value)
+    except TypeError:
+        shown = repr(value)
+    return shown if len(shown) <= 60 else shown[:57] + "..."
+
+
+def closest(word: Any, choices: Sequence[str]) -> str | None:
+    """The choice closest to ``word`` (ignoring case), or ``None`` when none is close."""
+    lower = {c.lower(): c for c in choices}
+    match = difflib.get_close_matches(str(word).lower(), list(lower), n=1)
+    return lower[match[0]] if match else None
+
+
+def _join(at: str, key: str) -> str:
+    return f"{at}.{key}" if at else key
+
+
+# --- checks ---------------------------------------------------------------------------------------------
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
+
+
+def _bounds(lo, hi, lo_open, hi_open) -> str:
+    if lo is not None and hi is not None:
+        return f" in {'(' if lo_open else '['}{_num(lo)}, {_num(hi)}{')' if hi_open else ']'}"
+    if lo is not None:
+        return f" {'>' if lo_open else '>='} {_num(lo)}"
+    if hi is not None:
+        return f" {'<' if hi_open else '<='} {_num(hi)}"
+    return ""
+
+
+def _within(x, lo, hi, lo_open, hi_open) -> bool:
+    if lo is not None and (x <= lo if lo_open else x < lo):
+        return False
+    return hi is None or (x < hi if hi_open else x <= hi)
+
+
+def number(*, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False) -> Check:
+    """A finite number (an integer is accepted) within the bounds; returns a ``float``."""
+    bounds = _bounds(lo, hi, lo_open, hi_open)
+    expected = "a number" + bounds if bounds else "a finite number"
+
+    def convert(x):
+        if not _is_number(x) or not _within(x, lo, hi, lo_open, hi_open):
+            raise Invalid()
+        return float(x)
+
+    return Check(expected, convert)
+
+
+def integer(*, lo: int, hi: int | None = None) -> Check:
+    """An integer (not a float, not a boolean) in ``[lo, hi]``; returns an ``int``."""
+
+    def convert(x):
+        if isinstance(x, bool) or not isinstance(x, int) or not _within(x, lo, hi, False, False):
+            raise Invalid()
+        return x
+
+    return Check("an integer" + _bounds(lo, hi, False, False), convert)
+
+
+def _boolean(x):
+    if not isinstance(x, bool):
+        raise Invalid()
+    return x
+
+
+boolean = Check("true or false", _boolean)
+
+
+def one_of(choices: Sequence[str]) -> Check:
+    """One of ``choices``; the hint is the closest choice."""
+    choices = tuple(choices)
+
+    def convert(x):
+        if isinstance(x, str) and x in choices:
+            return x
+        match = closest(x, choices) if isinstance(x, str) else None
+        raise Invalid(suggestion=match) if match else Invalid()
+
+    return Check("one of " + ", ".join(toml_value(c) for c in choices), convert)
+
+
+def names(choices: Sequence[str], *, noun: str) -> Check:
+    """A list of distinct names from ``choices``; returns a tuple. The hint replaces each unknown name by
+    its closest choice (or drops it)."""
+    choices = tuple(choices)
+    expected = f"a list of distinct {noun} names from " + ", ".join(toml_value(c) for c in choices)
+
+    def convert(x):
+        if not isinstance(x, list | tuple) or not all(isinstance(e, str) for e in x):
+            raise Invalid()
+        if all(e in choices for e in x) and len(set(x)) == len(x):
+            return tuple(x)
+        fixed = [e if e in choices else closest(e, choices) for e in x]
+        raise Invalid(suggestion=list(dict.fromkeys(e for e in fixed if e is not None)))
+
+    return Check(expected, convert)
+
+
+def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False) -> Check:
+    """A list of ``n`` finite numbers; returns a tuple of floats."""
+    expected = f"a list of {n} numbers" + (" >= 0" if nonnegative else "") + (", not all 0" if nonzero else "")
+
+    def convert(x):
+        if not isinstance(x, list | tuple) or len(x) != n or not all(_is_number(e) for e in x):
+            raise Invalid()
+        if (nonnegative and min(x) < 0) or (nonzero and not any(x)):
+            raise Invalid()
+        return tuple(float(e) for e in x)
+
+    return Check(expected, convert)
+
+
+def text(*, expected: str = "a string", nonempty: bool = False) -> Check:
+    """A string (non-empty if asked)."""
+
+    def convert(x):
+        if not isinstance(x, str) or (nonempty and not x):
+            raise Invalid()
+        return x
+
+    return Check(expected, convert)
+
+
+# --- the checker ----------------------------------------------------------------------------------------
+
+
+class Checker:
+    """Collects the problems of one document while its tables are read (module docstring).
+
+    ``at`` arguments are the dotted path of the table being read (``""`` for the document itself,
+    ``"scene.camera"``, ``"octaves[2]"``).
+    """
+
+    def __init__(self) -> None:
+        self.problems: list[Problem] = []
+
+    def add(self, key: str, what: str, expected: str, *, hint: str = "") -> None:
+        """Records a problem at the dotted ``key``."""
+        self.problems.append(Problem(key=key, what=what, expected=expected, hint=hint))
+
+    def got(self, key: str, value: Any, expected: str, *, hint: str = "", why: str = "") -> None:
+        """Records ``<key>: got <value>[ (why)]; expected <expected>``."""
+        self.add(key, f"got {show(value)}" + (f" ({why})" if why else ""), expected, hint=hint)
+
+    def keys(self, table: dict, allowed: Sequence[str], at: str) -> None:
+        """Reports each key of ``table`` not in ``allowed``; the hint is the closest allowed key with the
+        value that was given."""
+        for key, value in table.items():
+            if key in allowed:
+                continue
+            match = closest(key, allowed)
+            hint = ""
+            if match is not None:
+                try:
+                    hint = f"{toml_key(match)} = {toml_value(value)}"
+                except TypeError:
+                    pass
+            self.add(_join(at, str(key)), "unknown key", "one of " + ", ".join(allowed), hint=hint)
+
+    def value(self, table: dict, key: str, at: str, check: Check, *, default: Any) -> Any:
+        """``check(table[key])``; ``default`` when the key is absent (a problem if ``REQUIRED``) or the
+        value does not fit (recorded as a problem)."""
+        where = _join(at, key)
+        fallback = None if default is REQUIRED else default
+        if key not in table:
+            if default is REQUIRED:
+                self.add(where, "missing", check.expected)
+            return fallback
+        given = table[key]
+        try:
+            return check(given)
+        except Invalid as bad:
+            hint = ""
+            if bad.suggestion is not _NO_SUGGESTION:
+                hint = f"{toml_key(key)} = {toml_value(bad.suggestion)}"
+            self.got(where, given, bad.expected or check.expected, hint=hint)
+            return fallback
+
+    def table(self, parent: dict, key: str, at: str) -> dict | None:
+        """The table ``parent[key]`` (``{}`` when absent), or ``None`` (a problem) when it is not a table."""
+        value = parent.get(key, {})
+        if isinstance(value, dict):
+            return value
+        self.got(_join(at, key), value, f"a table [{_join(at, key)}]")
+        return None
+
+    def tables(self, parent: dict, key: str, at: str, *, required: bool = False) -> Iterator[tuple[str, dict]]:
+        """Yields ``(dotted key, table)`` for each table of the array of tables ``parent[key]``; anything
+        else is a problem (recorded in document order, as the tables are read). ``required``: at least
+        one table."""
+        where = _join(at, key)
+        if key not in parent:
+            if required:
+                self.add(where, "missing", f"at least one [[{where}]] table")
+            return
+        value = parent[key]
+        if not isinstance(value, list):
+            self.got(where, value, f"an array of tables [[{where}]]")
+            return
+        if required and not value:
+            self.got(where, value, f"at least one [[{where}]] table")
+            return
+        for k, item in enumerate(value):
+            if isinstance(item, dict):
+                yield f"{where}[{k}]", item
+            else:
+                self.got(f"{where}[{k}]", item, "a table")
+
+    def raise_if_any(self, path: str) -> None:
+        """Raises one :class:`ConfigErrors` with every problem recorded, if any."""
+        if self.problems:
+            raise ConfigErrors(str(path), self.problems)
