@@ -13,22 +13,20 @@ itself.
   normal.png* (what a renderer loading the export sees), its linear RGB clipped to [0, 1] and then
   **sRGB encoded** (IEC 61966-2-1: ``12.92 c`` for ``c <= 0.0031308``, else ``1.055 c^(1/2.4) -
   0.055``), RGB8.
-* ``asphaltfit.toml``: the config used (``dump_config(cfg.raw)``, bases merged in, reference paths
+* ``asphaltfit.toml``: the config used (``config_document(cfg)``, written from typed values, reference paths
   absolute), so ``asphaltfit export DIR/asphaltfit.toml --out DIR2 --size N`` reproduces the export
   exactly.
 * with ``glsl=FILE``: ``glsl_source`` of the config, its constants measured at the export size.
 
 Large sizes (8192 x 8192 on a 24 GiB, 2-core machine): nothing holds the full ``(K, H, W)`` noise
 basis. The raw octave sum is evaluated in square tiles (``texture.raw_height_tiled``: the same lattice
-coordinates, in the same float32 arithmetic, as ``height_field`` on the full grid, so tiles join bit
-for bit wherever the size is a multiple of 8, else within 1 float32 ulp in a tile's last column); the global min/max come from that first pass; the normal map is computed per tile from the
-finished height with a halo of 1 pixel (2 for the 5 x 5 stencils) taken with wrap-around
-(``normal.wrap = true``) or edge replication, so it equals ``normal_map`` of the full height. Host
-memory is then about 4 + 4 + 3 bytes per pixel (raw/height float32, height PNG buffer, normal RGB8)
-plus the render's float normal texture and mip pyramid (about 28 bytes per pixel, only while
-rendering). Measured (``configs/asphalt.toml``, 16-bit height, 2 shared cores under load ~6.5, fresh
-process, ``resource.getrusage`` peak RSS): 4096^2 in 31 s wall (19 s CPU), 1.05 GiB; 8192^2 in
-113 s wall (63 s CPU), 3.0 GiB.
+coordinates, in the same float32 arithmetic, as the full grid, so tiles join bit for bit wherever the
+size is a multiple of 8; elsewhere a tile's last column may differ by one float32 ulp); the global
+min/max come from that first pass; the normal map is computed per tile from the finished height with a
+halo of 1 pixel (2 for the 5 x 5 stencils) taken with wrap-around (``normal.wrap = true``) or edge
+replication, so it equals ``normal_map`` of the full height. Host memory is then about 4 + 4 + 3 bytes
+per pixel (raw/height float32, height PNG buffer, normal RGB8) plus the render's float normal texture
+and mip pyramid (about 28 bytes per pixel, only while rendering).
 
 Atomicity: every file is first written to a temporary file in ``out_dir`` (``files.atomic_path``);
 only when all of them are complete are they renamed onto their names. An error or Ctrl-C before that
@@ -49,7 +47,7 @@ from PIL import Image
 
 from asphaltfit._src import files
 from asphaltfit._src.color import srgb_encode_u8
-from asphaltfit._src.config import Config, dump_config
+from asphaltfit._src.config import Config, config_document, dump_config
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.glsl import glsl_source
 from asphaltfit._src.height import check_aliasing
@@ -134,7 +132,7 @@ def _config_text(cfg: Config, size: int) -> str:
         f"# Written by asphaltfit export ({size} x {size} pixels) from {cfg.path}.\n"
         f"# Reproduce: asphaltfit export THIS_FILE --out FOLDER --size {size}\n\n"
     )
-    return head + dump_config(cfg.raw)
+    return head + dump_config(config_document(cfg))
 
 
 def export_textures(

@@ -93,7 +93,8 @@ def fit_targets(cfg: config_lib.Config, reference: str | None = None) -> list[co
         if not targets:
             targets = [config_lib.Target(str(Path(reference).resolve()), "height", ())]
         kind = fingerprint_kind(reference, targets[0].kind)
-        targets[0] = dataclasses.replace(targets[0], reference=str(Path(reference).resolve()), kind=kind)
+        weights = targets[0].weights if kind == targets[0].kind else ()  # another kind: its default weights
+        targets[0] = config_lib.Target(str(Path(reference).resolve()), kind, weights)
     if not targets:
         raise UserError(cfg.path, "fit: no [[fit.targets]] and no --reference: nothing to compare with")
     return [

@@ -29,10 +29,11 @@ import numpy as np
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import files
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.fit import FitState, make_fit
+from asphaltfit._src.fit import FitState, fit_targets, make_fit
 from asphaltfit._src.progress import Progress
+from asphaltfit._src.stats import DEFAULT_STATS
 
-__all__ = ["FitResult", "run_fit", "fitted_document", "replacement_target", "write_history"]
+__all__ = ["FitResult", "run_fit", "fitted_config", "fitted_document", "replacement_target", "write_history"]
 
 
 @dataclasses.dataclass
@@ -45,45 +46,45 @@ class FitResult:
     stopped: str | None  # a message when the fit stopped early (non-finite step)
 
 
-def replacement_target(cfg: config_lib.Config, reference, kind: str) -> dict:
-    """The config's first [[fit.targets]] table with its reference replaced (its weights kept)."""
-    target = {"reference": str(Path(reference).resolve()), "kind": kind}
-    raw = cfg.raw.get("fit", {}).get("targets", [])
-    if raw and isinstance(raw[0], dict) and "weights" in raw[0]:
-        target["weights"] = raw[0]["weights"]
-    return target
+def replacement_target(cfg: config_lib.Config, reference, kind: str) -> config_lib.Target:
+    """The config's first target with its reference replaced (its weights kept where its kind is the same)."""
+    return (
+        fit_targets(cfg, str(reference))[0]
+        if cfg.fit.targets
+        else config_lib.Target(str(Path(reference).resolve()), kind, tuple((n, 1.0) for n in DEFAULT_STATS[kind]))
+    )
 
 
-def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets_override=None) -> dict:
-    """The complete config that reproduces the fit's result (``base`` merged in, paths relative)."""
-    doc = json.loads(json.dumps(cfg.raw))  # deep copy of plain data
-    doc.pop("base", None)
-    octs = doc.get("octaves", [])
-    for k, o in enumerate(octs):
-        o["amplitude"] = round(values["amplitude"][k], 8)
-        if not o.get("periodic", False):
-            o["frequency"] = round(values["frequency"][k], 10)
-        o["z"] = round(values["z"][k], 8)
-    if "tone" in values:
-        doc["tone"] = {"curve": values["tone"]}
-    if "depth" in values:
-        doc.setdefault("normal", {})["depth"] = round(values["depth"], 6)
-    fit = doc.get("fit")
-    if isinstance(fit, dict):
-        targets = targets_override if targets_override is not None else fit.get("targets", [])
-        for t in targets:
-            if isinstance(t.get("reference"), str):
-                ref = Path(t["reference"])
-                if not ref.is_absolute():
-                    ref = (Path(cfg.path).resolve().parent / ref).resolve()
-                t["reference"] = os.path.relpath(ref, out_dir.resolve())
-        fit["targets"] = targets
-    return doc
+def fitted_config(cfg: config_lib.Config, values: dict, targets=None) -> config_lib.Config:
+    """``cfg`` with the fitted ``values`` (``Fit.decode``) and, if given, ``targets`` in place of its own."""
+    octaves = tuple(
+        dataclasses.replace(
+            o,
+            amplitude=round(values["amplitude"][k], 8),
+            frequency=o.frequency if o.periodic else round(values["frequency"][k], 10),
+            z=round(values["z"][k], 8),
+        )
+        for k, o in enumerate(cfg.octaves)
+    )
+    fit = cfg.fit if targets is None else dataclasses.replace(cfg.fit, targets=tuple(targets))
+    return dataclasses.replace(
+        cfg,
+        octaves=octaves,
+        tone=tuple(values["tone"]) if "tone" in values else cfg.tone,
+        depth=round(values["depth"], 6) if "depth" in values else cfg.depth,
+        fit=fit,
+    )
+
+
+def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets=None) -> dict:
+    """The complete config document that reproduces the fit's result, written from typed values, with
+    reference paths relative to ``out_dir`` (where it is saved)."""
+    return config_lib.config_document(fitted_config(cfg, values, targets), relative_to=out_dir)
 
 
 def _digest(cfg: config_lib.Config, size: int, reference: str | None) -> str:
-    doc = json.loads(json.dumps(cfg.raw))
-    doc.get("fit", {}).pop("steps", None)
+    """What a checkpoint must belong to: the config (its step count aside), the fitting size and reference."""
+    doc = config_lib.config_document(dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, steps=1)))
     blob = json.dumps([doc, size, reference], sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -198,12 +199,7 @@ def run_fit(
     _save_checkpoint(ckpt, state, history, digest)
     write_history(out / "history.csv", history, fit.names)
     values = fit.decode(state.params)
-    targets_override = None
-    if reference is not None:
-        kind = fit.names[0].split(".")[0] if fit.names else "height"
-        raw_targets = cfg.raw.get("fit", {}).get("targets", [])
-        targets_override = [replacement_target(cfg, reference, kind)] + [dict(t) for t in raw_targets[1:]]
-    doc = fitted_document(cfg, values, out, targets_override)
+    doc = fitted_document(cfg, values, out, fit.targets)
     files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
     seconds = history[-1]["seconds"] if history else 0.0
     return FitResult(doc, history, int(state.step), seconds, stop["signal"] is not None, stopped)
