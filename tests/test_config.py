@@ -25,8 +25,13 @@ TARGET = '[[fit.targets]]\nreference = "a.png"\n'
 SCENE_KEYS = (
     "effects, width, height, mip_levels, camera, lights, repeat, ambient, base_color, specular, shininess, background"
 )
-FIT_KEYS = "steps, size, optimizer, learning_rate, schedule, free, realization, seed, checkpoint_seconds, targets"
-HEIGHT_STATS = "band_power_db, quantiles, slope_quantiles, pyramid_var_db, pyramid_skew, pyramid_kurt"
+FIT_KEYS = (
+    "steps, size, optimizer, learning_rate, schedule, free, realization, realizations, seed, checkpoint_seconds, targets"
+)
+HEIGHT_STATS = (
+    "band_power_db, hann_band_power_db, quantiles, level_histogram, slope_quantiles, pyramid_var_db, pyramid_skew,"
+    " pyramid_kurt"
+)
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
 FREE = '"amplitudes", "tone", "frequencies", "z", "depth"'
 WHOLE_2D = "an even whole number of cells across texture.size for a periodic 2D octave"
@@ -200,7 +205,11 @@ CASES = [
     ),
     (
         '[fit]\nrealization = "randm"\n' + OCT,
-        'fit.realization: got "randm"; expected one of "fixed", "random"; try realization = "random"',
+        'fit.realization: got "randm"; expected one of "fixed", "several", "random"; try realization = "random"',
+    ),
+    (
+        "[fit]\nrealizations = 0\n" + OCT,
+        "fit.realizations: got 0; expected an integer in [1, 64]",
     ),
     ("[fit]\nseed = -1\n" + OCT, "fit.seed: got -1; expected an integer >= 0"),
     ("[fit]\ncheckpoint_seconds = 0\n" + OCT, "fit.checkpoint_seconds: got 0; expected a number > 0"),
@@ -237,7 +246,7 @@ CASES = [
     ),
     (
         TARGET + "weights = {}\n" + OCT,
-        "fit.targets[0].weights: got {}; expected a table of height statistic = weight, e.g. { band_power_db = 1.0 }",
+        "fit.targets[0].weights: got {}; expected a table of height statistic = weight, e.g. { hann_band_power_db = 1.0 }",
     ),
     (
         TARGET + "weights = { quantile = 20 }\n" + OCT,

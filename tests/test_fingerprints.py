@@ -80,7 +80,7 @@ def test_fingerprint_from_image_and_round_trip(small_fp, tmp_path):
     again = F.read_fingerprint(tmp_path / "fp.json")
     assert again == small_fp
     at = F.stats_at(again, 32)
-    assert at["band_power_db"].shape == (4,) and at["quantiles"].dtype == np.float64
+    assert at["band_power_db"].shape == (5,) and at["quantiles"].dtype == np.float64
     assert all(float(f"{v:.6g}") == v for values in at.values() for v in values)  # rounded
 
 

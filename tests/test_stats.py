@@ -34,7 +34,7 @@ def ref_band_power_db(h, window=False):
     iy = np.rint(np.fft.fftfreq(height) * height)[:, None]
     jx = np.rint(np.fft.fftfreq(width) * width)[None, :]
     r = np.sqrt((iy / height) ** 2 + (jx / width) ** 2)
-    k_count = int(np.floor(np.log2(min(height, width)))) - 1
+    k_count = int(np.floor(np.log2(min(height, width))))  # the lowest band 1/N <= r < 2/N included
     out = []
     for k in range(k_count):
         mask = (r >= 2.0 ** -(k + 1)) & (r < 2.0**-k)
@@ -74,6 +74,17 @@ def ref_pyramid(h):
     return np.array(var), np.array(skew), np.array(kurt)
 
 
+def ref_level_histogram(x, levels=256):
+    """Linear binning at the levels j / (levels - 1), float64, written from the definition."""
+    t = np.clip(np.asarray(x, np.float64).ravel(), 0, 1) * (levels - 1)
+    i = np.minimum(np.floor(t).astype(int), levels - 2)
+    frac = t - i
+    out = np.zeros(levels)
+    np.add.at(out, i, 1 - frac)
+    np.add.at(out, i + 1, frac)
+    return out / t.size
+
+
 def ref_stats(image, kind, window=False):
     image = np.asarray(image, np.float64)
     if kind == "normal":
@@ -89,7 +100,9 @@ def ref_stats(image, kind, window=False):
     var, skew, kurt = ref_pyramid(image)
     return {
         "band_power_db": ref_band_power_db(image, window),
+        "hann_band_power_db": ref_band_power_db(image, True),
         "quantiles": ref_quantiles(image),
+        "level_histogram": ref_level_histogram(image),
         "slope_quantiles": ref_quantiles(ref_slope(image)),
         "pyramid_var_db": var,
         "pyramid_skew": skew,
@@ -104,7 +117,7 @@ def assert_matches_reference(got, want, dtype):
         assert value.dtype == dtype, name
         if name.endswith("_db"):
             np.testing.assert_allclose(value, want[name], rtol=0, atol=tol["db"], err_msg=name)
-        elif name.endswith("quantiles"):
+        elif name.endswith("quantiles") or name == "level_histogram":
             np.testing.assert_allclose(value, want[name], rtol=tol["value"], atol=tol["value"], err_msg=name)
         else:  # skew and kurt: float32 roundoff in m3, m4 relative to m2^1.5, m2^2
             np.testing.assert_allclose(value, want[name], rtol=tol["moment"], atol=tol["moment"], err_msg=name)
@@ -368,7 +381,7 @@ def test_small_images_allowed_where_the_statistic_allows():
     assert bool(jnp.all(jnp.isfinite(g)))
     three = jnp.asarray(np.random.default_rng(12).random((3, 3)), jnp.float32)
     assert S.image_stats(three, kind="height", which=("slope_quantiles",))["slope_quantiles"].shape == (64,)
-    assert S.band_power_db(jnp.ones((4, 4))).shape == (1,)
+    assert S.band_power_db(jnp.ones((4, 4))).shape == (2,)  # K = floor(log2 4), the lowest band included
     for shape, name in [
         ((3, 3), "band_power_db"),
         ((2, 2), "slope_quantiles"),
@@ -394,13 +407,15 @@ def test_validation_errors():
 
 def test_shapes_and_defaults():
     assert S.stat_shapes("height", (512, 512)) == {
-        "band_power_db": (8,),
+        "band_power_db": (9,),
+        "hann_band_power_db": (9,),
         "quantiles": (64,),
+        "level_histogram": (256,),
         "slope_quantiles": (64,),
         "pyramid_var_db": (6,),
         "pyramid_skew": (6,),
         "pyramid_kurt": (6,),
     }
-    assert S.stat_shapes("normal", (1024, 1024))["normal_band_power_db"] == (9,)
+    assert S.stat_shapes("normal", (1024, 1024))["normal_band_power_db"] == (10,)
     for kind, names in S.DEFAULT_STATS.items():
         assert set(names) <= set(S.AVAILABLE_STATS[kind])

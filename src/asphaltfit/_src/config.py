@@ -35,7 +35,8 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     learning_rate = 0.05
     schedule = "constant"         # "constant" | "cosine" | "warmup_cosine"
     free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal targets)
-    realization = "fixed"         # "fixed" | "random" (new offsets every step)
+    realization = "fixed"         # "fixed" | "several" (a few noise realizations, one drawn per step) | "random"
+    realizations = 4              # how many, for "several": the fit matches their expected statistics
     seed = 0
     checkpoint_seconds = 5.0
 
@@ -78,7 +79,7 @@ SCHEDULES = ("constant", "cosine", "warmup_cosine")
 FREE = ("amplitudes", "tone", "frequencies", "z", "depth")
 KINDS = ("height", "normal", "photo")
 SUPPORTED_KINDS = ("height", "normal")  # photo targets are refused at parse time until the fit renders
-REALIZATIONS = ("fixed", "random")
+REALIZATIONS = ("fixed", "several", "random")
 
 TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "fit")
 TEXTURE_KEYS = ("size", "variant", "supersample")
@@ -93,6 +94,7 @@ FIT_KEYS = (
     "schedule",
     "free",
     "realization",
+    "realizations",
     "seed",
     "checkpoint_seconds",
     "targets",
@@ -127,6 +129,7 @@ class FitConfig:
     schedule: str = "constant"
     free: tuple[str, ...] = ("amplitudes", "tone")
     realization: str = "fixed"
+    realizations: int = 4
     seed: int = 0
     checkpoint_seconds: float = 5.0
     targets: tuple[Target, ...] = ()
@@ -403,6 +406,7 @@ def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave])
         schedule=c.value(fit, "schedule", w, validate.one_of(SCHEDULES), default=d.schedule),
         free=c.value(fit, "free", w, validate.names(FREE, noun="parameter"), default=d.free),
         realization=c.value(fit, "realization", w, validate.one_of(REALIZATIONS), default=d.realization),
+        realizations=c.value(fit, "realizations", w, validate.integer(lo=1, hi=64), default=d.realizations),
         seed=c.value(fit, "seed", w, validate.integer(lo=0), default=d.seed),
         checkpoint_seconds=c.value(
             fit, "checkpoint_seconds", w, validate.number(lo=0, lo_open=True), default=d.checkpoint_seconds
@@ -511,6 +515,7 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
             "schedule": fc.schedule,
             "free": list(fc.free),
             "realization": fc.realization,
+            "realizations": fc.realizations,
             "seed": fc.seed,
             "checkpoint_seconds": float(fc.checkpoint_seconds),
             "targets": [

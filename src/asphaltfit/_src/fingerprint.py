@@ -244,7 +244,50 @@ def measure(image: np.ndarray, kind: str, size: int) -> dict[str, np.ndarray]:
     which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
     with jax.enable_x64():
         out = stats_lib.image_stats(small, kind=kind, which=which, window=False)
-        return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+        out = {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+        if "hann_band_power_db" in out and tiles(small):
+            out["hann_band_power_db"] = _expected_hann_band_power_db(small)
+        return out
+
+
+#: A reference tiles when the differences across its wrapped edges are at most this many times its
+#: interior neighbour differences (a seamless texture: about 1; a photo cut from a larger scene: > 2).
+TILE_RATIO = 1.5
+_SHIFTS = 8
+
+
+def tiles(image: np.ndarray) -> bool:
+    """Whether [H, W] ``image`` wraps around seamlessly (``TILE_RATIO``)."""
+    if image.ndim != 2 or min(image.shape) < 2:
+        return False
+    inside = np.abs(np.diff(image, axis=1)).mean() + np.abs(np.diff(image, axis=0)).mean()
+    across = np.abs(image[:, 0] - image[:, -1]).mean() + np.abs(image[0] - image[-1]).mean()
+    return bool(across <= TILE_RATIO * max(inside, 1e-30))
+
+
+def _expected_hann_band_power_db(image: np.ndarray) -> np.ndarray:
+    """The Hann-windowed band power of a tiling reference as its expected value, not one sample's: the
+    mean power over ``_SHIFTS`` circular shifts (evenly spaced along the diagonal) before the window.
+
+    Why: the window weights the centre of the image and fades out its border, so one windowed sample
+    depends on where the largest features happen to lie. Poly Haven's asphalt_02 scan, unshifted,
+    measures 5 and 8.6 dB below its own periodic spectrum in the two lowest bands, and within 1.2 dB
+    of it averaged over shifts; a texture fitted to the unshifted sample would need a narrower value
+    distribution than the scan's to match it. A texture that tiles is stationary in the same way, so
+    the two are compared like with like.
+    """
+    h, w = image.shape
+    powers = [
+        10.0
+        ** (
+            np.asarray(
+                stats_lib.band_power_db(np.roll(image, (k * h // _SHIFTS, k * w // _SHIFTS), (0, 1)), window=True)
+            )
+            / 10
+        )
+        for k in range(_SHIFTS)
+    ]
+    return 10.0 * np.log10(np.mean(powers, axis=0))
 
 
 def _stats_at_size(image: np.ndarray, kind: str, size: int) -> dict[str, list[float]]:

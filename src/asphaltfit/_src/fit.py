@@ -140,12 +140,16 @@ class _Parametrization:
     dtype: Any
     random_realization: bool
 
-    def start(self) -> dict[str, jax.Array]:
+    def start(self, tone_start=None) -> dict[str, jax.Array]:
+        """The free parameters at the config's values (``tone_start``: knots for a config without a curve)."""
         cfg, free = self.cfg, self.free
         amps0 = self.amplitudes0
         params: dict[str, np.ndarray] = {"log_amp": np.log(np.maximum(amps0, amps0.max() * 1e-12) / amps0.sum())}
         if "tone" in free:
-            curve = _resample_curve(cfg.tone, TONE_KNOTS) if cfg.tone else np.linspace(0, 1, TONE_KNOTS)
+            if cfg.tone:
+                curve = _resample_curve(cfg.tone, TONE_KNOTS)
+            else:
+                curve = np.linspace(0, 1, TONE_KNOTS) if tone_start is None else tone_start
             params["tone"] = tone.logits_from_curve(curve)
         if "frequencies" in free:
             params["log_freq"] = np.log([o.frequency for o in cfg.octaves])
@@ -164,7 +168,8 @@ class _Parametrization:
     def tone_knots(self) -> int:
         return TONE_KNOTS if "tone" in self.free else len(self.cfg.tone or ())
 
-    def octaves(self, p: dict, key: jax.Array) -> HeightParams:
+    def octaves(self, p: dict, key: jax.Array, offsets=None) -> HeightParams:
+        """Octave parameters; ``offsets`` (K, 2) replace the config's (another noise realization)."""
         cfg, dtype = self.cfg, self.dtype
         periods = np.asarray(cfg.spec.periods, np.float64)
         freq = jnp.asarray([o.frequency for o in cfg.octaves], dtype)
@@ -172,11 +177,20 @@ class _Parametrization:
             freq = jnp.where(jnp.asarray(periods > 0), freq, jnp.exp(p["log_freq"]))
         z = p["z"] if "z" in p else jnp.asarray([o.z for o in cfg.octaves], dtype)
         off = jnp.asarray(np.asarray([o.offset for o in cfg.octaves], np.float64).reshape(-1, 2), dtype)
-        if self.random_realization:
+        if offsets is not None:
+            off = jnp.asarray(offsets, dtype)
+        elif self.random_realization:
             span = jnp.asarray(np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE), dtype)
             off = jax.random.uniform(key, off.shape, dtype) * span[:, None]
         amp = float(self.amplitudes0.sum()) * jax.nn.softmax(p["log_amp"])
         return HeightParams(amp.astype(dtype), freq, z, off)
+
+    def realization_offsets(self, count: int, seed: int) -> list[np.ndarray | None]:
+        """``count`` noise realizations: the config's offsets, then offsets drawn within each octave's period."""
+        periods = np.asarray(self.cfg.spec.periods, np.float64)
+        span = np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE)[:, None]
+        rng = np.random.default_rng(seed)
+        return [None] + [rng.random((len(periods), 2)) * span for _ in range(count - 1)]
 
     def texture(self, p: dict, key: jax.Array) -> TextureParams:
         cfg, dtype = self.cfg, self.dtype
@@ -233,21 +247,27 @@ def make_fit(
 
     free = frozenset(fc.free)
     par = _Parametrization(cfg, free, dtype, fc.realization == "random")
-    params0 = par.start()
     spec = texture_spec(cfg, tone_knots=par.tone_knots)
     kinds = tuple(dict.fromkeys(t.kind for t in targets))
     moves_noise = bool(free & {"frequencies", "z"})
-    fixed_basis = None
+    count = fc.realizations if fc.realization == "several" else 1
+    offsets = par.realization_offsets(count, fc.seed)
+    key0 = jax.random.PRNGKey(0)
+    bases = None  # (R, K, size, size): the noise of each fixed realization, computed once
     if not moves_noise and not par.random_realization:
-        fixed_basis = noise_basis(par.octaves(params0, jax.random.PRNGKey(0)), spec.height, size)
+        start = par.start()
+        bases = jnp.stack([noise_basis(par.octaves(start, key0, o), spec.height, size) for o in offsets])
+    params0 = par.start(_matched_tone(cfg, par, targets, ref_stats, bases, size) if bases is not None else None)
     tx = _optimizer(fc, steps)
 
     def images(p, key, which=kinds):
         tp = par.texture(p, key)
-        if fixed_basis is not None:
-            basis = fixed_basis
+        if bases is not None:
+            basis = bases[jax.random.randint(key, (), 0, count)] if count > 1 else bases[0]
         elif moves_noise:
-            basis = noise_basis(tp.height, spec.height, size)
+            r = jax.random.randint(key, (), 0, count)
+            off = jnp.stack([jnp.asarray(par.octaves(p, key, o).offset) for o in offsets])[r]
+            basis = noise_basis(tp.height._replace(offset=off), spec.height, size)
         else:  # new offsets every step, nothing free inside the noise: forward only
             basis = jax.lax.stop_gradient(noise_basis(tp.height, spec.height, size))
         return target_images(spec, tp, which, size, basis=basis)
@@ -284,10 +304,28 @@ def make_fit(
         step=jax.jit(lambda state: step_refs(state, refs)),
         decode=par.decode,
         loss=lambda p, key: loss_refs(p, key, refs),
-        texture=lambda p, key: images(p, key, ("height",))["height"],
+        texture=lambda p, key: target_images(spec, par.texture(p, key), ("height",), size)["height"],
         names=tuple(f"{t.kind}.{n}" for t in targets for n, _ in t.weights),
         size=size,
         step_refs=step_refs,
         refs=refs,
         targets=tuple(targets),
     )
+
+
+def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: int) -> np.ndarray | None:
+    """Tone knots that histogram-match the start texture to the first height reference's quantiles:
+    ``c_i = Q_ref(F_start(x_i))`` (Heeger and Bergen's histogram step, as a start); None without one."""
+    if cfg.tone or "tone" not in par.free:
+        return None
+    for t, ref in zip(targets, ref_stats, strict=True):
+        if t.kind == "height" and "quantiles" in ref:
+            amps = np.asarray(par.amplitudes0)
+            raw = np.tensordot(amps / amps.sum(), np.asarray(bases[0], np.float64), axes=1)
+            h = np.sort(((raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)).ravel())
+            knots = np.linspace(0, 1, TONE_KNOTS)
+            cdf = np.searchsorted(h, knots, side="right") / h.size
+            q = np.asarray(ref["quantiles"], np.float64)
+            p = (np.arange(q.size) + 0.5) / q.size
+            return np.interp(cdf, p, q)
+    return None

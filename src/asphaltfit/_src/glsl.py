@@ -40,6 +40,7 @@ from asphaltfit._src.config import Config
 from asphaltfit._src.normals import RING8, SEPARABLE_KERNELS, Stencil
 from asphaltfit._src.shading import view_matrix
 from asphaltfit._src.texture import raw_height_tiled, texture_params, texture_spec
+from asphaltfit._src.tone import tangents as tone_tangents
 
 __all__ = ["glsl_source", "road_shader_source"]
 
@@ -178,14 +179,20 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
     if cfg.tone:
         kn = len(cfg.tone)
         knots = ", ".join(glsl_float(c) for c in cfg.tone)
+        slopes = ", ".join(glsl_float(m / (kn - 1)) for m in tone_tangents(np.asarray(cfg.tone, np.float64)))
         tone = (
-            f"// Tone curve: {kn} knots at evenly spaced inputs, linear between them.\n"
+            f"// Tone curve: {kn} knots at evenly spaced inputs, joined by a monotone cubic Hermite spline\n"
+            "// (Fritsch-Carlson; the tangents per knot spacing are precomputed).\n"
             f"const float ASPHALT_TONE[{kn}] = float[{kn}]({knots});\n"
+            f"const float ASPHALT_TONE_SLOPE[{kn}] = float[{kn}]({slopes});\n"
             "float asphalt_tone(float h) {\n"
             f"    float x = clamp(h, 0.0, 1.0) * {glsl_float(kn - 1)};\n"
             f"    int i = clamp(int(floor(x)), 0, {kn - 2});\n"
             "    float t = x - float(i);\n"
-            "    return ASPHALT_TONE[i] * (1.0 - t) + ASPHALT_TONE[i + 1] * t;\n"
+            "    float t2 = t * t;\n"
+            "    float t3 = t2 * t;\n"
+            "    return (2.0 * t3 - 3.0 * t2 + 1.0) * ASPHALT_TONE[i] + (t3 - 2.0 * t2 + t) * ASPHALT_TONE_SLOPE[i]\n"
+            "        + (-2.0 * t3 + 3.0 * t2) * ASPHALT_TONE[i + 1] + (t3 - t2) * ASPHALT_TONE_SLOPE[i + 1];\n"
             "}\n\n"
         )
         tone_call = "asphalt_tone(h)"

@@ -17,7 +17,7 @@ Conventions, stated once for the whole module:
 
 Statistics (``N = min(H, W)``):
 
-``band_power_db`` [K], ``K = floor(log2 N) - 1``
+``band_power_db`` [K], ``K = floor(log2 N)``
     ``x = w * (h - mean(h))`` with ``w = 1``, or with ``window=True`` the periodic 2-D Hann window
     ``w(y, x) = sin^2(pi y / H) sin^2(pi x / W)``. ``P(f) = |DFT2(x)(f)|^2 / sum(w^2)``: normalized
     so that white noise of variance s^2 has ``E P(f) = s^2`` at every f != 0, windowed or not (the
@@ -25,17 +25,28 @@ Statistics (``N = min(H, W)``):
     = sqrt(fy^2 + fx^2)`` with ``fy = fftfreq(H)``, ``fx = fftfreq(W)``. Band ``k = 0 .. K-1`` holds
     ``2^-(k+1) <= r < 2^-k`` (k = 0 is the finest, wavelengths of 1 to 2 pixels, the corners r up to
     0.707 included), value ``10 log10(mean_{f in band k} P(f) + EPS)``: the mean over the full
-    frequency plane (both Hermitian halves). DC (r = 0) is in no band and the mean is removed; the
-    lowest octave ``1/N <= r < 2/N`` is left out (it holds only 4 independent frequencies, too noisy
-    to fit). The Hann window's own spectrum spans one bin each side of DC (radius <= sqrt(2) bins <
-    2), so what is left of the mean never leaks into a band. White noise of variance s^2 gives ``10
-    log10(s^2)`` in every band.
+    frequency plane (both Hermitian halves). DC (r = 0) is in no band and the mean is removed. The
+    lowest octave ``1/N <= r < 2/N`` is included although it holds only 8 frequencies (4 independent:
+    one sample's value scatters by about 2 dB): it carries the texture's largest features, and a fit
+    matches the expected statistics of several noise realizations (``fit.realization = "several"``),
+    not one sample's. White noise of variance s^2 gives ``10 log10(s^2)`` in every band.
+``hann_band_power_db`` [K]
+    ``band_power_db`` with the Hann window, whatever ``window`` says. A texture that tiles measures
+    nearly the same either way; a scan or photo that does not quite tile (a brightness trend, a seam)
+    does not: its wrap-around step adds power falling as 1/f^2, 5-8 dB in the two lowest bands of
+    Poly Haven's asphalt_02 scan. Fit this one to match what the scan's surface holds, not its seams.
 ``quantiles`` [Q], ``Q = QUANTILE_COUNT = 64``
     Sorted values ``v_0 <= .. <= v_{n-1}`` of the n pixels; at the midpoint probabilities ``p_i = (i
     + 1/2) / Q`` the value at fractional rank ``t_i = p_i n - 1/2`` (clamped to [0, n-1]), linear
     between neighbouring ranks (numpy's ``method="hazen"``). Then ``mean_i |qa_i - qb_i|`` is the
     midpoint-rule Wasserstein-1 distance ``integral_0^1 |Qa(p) - Qb(p)| dp`` between the two value
     distributions.
+``level_histogram`` [256]
+    The share of pixels at each 8-bit level ``j / 255``: a pixel of value ``v`` (clipped to [0, 1]) adds
+    ``1 - frac`` to level ``floor(255 v)`` and ``frac`` to the next (linear binning, so the histogram is
+    differentiable in ``v``); divided by the pixel count. Distance: ``sqrt(sum (a - b)^2)``. It sees
+    what 64 quantiles cannot: a density spike, one grey level holding 15% of the pixels instead of 3%
+    (posterization), costs about 0.12 here and almost nothing in W1.
 ``slope_quantiles`` [Q]
     Quantiles of ``|grad h| = sqrt(gx^2 + gy^2)``, ``gx = (h[y, x+1] - h[y, x-1]) / 2``, ``gy =
     (h[y+1, x] - h[y-1, x]) / 2`` (periodic central differences, height units per pixel).
@@ -93,6 +104,7 @@ from asphaltfit._src.numerics import safe_sqrt
 
 EPS = 1e-12
 QUANTILE_COUNT = 64
+HISTOGRAM_LEVELS = 256  # the 8-bit levels
 
 _BINOMIAL = (1.0 / 16, 4.0 / 16, 6.0 / 16, 4.0 / 16, 1.0 / 16)  # [1, 4, 6, 4, 1] / 16, sums to 1
 
@@ -104,8 +116,8 @@ def _to_db(power: jax.Array) -> jax.Array:
 
 
 def _band_count(shape: tuple[int, ...]) -> int:
-    """K = floor(log2 min(H, W)) - 1 octave bands."""
-    return max(int(math.floor(math.log2(min(shape)))) - 1, 0)
+    """K = floor(log2 min(H, W)) octave bands, the lowest (1/N <= r < 2/N) included."""
+    return max(int(math.floor(math.log2(min(shape)))), 0)
 
 
 def _level_count(shape: tuple[int, ...]) -> int:
@@ -220,7 +232,7 @@ def band_power_db(image: jax.Array, *, window: bool = False) -> jax.Array:
         photos.
 
     Returns:
-      [K] with K = floor(log2 min(H, W)) - 1; entry k covers 2^-(k+1) <= r < 2^-k cycles/pixel.
+      [K] with K = floor(log2 min(H, W)); entry k covers 2^-(k+1) <= r < 2^-k cycles/pixel.
     """
     _check_image(image, 2, "band_power_db")
     return _to_db(_band_means(image, window=window))
@@ -246,6 +258,31 @@ def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
     frac = jnp.asarray(t - lo, flat.dtype)
     picked = flat[_rank_indices(flat, np.concatenate([lo, hi]))]
     return (1 - frac) * picked[:count] + frac * picked[count:]
+
+
+def level_histogram(values: jax.Array, *, levels: int = HISTOGRAM_LEVELS) -> jax.Array:
+    """Share of the values at each of ``levels`` evenly spaced levels ``j / (levels - 1)`` of [0, 1]
+    (module docstring), by linear (triangle) binning: differentiable in the values, [levels], sums to 1."""
+    flat = jnp.ravel(values)
+    t = jnp.clip(flat, 0.0, 1.0) * (levels - 1)
+    i = jnp.clip(jnp.floor(lax.stop_gradient(t)), 0, levels - 2).astype(jnp.int32)
+    frac = t - i.astype(t.dtype)
+    counts = jax.ops.segment_sum(1 - frac, i, num_segments=levels) + jax.ops.segment_sum(
+        frac, i + 1, num_segments=levels
+    )
+    return counts / flat.shape[0]
+
+
+def histogram_distance(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Euclidean distance ``sqrt(sum (a - b)^2)`` between two level histograms; gradient 0 where equal.
+
+    Not total variation: with linear binning a pixel's gradient is the difference of the distance's
+    slopes at its two levels, which for TV (slopes +-1) vanishes wherever both levels differ the same
+    way, so a sparse histogram would not pull at all; squared differences always pull, and most where
+    one level holds far more than its share (a spike of 0.12 costs 0.12, spread noise of 0.003 per
+    level 0.05).
+    """
+    return safe_sqrt(jnp.sum((a - b) ** 2))
 
 
 def wasserstein1(qa: jax.Array, qb: jax.Array) -> jax.Array:
@@ -409,9 +446,16 @@ for _stat in (
     Statistic(
         name="band_power_db",
         kinds=_SCALAR,
-        min_size=4,  # K = floor(log2 N) - 1 >= 1
+        min_size=4,  # K = floor(log2 N) >= 2
         distance=rms_distance,
         compute=lambda image, *, window, shared: band_power_db(image, window=window),
+    ),
+    Statistic(
+        name="hann_band_power_db",
+        kinds=_SCALAR,
+        min_size=4,
+        distance=rms_distance,
+        compute=lambda image, *, window, shared: band_power_db(image, window=True),
         default_for=_SCALAR,
     ),
     Statistic(
@@ -421,6 +465,14 @@ for _stat in (
         distance=wasserstein1,
         compute=lambda image, **_: quantiles(image),
         default_for=_SCALAR,
+    ),
+    Statistic(
+        name="level_histogram",
+        kinds=_SCALAR,
+        min_size=1,
+        distance=histogram_distance,
+        compute=lambda image, **_: level_histogram(image),
+        default_for=("height",),
     ),
     Statistic(
         name="slope_quantiles",

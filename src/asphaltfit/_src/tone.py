@@ -1,4 +1,4 @@
-"""Monotone tone curves: a piecewise-linear map of normalized [0, 1] heights onto stored [0, 1] values.
+"""Monotone tone curves: a smooth, strictly increasing map of normalized [0, 1] heights onto stored values.
 
 Why: a sum of simplex octaves, min/max normalized, fills [0, 1] with a nearly symmetric, bell-shaped
 value distribution. A real height scan is stored with its own range (asphalt_02's values span about
@@ -6,10 +6,23 @@ value distribution. A real height scan is stored with its own range (asphalt_02'
 A tone curve applied after normalization lets a fit match the reference's values without touching the
 octaves' spectral shape more than needed.
 
-Definition: ``K`` knots at evenly spaced inputs ``x_i = i / (K - 1)`` with outputs
-``0 <= c_0 <= c_1 <= ... <= c_{K-1} <= 1``, linear between knots. A fit parametrizes it by ``K + 1``
-unconstrained logits ``t``: ``w = softmax(t)`` are the gaps below the first knot, between knots and above
-the last, so ``c_i = w_0 + ... + w_i``; every parameter value is a valid monotone curve inside [0, 1].
+Definition: ``K`` knots at evenly spaced inputs ``x_i = i / (K - 1)`` with outputs ``c_0 < c_1 < ... <
+c_{K-1}``, joined by the monotone cubic Hermite spline of Fritsch and Carlson (1980) with Fritsch and
+Butland's tangents: secants ``d_i = (c_{i+1} - c_i) (K - 1)``; interior tangents the harmonic mean
+``m_i = 2 d_{i-1} d_i / (d_{i-1} + d_i)`` (0 where either secant is 0); end tangents ``m_0 = d_0``,
+``m_{K-1} = d_{K-2}``. The curve is C1 (no kinks, so no density steps), passes through every knot and is
+monotone; where every secant is positive its slope is at least half the smallest secant (a harmonic mean
+is at most twice its smaller term, and a Hermite cubic with end slopes ``<= 2 d`` keeps a slope of at
+least ``d / 2``). Inputs are clipped to [0, 1].
+
+Why a slope floor: where a tone curve is flat, many input values map onto a few output values: a
+plateau of one grey level with dithered edges (posterization), which a quantile loss barely sees. A fit
+therefore parametrizes the curve with a floor on every secant: ``K + 1`` unconstrained logits ``t``,
+``w = softmax(t)``; ``w_0`` is the gap below the first knot and ``w_K`` above the last (the output range
+``[c_0, c_{K-1}]`` comes out of the fit, inside [0, 1]); the inner gaps share the range ``R = w_1 + ... +
+w_{K-1}`` as ``g_i = R (f / (K - 1) + (1 - f) w_i / R)``, so every secant is at least ``f`` times the
+mean slope ``R`` (``f = SLOPE_FLOOR``) and the steepest-to-flattest density ratio the curve can add is
+at most ``2 / f``.
 """
 
 from __future__ import annotations
@@ -18,28 +31,66 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["apply_tone", "curve_from_logits", "logits_from_curve"]
+from asphaltfit._src.numerics import safe_ratio
 
+__all__ = ["SLOPE_FLOOR", "apply_tone", "curve_from_logits", "logits_from_curve", "tangents"]
+
+#: Each secant of a fitted curve is at least this fraction of its mean slope.
+SLOPE_FLOOR = 0.25
 _GAP_FLOOR = 1e-6
 
 
-def apply_tone(h: jax.Array, curve: jax.Array) -> jax.Array:
-    """Maps [0, 1] heights through the piecewise-linear curve with outputs ``curve`` at even knots."""
+def tangents(curve):
+    """Fritsch-Butland tangents (per unit input) at the knots of ``curve`` (module docstring); NumPy or JAX."""
+    xp = np if isinstance(curve, np.ndarray) else jnp
     k = curve.shape[0]
+    d = (curve[1:] - curve[:-1]) * (k - 1)
+    if k == 2:
+        return xp.stack([d[0], d[0]])
+    a, b = d[:-1], d[1:]
+    positive = (a > 0) & (b > 0)
+    if xp is np:
+        inner = np.where(positive, 2 * a * b / np.where(positive, a + b, 1.0), 0.0)
+    else:
+        inner = jnp.where(positive, safe_ratio(2 * a * b, a + b, 0.0), 0.0)
+    return xp.concatenate([d[:1], inner, d[-1:]])
+
+
+def apply_tone(h: jax.Array, curve: jax.Array) -> jax.Array:
+    """Maps [0, 1] heights through the monotone cubic with outputs ``curve`` at even knots (module docstring)."""
+    k = curve.shape[0]
+    c = curve.astype(h.dtype)
+    if k == 1:
+        return jnp.broadcast_to(c[0], h.shape)
+    m = tangents(c) / (k - 1)  # per knot spacing
     x = jnp.clip(h, 0.0, 1.0) * (k - 1)
     i = jnp.clip(jnp.floor(x), 0, k - 2).astype(jnp.int32)
     t = x - i.astype(x.dtype)
-    c = curve.astype(h.dtype)
-    return c[i] * (1.0 - t) + c[i + 1] * t
+    t2 = t * t
+    t3 = t2 * t
+    h00 = 2 * t3 - 3 * t2 + 1
+    h10 = t3 - 2 * t2 + t
+    h01 = -2 * t3 + 3 * t2
+    h11 = t3 - t2
+    return h00 * c[i] + h10 * m[i] + h01 * c[i + 1] + h11 * m[i + 1]
 
 
-def curve_from_logits(logits: jax.Array) -> jax.Array:
-    """``K + 1`` unconstrained logits -> ``K`` non-decreasing knot outputs inside [0, 1]."""
-    return jnp.cumsum(jax.nn.softmax(logits))[:-1]
+def curve_from_logits(logits: jax.Array, *, floor: float = SLOPE_FLOOR) -> jax.Array:
+    """``K + 1`` unconstrained logits -> ``K`` increasing knot outputs inside [0, 1], secants floored."""
+    w = jax.nn.softmax(logits)
+    inner = w[1:-1]
+    span = jnp.sum(inner)
+    gaps = span * floor / inner.shape[0] + (1 - floor) * inner
+    return jnp.concatenate([w[:1], w[0] + jnp.cumsum(gaps)])
 
 
-def logits_from_curve(curve) -> np.ndarray:
-    """Logits whose curve is ``curve`` (gaps below ``1e-6`` are raised to it); identity: [0, .., 1]."""
+def logits_from_curve(curve, *, floor: float = SLOPE_FLOOR) -> np.ndarray:
+    """Logits whose curve is ``curve`` where that curve obeys the floor; otherwise the nearest such curve
+    (its flat gaps raised to the floor). Identity: ``[0, .., 1]``."""
     c = np.clip(np.asarray(curve, np.float64), 0.0, 1.0)
-    gaps = np.diff(np.concatenate([[0.0], c, [1.0]]))
-    return np.log(np.maximum(gaps, _GAP_FLOOR))
+    gaps = np.maximum(np.diff(np.concatenate([[0.0], c, [1.0]])), _GAP_FLOOR)
+    inner = gaps[1:-1]
+    span = inner.sum()
+    shares = np.maximum((inner - span * floor / inner.size) / (1 - floor), _GAP_FLOOR * span)
+    w = np.concatenate([gaps[:1], shares * span / shares.sum(), gaps[-1:]])
+    return np.log(w / w.sum())
