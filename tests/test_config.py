@@ -34,7 +34,8 @@ HEIGHT_STATS = (
 )
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
 FREE = '"amplitudes", "tone", "frequencies", "z", "depth"'
-WHOLE_2D = "an even whole number of cells across texture.size for a periodic 2D octave"
+KINDS_4D = 'octaves[0].kind: got "4d"; expected one of "2d", "3d", "ridged", "billow", "cracks", "plates"'
+WHOLE_2D = "an even whole number of cells across texture.size for a periodic 2d octave"
 
 # (config text, the one problem it has: "<dotted.key>: <what was wrong>; expected <what>[; try <TOML>]")
 CASES = [
@@ -66,11 +67,19 @@ CASES = [
     ("octaves = [3]\n", "octaves[0]: got 3; expected a table"),
     (
         OCT + "amplitdue = 1.0\n",
-        "octaves[0].amplitdue: unknown key; expected one of kind, frequency, amplitude, z, offset, periodic;"
+        "octaves[0].amplitdue: unknown key; expected one of kind, frequency, amplitude, z, offset, periodic, jitter,"
+        " width, sharpness, warp;"
         " try amplitude = 1.0",
     ),
-    (OCT.replace('"2d"', '"4d"'), 'octaves[0].kind: got "4d"; expected one of "2d", "3d"'),
-    (OCT.replace('"2d"', '"3D"'), 'octaves[0].kind: got "3D"; expected one of "2d", "3d"; try kind = "3d"'),
+    (OCT.replace('"2d"', '"4d"'), KINDS_4D),
+    (OCT.replace('"2d"', '"3D"'), KINDS_4D.replace('"4d"', '"3D"') + '; try kind = "3d"'),
+    (OCT.replace("amplitude = 1.0", "amplitude = 1.0\njitter = 1.5"), "octaves[0].jitter: got 1.5; expected a number in [0, 1]"),
+    (OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwidth = 0"), "octaves[0].width: got 0; expected a number in (0, 1]"),
+    (
+        OCT.replace("amplitude = 1.0", "amplitude = 1.0\nsharpness = -1"),
+        "octaves[0].sharpness: got -1; expected a number in (0, 64]",
+    ),
+    (OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwarp = 9"), "octaves[0].warp: got 9; expected a number in [0, 4]"),
     (OCT.replace("0.0625", "-1"), "octaves[0].frequency: got -1; expected a number in (0, 64]"),
     (OCT.replace("0.0625", '"high"'), 'octaves[0].frequency: got "high"; expected a number in (0, 64]'),
     (OCT.replace("1.0", "-3"), "octaves[0].amplitude: got -3; expected a number >= 0"),

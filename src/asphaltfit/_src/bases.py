@@ -1,32 +1,61 @@
 """Noise bases: the registry of octave kinds a height field can sum (kind -> JAX kernel, GLSL port).
 
 An octave's ``kind`` in a config names an entry of :data:`BASES`. Each entry says how to evaluate one
-octave's unit-amplitude noise on lattice coordinates, whether it has a periodic (tileable) form, and how
+octave's unit-amplitude field on lattice coordinates, whether it has a periodic (tileable) form, and how
 the GLSL writer calls its port. ``height.py`` evaluates octaves only through this registry and
 ``glsl.py`` writes only what it finds here, refusing a kind without a GLSL port instead of writing
 another noise in its place.
 
 Kernel signature (traced arrays, lattice units; ``variant`` and ``periodic`` are static)::
 
-    kernel(x, y, z, period, *, periodic: bool, variant: str) -> noise values in [-1, 1]
+    kernel(x, y, z, period, shape, *, periodic: bool, variant: str) -> field values
 
 ``period`` is the octave's period in lattice cells along x and y (a traced scalar; ignored when
-``periodic`` is False). 2D kinds ignore ``z``.
+``periodic`` is False); ``shape`` holds the octave's shape parameters (:class:`Shape`). 2D kinds ignore
+``z``.
 
-Adding a noise kind: write its JAX kernel (in ``noise.py`` or its own module), its GLSL port, add one
-:class:`NoiseBasis` here, and test it against an independent oracle.
+The kinds, each combined into the height by ``amplitude * field`` (a sum; a field below 0 digs in):
+
+==========  =========================================================================  ===========
+kind        field                                                                      range
+==========  =========================================================================  ===========
+``2d``      GLM simplex(vec2), or the periodic psrdnoise-style lattice (``noise.py``)   [-1, 1]
+``3d``      a z-slice of simplex(vec3) (GLM, ``fixed`` variant, or periodic)           [-1, 1]
+``ridged``  ``max(1 - |n|_e, 0)^sharpness`` of a 2D simplex ``n``: sharp ridges        [0, 1]
+``billow``  ``|n|_e`` of a 2D simplex: billowy bumps with soft creases                 [0, 1)
+``cracks``  ``-(1 - smoothstep(0, width, F2 - F1))`` of cellular noise: crack lines    [-1, 0]
+            (valleys of half-width ``width`` cells) on the edges of the cells
+``plates``  the cell value of cellular noise's nearest point: flat plates at random    [-1, 1]
+            heights, bounded by steps where cracks would run
+==========  =========================================================================  ===========
+
+``|n|_e = sqrt(n^2 + 1e-6) - 1e-3`` and the cellular field are ``cellular.py``'s (F1, F2: distances to
+the nearest and second-nearest feature point, ``jitter`` their displacement in the cell). Any kind may
+be domain-warped (``warp = a`` cells): its coordinates are moved by ``a`` times two decorrelated 2D
+simplex fields at the octave's own lattice, periodic with it, so cracks meander instead of running
+straight and periodic octaves still tile.
+
+The cellular kinds are exact (a min over feature points): their value is not differentiable across cell
+boundaries in the coordinates, so a fit frees only their amplitudes (their noise is then computed once,
+like every octave's); jitter, width, sharpness and warp are set in the config.
+
+Adding a noise kind: write its JAX kernel (in ``noise.py``, ``cellular.py`` or its own module), its GLSL
+port, add one :class:`NoiseBasis` here, and test it against an independent oracle.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import noise
+from asphaltfit._src import cellular, cellular_glsl, noise
 
-__all__ = ["NoiseBasis", "BASES", "basis", "glsl_float"]
+__all__ = ["NoiseBasis", "Shape", "BASES", "basis", "glsl_float", "glsl_sources", "warp"]
 
 
 def glsl_float(v) -> str:
@@ -37,6 +66,15 @@ def glsl_float(v) -> str:
     return np.format_float_scientific(v32, unique=True)
 
 
+class Shape(NamedTuple):
+    """An octave's shape parameters (traced scalars inside a kernel; see ``height.Octave``)."""
+
+    jitter: jax.Array  # cellular feature-point displacement in [0, 1]
+    width: jax.Array  # crack half-width in cells
+    sharpness: jax.Array  # ridge exponent
+    warp: jax.Array  # domain warp in cells
+
+
 @dataclasses.dataclass(frozen=True)
 class NoiseBasis:
     """One octave kind.
@@ -44,29 +82,31 @@ class NoiseBasis:
     Attributes:
       kind: the config's ``kind`` string.
       dims: 2 (a plane) or 3 (a z-slice of a volume).
-      kernel: ``(x, y, z, period, *, periodic, variant) -> values`` (module docstring).
-      periodic: whether a periodic form exists (``periodic = true`` in a config).
-      glsl_source: GLSL functions the calls need (several kinds may share one source).
-      glsl_call: ``(xy, z, period, variant) -> str``: the GLSL expression of the unit noise at the
-        ``vec2`` expression ``xy`` (``z``: the slice as a float; ``period``: cells, 0 = not periodic).
+      kernel: ``(x, y, z, period, shape, *, periodic, variant) -> values`` (module docstring).
+      even_period: a periodic octave needs an even period (the hexagonal 2D simplex lattice).
+      glsl_source: GLSL functions the calls need besides the simplex source, which is always written
+        (several kinds may share one source).
+      glsl_call: ``(xy, octave, period, variant) -> str``: the GLSL expression of the unit field at the
+        ``vec2`` expression ``xy`` for ``height.Octave`` ``octave`` (``period``: cells, 0 = not periodic).
     """
 
     kind: str
     dims: int
     kernel: Callable
-    periodic: bool
+    even_period: bool
     glsl_source: str
-    glsl_call: Callable[[str, float, int, str], str]
+    glsl_call: Callable[[str, object, int, str], str]
 
 
-def _simplex2_kernel(x, y, z, period, *, periodic: bool, variant: str):
-    del z, variant  # a plane; GLM's 2D kernel has one variant
+def _simplex2_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    del z, shape, variant  # a plane; GLM's 2D kernel has one variant
     if periodic:
         return noise.periodic_simplex2(x, y, period, period)
     return noise.glm_simplex2(x, y)
 
 
-def _simplex3_kernel(x, y, z, period, *, periodic: bool, variant: str):
+def _simplex3_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    del shape
     if periodic:
         return noise.periodic_simplex3(x, y, z, period, period, 0.0)
     if variant == "glm":
@@ -74,19 +114,45 @@ def _simplex3_kernel(x, y, z, period, *, periodic: bool, variant: str):
     return noise.glm_simplex3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
 
 
-def _simplex2_glsl(xy: str, z: float, period: int, variant: str) -> str:
-    if period:
-        return f"asphalt_psrd2({xy}, vec2({glsl_float(period)}))"
-    return f"asphalt_glm2({xy})"
+def _ridged_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    return cellular.ridged(
+        _simplex2_kernel(x, y, z, period, shape, periodic=periodic, variant=variant), sharpness=shape.sharpness
+    )
 
 
-def _simplex3_glsl(xy: str, z: float, period: int, variant: str) -> str:
-    zs = glsl_float(z)
-    if period:
-        return f"asphalt_psrd3(vec3({xy}, {zs}), vec2({glsl_float(period)}))"
-    if variant == "glm":
-        return f"asphalt_glm3(vec3({xy}, {zs}), 0.6, 42.0, false)"
-    return f"asphalt_glm3(vec3({xy}, {zs}), 0.5, 105.0, true)"
+def _billow_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    return cellular.billow(_simplex2_kernel(x, y, z, period, shape, periodic=periodic, variant=variant))
+
+
+def _smoothstep(edge, t):
+    u = jnp.clip(t / edge, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def _cracks_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    del z, variant
+    w = cellular.worley_kernel((x, y), period, jitter=shape.jitter, periodic=periodic)
+    return _smoothstep(shape.width, w.f2 - w.f1) - 1.0
+
+
+def _plates_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    del z, variant
+    return cellular.worley_kernel((x, y), period, jitter=shape.jitter, periodic=periodic).cell
+
+
+# Decorrelating shifts of the two warp fields (lattice units; any values far from each other).
+_WARP_SHIFT_X = (17.3, 9.1)
+_WARP_SHIFT_Y = (-3.7, 31.9)
+
+
+def warp(x, y, period, amount, *, periodic: bool):
+    """Domain warp: ``(x + a n(x + sx), y + a n(y + sy))`` with two 2D simplex fields of the octave's
+    lattice (periodic with it when ``periodic``), ``a = amount`` in cells."""
+
+    def field(shift):
+        return _simplex2_kernel(x + shift[0], y + shift[1], None, period, None, periodic=periodic, variant="glm")
+
+    return x + amount * field(_WARP_SHIFT_X), y + amount * field(_WARP_SHIFT_Y)
 
 
 _SIMPLEX_GLSL = """\
@@ -256,10 +322,74 @@ float asphalt_psrd3(vec3 x, vec2 period) {
 """
 
 
+def _period_vec2(period: int) -> str:
+    return f"vec2({glsl_float(period)})"
+
+
+def _simplex2_glsl(xy: str, octave, period: int, variant: str) -> str:
+    return f"asphalt_psrd2({xy}, {_period_vec2(period)})" if period else f"asphalt_glm2({xy})"
+
+
+def _simplex3_glsl(xy: str, octave, period: int, variant: str) -> str:
+    zs = glsl_float(octave.z)
+    if period:
+        return f"asphalt_psrd3(vec3({xy}, {zs}), {_period_vec2(period)})"
+    if variant == "glm":
+        return f"asphalt_glm3(vec3({xy}, {zs}), 0.6, 42.0, false)"
+    return f"asphalt_glm3(vec3({xy}, {zs}), 0.5, 105.0, true)"
+
+
+def _ridged_glsl(xy: str, octave, period: int, variant: str) -> str:
+    return f"asphalt_ridged({_simplex2_glsl(xy, octave, period, variant)}, {glsl_float(octave.sharpness)})"
+
+
+def _billow_glsl(xy: str, octave, period: int, variant: str) -> str:
+    return f"asphalt_billow({_simplex2_glsl(xy, octave, period, variant)})"
+
+
+def _cracks_glsl(xy: str, octave, period: int, variant: str) -> str:
+    w = f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)})"
+    return f"asphalt_cracks({w}, {glsl_float(octave.width)})"
+
+
+def _plates_glsl(xy: str, octave, period: int, variant: str) -> str:
+    return f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)}).z"
+
+
+_CRACKS_GLSL = """\
+#ifndef ASPHALT_CRACKS
+#define ASPHALT_CRACKS
+// crack lines: -(1 - smoothstep(0, width, F2 - F1)), w = (f1, f2, cell) from asphalt_worley2
+float asphalt_cracks(vec3 w, float width) {
+    float u = clamp((w.y - w.x) / width, 0.0, 1.0);
+    return u * u * (3.0 - 2.0 * u) - 1.0;
+}
+#endif
+"""
+
+_WARP_GLSL = f"""\
+#ifndef ASPHALT_WARP
+#define ASPHALT_WARP
+// domain warp: p + amount * (n(p + sx), n(p + sy)) with the octave's own 2D simplex lattice
+vec2 asphalt_warp(vec2 p, float amount, vec2 period) {{
+    vec2 sx = vec2({glsl_float(_WARP_SHIFT_X[0])}, {glsl_float(_WARP_SHIFT_X[1])});
+    vec2 sy = vec2({glsl_float(_WARP_SHIFT_Y[0])}, {glsl_float(_WARP_SHIFT_Y[1])});
+    if (period.x > 0.0) return p + amount * vec2(asphalt_psrd2(p + sx, period), asphalt_psrd2(p + sy, period));
+    return p + amount * vec2(asphalt_glm2(p + sx), asphalt_glm2(p + sy));
+}}
+#endif
+"""
+
+_CELLULAR = cellular_glsl.glsl_snippets()
+
 #: Every octave kind, by its config name.
 BASES: dict[str, NoiseBasis] = {
     "2d": NoiseBasis("2d", 2, _simplex2_kernel, True, _SIMPLEX_GLSL, _simplex2_glsl),
-    "3d": NoiseBasis("3d", 3, _simplex3_kernel, True, _SIMPLEX_GLSL, _simplex3_glsl),
+    "3d": NoiseBasis("3d", 3, _simplex3_kernel, False, _SIMPLEX_GLSL, _simplex3_glsl),
+    "ridged": NoiseBasis("ridged", 2, _ridged_kernel, True, _CELLULAR["ridged"], _ridged_glsl),
+    "billow": NoiseBasis("billow", 2, _billow_kernel, True, _CELLULAR["billow"], _billow_glsl),
+    "cracks": NoiseBasis("cracks", 2, _cracks_kernel, False, _CELLULAR["worley2"] + _CRACKS_GLSL, _cracks_glsl),
+    "plates": NoiseBasis("plates", 2, _plates_kernel, False, _CELLULAR["worley2"], _plates_glsl),
 }
 
 
@@ -269,3 +399,15 @@ def basis(kind: str) -> NoiseBasis:
         return BASES[kind]
     except KeyError:
         raise ValueError(f"unknown octave kind {kind!r}; known: {sorted(BASES)}") from None
+
+
+def glsl_sources(octaves) -> str:
+    """The GLSL functions the octaves' calls need, each shared source once (the simplex source first:
+    the warp uses it)."""
+    parts = [_SIMPLEX_GLSL]
+    for o in octaves:
+        parts.append(basis(o.kind).glsl_source)
+    if any(o.warp for o in octaves):
+        parts.append(_WARP_GLSL)
+    text = "\n".join(dict.fromkeys(parts))
+    return text

@@ -130,7 +130,7 @@ import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
-__all__ = ["Worley", "billow", "ridged", "warp", "worley2", "worley3"]
+__all__ = ["Worley", "billow", "ridged", "warp", "worley2", "worley3", "worley_kernel"]
 
 # --- constants --------------------------------------------------------------------------------------
 _INV289 = 1.0 / 289.0  # the hash ring Z/289 (289 = 17^2); float32(1/289) in float32 arithmetic
@@ -334,6 +334,18 @@ def _cellular(coords, jitter, softness, period):
         jnp.asarray(period, dtype),
         wrap=any(p > 0 for p in period),
         relaxed=relaxed,
+    )
+
+
+def worley_kernel(coords: tuple[jax.Array, ...], period: jax.Array, *, jitter, periodic: bool) -> Worley:
+    """The exact field for the noise-basis registry (``bases.py``): ``coords`` (2 or 3 arrays of one
+    float dtype), ``period`` a traced scalar (cells along x and y; z does not wrap), ``periodic`` static.
+    The caller validates (``jitter`` in [0, 1], whole periods)."""
+    dtype = coords[0].dtype
+    zeros = (jnp.zeros((), dtype),) * (len(coords) - 2)
+    wrapped = jnp.stack([period, period, *zeros]).astype(dtype)[: len(coords)]
+    return _worley(
+        tuple(coords), jnp.asarray(jitter, dtype), jnp.zeros((), dtype), wrapped, wrap=periodic, relaxed=False
     )
 
 

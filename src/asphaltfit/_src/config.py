@@ -64,6 +64,7 @@ from pathlib import Path
 import tomli_w
 
 from asphaltfit._src import validate
+from asphaltfit._src.bases import BASES
 from asphaltfit._src.errors import ConfigErrors, Problem, UserError
 from asphaltfit._src.height import HeightSpec, Octave, height_spec
 from asphaltfit._src.normals import STENCILS
@@ -73,7 +74,8 @@ from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
 __all__ = ["Config", "FitConfig", "Target", "config_document", "dump_config", "load_config", "parse_config"]
 
 VARIANTS = ("glm", "fixed")
-OCTAVE_KINDS = ("2d", "3d")
+OCTAVE_KINDS = tuple(BASES)
+_DEFAULT_OCTAVE = Octave(kind="2d", frequency=1.0, amplitude=1.0)  # the shape parameters' defaults
 OPTIMIZERS = ("adam", "adamw", "sgd", "lamb")
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
 FREE = ("amplitudes", "tone", "frequencies", "z", "depth")
@@ -83,7 +85,7 @@ REALIZATIONS = ("fixed", "several", "random")
 
 TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "fit")
 TEXTURE_KEYS = ("size", "variant", "supersample")
-OCTAVE_KEYS = ("kind", "frequency", "amplitude", "z", "offset", "periodic")
+OCTAVE_KEYS = ("kind", "frequency", "amplitude", "z", "offset", "periodic", "jitter", "width", "sharpness", "warp")
 TONE_KEYS = ("curve",)
 NORMAL_KEYS = ("depth", "stencil", "wrap")
 FIT_KEYS = (
@@ -317,12 +319,12 @@ def _check_period(c: validate.Checker, where: str, kind: str, frequency: float, 
     cells = frequency * size
     period = int(round(cells))
     whole = period >= 1 and abs(cells - period) <= 1e-6 * max(1.0, cells)
-    if whole and (kind == "3d" or period % 2 == 0):
+    if whole and (not BASES[kind].even_period or period % 2 == 0):
         return
-    if kind == "2d":
+    if BASES[kind].even_period:
         # the hexagonal lattice of 2D simplex noise repeats every two rows: an even period
         fix = max(2, 2 * int(round(cells / 2))) if not whole else period + 1
-        expected = "an even whole number of cells across texture.size for a periodic 2D octave"
+        expected = f"an even whole number of cells across texture.size for a periodic {kind} octave"
     else:
         fix = max(1, period)
         expected = "a whole number of cells across texture.size for a periodic octave"
@@ -347,10 +349,19 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> list[Octa
         z = c.value(o, "z", where, validate.number(), default=0.0)
         offset = c.value(o, "offset", where, validate.vector(2), default=(0.0, 0.0))
         periodic = c.value(o, "periodic", where, validate.boolean, default=False)
-        if periodic and frequency_ok and size is not None:
+        d = _DEFAULT_OCTAVE
+        shape = {
+            "jitter": c.value(o, "jitter", where, validate.number(lo=0, hi=1), default=d.jitter),
+            "width": c.value(o, "width", where, validate.number(lo=0, hi=1, lo_open=True), default=d.width),
+            "sharpness": c.value(
+                o, "sharpness", where, validate.number(lo=0, hi=64, lo_open=True), default=d.sharpness
+            ),
+            "warp": c.value(o, "warp", where, validate.number(lo=0, hi=4), default=d.warp),
+        }
+        if periodic and frequency_ok and size is not None and kind in BASES:
             _check_period(c, where, kind, frequency, size)
         octaves.append(
-            Octave(kind=kind, frequency=frequency, amplitude=amplitude, z=z, offset=offset, periodic=periodic)
+            Octave(kind=kind, frequency=frequency, amplitude=amplitude, z=z, offset=offset, periodic=periodic, **shape)
         )
     return octaves
 
@@ -498,6 +509,7 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
             "z": float(o.z),
             "offset": [float(v) for v in o.offset],
             "periodic": bool(o.periodic),
+            **{k: float(getattr(o, k)) for k in ("jitter", "width", "sharpness", "warp")},
         }
         for o in cfg.octaves
     ]

@@ -45,7 +45,7 @@ import optax
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.height import HeightParams, check_aliasing, noise_basis
+from asphaltfit._src.height import HeightParams, check_aliasing, height_params, noise_basis
 from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
 from asphaltfit._src.texture import TextureParams, target_images, texture_spec
@@ -183,7 +183,8 @@ class _Parametrization:
             span = jnp.asarray(np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE), dtype)
             off = jax.random.uniform(key, off.shape, dtype) * span[:, None]
         amp = float(self.amplitudes0.sum()) * jax.nn.softmax(p["log_amp"])
-        return HeightParams(amp.astype(dtype), freq, z, off)
+        shape = height_params(cfg.octaves, dtype=dtype)  # jitter, width, sharpness, warp: not fitted
+        return shape._replace(amplitude=amp.astype(dtype), frequency=freq, z=z, offset=off)
 
     def realization_offsets(self, count: int, seed: int) -> list[np.ndarray | None]:
         """``count`` noise realizations: the config's offsets, then offsets drawn within each octave's period."""

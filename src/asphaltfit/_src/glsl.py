@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from asphaltfit._src.bases import basis, glsl_float
+from asphaltfit._src.bases import basis, glsl_float, glsl_sources
 from asphaltfit._src.config import Config
 from asphaltfit._src.normals import RING8, SEPARABLE_KERNELS, Stencil
 from asphaltfit._src.shading import view_matrix
@@ -59,7 +59,9 @@ def _octave_call(o, k: int, size: int, base_size: int, variant: str, period: int
         f"const vec2 ASPHALT_OFFSET{k} = vec2({glsl_float(ox)}, {glsl_float(oy)});\n"
     )
     xy = f"(px * ASPHALT_FREQ{k} + ASPHALT_OFFSET{k})"
-    expr = basis(o.kind).glsl_call(xy, o.z, period, variant)
+    if o.warp:
+        xy = f"asphalt_warp({xy}, {glsl_float(o.warp)}, vec2({glsl_float(period)}))"
+    expr = basis(o.kind).glsl_call(xy, o, period, variant)
     return decl, expr
 
 
@@ -256,8 +258,7 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
         + wrap_uv
         + "    return asphalt_height_texel(uv * ASPHALT_SIZE - 0.5);\n}\n\n"
     )
-    sources = dict.fromkeys(basis(o.kind).glsl_source for o in cfg.octaves)  # each shared source once
-    return header + "\n".join(sources) + "\n" + consts + "\n" + tone + height_fn + _normal_source(cfg, size)
+    return header + glsl_sources(cfg.octaves) + "\n" + consts + "\n" + tone + height_fn + _normal_source(cfg, size)
 
 
 def _scene_vec(v) -> str:

@@ -68,6 +68,10 @@ class Octave:
       z: slice position for 3D octaves (lattice units).
       offset: (x, y) shift in lattice units.
       periodic: periodic (tileable) noise with period ``frequency * base_size`` cells.
+      jitter: cellular kinds: feature-point displacement in [0, 1] (``bases.py``).
+      width: ``"cracks"``: crack half-width in cells.
+      sharpness: ``"ridged"``: the ridge exponent.
+      warp: domain warp of the octave's coordinates, in lattice cells (0: none; ``bases.py``).
     """
 
     kind: str
@@ -76,6 +80,10 @@ class Octave:
     z: float = 0.0
     offset: tuple[float, float] = (0.0, 0.0)
     periodic: bool = False
+    jitter: float = 1.0
+    width: float = 0.08
+    sharpness: float = 2.0
+    warp: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +103,11 @@ class HeightSpec:
     base_size: int
     variant: str = "glm"
     supersample: int = 1
+    warped: tuple[bool, ...] = ()  # per octave, whether it has a domain warp (empty: none has)
+
+    def __post_init__(self):
+        if not self.warped:
+            object.__setattr__(self, "warped", (False,) * len(self.kinds))
 
     @property
     def groups(self) -> tuple[tuple[str, bool, tuple[int, ...]], ...]:
@@ -112,6 +125,10 @@ class HeightParams(NamedTuple):
     frequency: jax.Array  # (K,) float, lattice cells per pixel at the base size
     z: jax.Array  # (K,) float, 3D slice positions (ignored for 2D octaves)
     offset: jax.Array  # (K, 2) float, (x, y) lattice offsets
+    jitter: jax.Array  # (K,) float, cellular feature-point jitter in [0, 1]
+    width: jax.Array  # (K,) float, crack half-width in cells
+    sharpness: jax.Array  # (K,) float, ridge exponent > 0
+    warp: jax.Array  # (K,) float, domain-warp amount in cells
 
 
 def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "glm", supersample: int = 1) -> HeightSpec:
@@ -131,8 +148,13 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
         raise ValueError(f"base_size must be a positive integer, got {base_size!r}")
     kinds, periods = [], []
     for k, o in enumerate(octaves):
-        if o.kind not in ("2d", "3d"):
-            raise ValueError(f"octave {k}: kind must be '2d' or '3d', got {o.kind!r}")
+        if o.kind not in bases.BASES:
+            raise ValueError(f"octave {k}: kind must be one of {sorted(bases.BASES)}, got {o.kind!r}")
+        if not 0.0 <= o.jitter <= 1.0 or not o.width > 0 or not o.sharpness > 0 or not np.isfinite(o.warp):
+            raise ValueError(
+                f"octave {k}: needs jitter in [0, 1], width > 0, sharpness > 0 and a finite warp, got"
+                f" {o.jitter!r}, {o.width!r}, {o.sharpness!r}, {o.warp!r}"
+            )
         if not (np.isfinite(o.frequency) and o.frequency > 0):
             raise ValueError(f"octave {k}: frequency must be a positive number, got {o.frequency!r}")
         if not (np.isfinite(o.amplitude) and o.amplitude >= 0):
@@ -147,14 +169,15 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
                     f" cells, got {o.frequency!r} * {base_size} = {cells:g};"
                     f" try frequency = {max(1, period)}/{base_size}"
                 )
-            if o.kind == "2d" and period % 2:
+            if bases.basis(o.kind).even_period and period % 2:
                 raise ValueError(
                     f"octave {k}: a periodic 2D octave needs an even period (the hexagonal lattice"
                     f" repeats every two rows), got {period} cells; try frequency = {period + 1}/{base_size}"
                 )
         kinds.append(o.kind)
         periods.append(period)
-    return HeightSpec(tuple(kinds), tuple(periods), int(base_size), variant, int(supersample))
+    warped = tuple(bool(o.warp != 0) for o in octaves)
+    return HeightSpec(tuple(kinds), tuple(periods), int(base_size), variant, int(supersample), warped)
 
 
 def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightParams:
@@ -164,6 +187,10 @@ def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightPara
         frequency=jnp.asarray([o.frequency for o in octaves], dtype),
         z=jnp.asarray([o.z for o in octaves], dtype),
         offset=jnp.asarray([tuple(o.offset) for o in octaves], dtype).reshape(len(octaves), 2),
+        jitter=jnp.asarray([o.jitter for o in octaves], dtype),
+        width=jnp.asarray([o.width for o in octaves], dtype),
+        sharpness=jnp.asarray([o.sharpness for o in octaves], dtype),
+        warp=jnp.asarray([o.warp for o in octaves], dtype),
     )
 
 
@@ -208,15 +235,19 @@ def _noise_window(params: HeightParams, spec: HeightSpec, r0, c0, *, width: int,
     for kind, periodic, idx in spec.groups:
         ix = np.asarray(idx)
         periods = jnp.asarray([spec.periods[k] for k in idx], dtype)
-        xs = (params.frequency[ix] * scale, params.z[ix], params.offset[ix, 0], params.offset[ix, 1], periods)
+        shapes = bases.Shape(params.jitter[ix], params.width[ix], params.sharpness[ix], params.warp[ix])
+        xs = (params.frequency[ix] * scale, params.z[ix], params.offset[ix, 0], params.offset[ix, 1], periods, shapes)
         kernel = bases.basis(kind).kernel
+        warped = any(spec.warped[k] for k in idx)
 
-        def one(freq, z, ox, oy, period, kernel=kernel, periodic=periodic):
+        def one(freq, z, ox, oy, period, shape, kernel=kernel, periodic=periodic, warped=warped):
             if periodic:  # offsets wrapped by the period keep float32 coordinates small and exact
                 ox, oy = noise.wrap_lattice(ox, period), noise.wrap_lattice(oy, period)
             x = jnp.broadcast_to((cols * freq + ox)[None, :], grid_shape)
             y = jnp.broadcast_to((rows * freq + oy)[:, None], grid_shape)
-            n = kernel(x, y, z, period, periodic=periodic, variant=spec.variant)
+            if warped:
+                x, y = bases.warp(x, y, period, shape.warp, periodic=periodic)
+            n = kernel(x, y, z, period, shape, periodic=periodic, variant=spec.variant)
             if s > 1:
                 n = n.reshape(h, s, w, s).mean(axis=(1, 3))
             return n
