@@ -130,13 +130,15 @@ import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
+from asphaltfit._src import noise
+
 __all__ = ["Worley", "billow", "ridged", "warp", "worley2", "worley3", "worley_kernel"]
 
 # --- constants --------------------------------------------------------------------------------------
-_INV289 = 1.0 / 289.0  # the hash ring Z/289 (289 = 17^2); float32(1/289) in float32 arithmetic
-_INV144 = 1.0 / 144.0  # cell value v = h / 144 - 1 maps h in {0, ..., 288} onto [-1, 1]
-_ABS_EPS = 1e-3  # e of the smooth |n|_e = sqrt(n^2 + e^2) - e
-_ABS_EPS2 = 1e-6  # e^2, written out so float32 and GLSL round the same literal
+INV289 = 1.0 / 289.0  # the hash ring Z/289 (289 = 17^2); float32(1/289) in float32 arithmetic
+INV144 = 1.0 / 144.0  # cell value v = h / 144 - 1 maps h in {0, ..., 288} onto [-1, 1]
+ABS_EPS = 1e-3  # e of the smooth |n|_e = sqrt(n^2 + e^2) - e
+ABS_EPS2 = 1e-6  # e^2, written out so float32 and GLSL round the same literal
 
 
 class Worley(NamedTuple):
@@ -153,7 +155,7 @@ class Worley(NamedTuple):
 def _mod289(h):
     """``h mod 289`` for integer-valued ``h`` below 2^24, exact: the product by the float32 reciprocal
     can land one multiple off (289 k * (1/289) -> k - ulp), which the two corrections undo."""
-    r = h - jnp.floor(h * _INV289) * 289.0
+    r = h - jnp.floor(h * INV289) * 289.0
     r = jnp.where(r >= 289.0, r - 289.0, r)
     return jnp.where(r < 0.0, r + 289.0, r)
 
@@ -192,8 +194,8 @@ def _cell_hash(cells):
         h = _permute(c if h is None else h + c)
         if step >= d:
             out.append(h)
-    offsets = [hk * _INV289 - 0.5 for hk in out[:d]]
-    return offsets, out[d] * _INV144 - 1.0
+    offsets = [hk * INV289 - 0.5 for hk in out[:d]]
+    return offsets, out[d] * INV144 - 1.0
 
 
 # --- search -----------------------------------------------------------------------------------------
@@ -287,15 +289,6 @@ def _worley(coords, jitter, softness, period, wrap, relaxed):
 # --- public API ---------------------------------------------------------------------------------------
 
 
-def _as_float_arrays(*args):
-    arrays = [jnp.asarray(a) for a in args]
-    dtype = jnp.result_type(*arrays, jnp.float32)
-    if not jnp.issubdtype(dtype, jnp.floating):
-        dtype = jnp.float32
-    shape = jnp.broadcast_shapes(*(a.shape for a in arrays))
-    return [jnp.broadcast_to(a.astype(dtype), shape) for a in arrays]
-
-
 def _check_period(period, ndim: int) -> tuple[float, ...]:
     if period is None:
         return (0.0,) * ndim
@@ -324,7 +317,7 @@ def _cellular(coords, jitter, softness, period):
         raise ValueError(f"jitter must be in [0, 1] (the 3x3 search window assumes it), got {jitter!r}")
     if _is_python_number(softness) and not (math.isfinite(softness) and softness >= 0.0):
         raise ValueError(f"softness must be a finite number >= 0, got {softness!r}")
-    coords = _as_float_arrays(*coords)
+    coords = noise.as_float_arrays(*coords)
     dtype = coords[0].dtype
     relaxed = not (_is_python_number(softness) and softness == 0.0)
     return _worley(
@@ -403,7 +396,7 @@ def worley3(
 
 
 def _smooth_abs(n):
-    return jnp.sqrt(n * n + _ABS_EPS2) - _ABS_EPS
+    return jnp.sqrt(n * n + ABS_EPS2) - ABS_EPS
 
 
 def billow(n: ArrayLike) -> jax.Array:
@@ -415,7 +408,7 @@ def billow(n: ArrayLike) -> jax.Array:
     Returns:
       ``[...]`` in [0, 0.9990005] for n in [-1, 1]; gradient 0 at n = 0.
     """
-    (n,) = _as_float_arrays(n)
+    (n,) = noise.as_float_arrays(n)
     return _smooth_abs(n)
 
 
@@ -431,7 +424,7 @@ def ridged(n: ArrayLike, *, sharpness: ArrayLike = 2.0) -> jax.Array:
     """
     if _is_python_number(sharpness) and not sharpness > 0:
         raise ValueError(f"sharpness must be > 0, got {sharpness!r}")
-    (n,) = _as_float_arrays(n)
+    (n,) = noise.as_float_arrays(n)
     base = 1.0 - _smooth_abs(n)
     positive = base > 0.0
     safe = jnp.where(positive, base, 1.0)
@@ -450,6 +443,6 @@ def warp(x: ArrayLike, y: ArrayLike, dx: ArrayLike, dy: ArrayLike, *, amount: Ar
     Returns:
       The warped ``(x, y)``, each ``[...]``.
     """
-    x, y, dx, dy = _as_float_arrays(x, y, dx, dy)
+    x, y, dx, dy = noise.as_float_arrays(x, y, dx, dy)
     a = jnp.asarray(amount, x.dtype)
     return x + a * dx, y + a * dy

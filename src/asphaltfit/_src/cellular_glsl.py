@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from asphaltfit._src.cellular import _ABS_EPS, _ABS_EPS2, _INV144, _INV289
+from asphaltfit._src.cellular import ABS_EPS, ABS_EPS2, INV144, INV289
 
 __all__ = ["glsl_snippets"]
 
@@ -36,8 +36,8 @@ _HASH = f"""\
 #ifndef ASPHALT_CELLULAR_HASH
 #define ASPHALT_CELLULAR_HASH
 // ---- cellular hash: port of asphaltfit/_src/cellular.py (exact float32 integer arithmetic) ----
-const float ASPHALT_CELLULAR_INV289 = {_lit(_INV289)};  // 1 / 289: the hash ring Z/289
-const float ASPHALT_CELLULAR_INV144 = {_lit(_INV144)};  // 1 / 144: cell value h / 144 - 1 in [-1, 1]
+const float ASPHALT_CELLULAR_INV289 = {_lit(INV289)};  // 1 / 289: the hash ring Z/289
+const float ASPHALT_CELLULAR_INV144 = {_lit(INV144)};  // 1 / 144: cell value h / 144 - 1 in [-1, 1]
 
 // h mod 289 for integer h < 2^24, exact (the reciprocal can land one multiple off)
 float asphalt_cellular_mod289(float h) {{
@@ -154,7 +154,7 @@ _SMOOTH_ABS = f"""\
 #ifndef ASPHALT_SMOOTH_ABS
 #define ASPHALT_SMOOTH_ABS
 // smooth |n|: sqrt(n^2 + e^2) - e, e = 1e-3 (0 at 0 with gradient 0, within e of |n|)
-float asphalt_smooth_abs(float n) {{ return sqrt(n * n + {_lit(_ABS_EPS2)}) - {_lit(_ABS_EPS)}; }}
+float asphalt_smooth_abs(float n) {{ return sqrt(n * n + {_lit(ABS_EPS2)}) - {_lit(ABS_EPS)}; }}
 #endif
 """
 

@@ -56,6 +56,7 @@ __all__ = [
     "periodic_simplex2",
     "periodic_simplex3",
     "wrap_lattice",
+    "as_float_arrays",
 ]
 
 # --- GLM 2D constants -------------------------------------------------------------------------------
@@ -300,7 +301,8 @@ _PSRD3_SCALE = 37.8
 # --- public API ---------------------------------------------------------------------------------------
 
 
-def _as_float_arrays(*args):
+def as_float_arrays(*args):
+    """The arguments as arrays of one float dtype (float32 unless a float64 is given), broadcast together."""
     arrays = [jnp.asarray(a) for a in args]
     dtype = jnp.result_type(*arrays, jnp.float32)
     if not jnp.issubdtype(dtype, jnp.floating):
@@ -360,7 +362,7 @@ def simplex2(x, y, *, period: int | Sequence[int] | None = None) -> jax.Array:
       >>> v = simplex2(jnp.arange(4.0) * 0.1, 0.5)
     """
     p = _check_period(period, 2, two_d=True)
-    x, y = _as_float_arrays(x, y)
+    x, y = as_float_arrays(x, y)
     return _simplex2(x, y, p)
 
 
@@ -384,7 +386,7 @@ def simplex3(x, y, z, *, period: int | Sequence[int] | None = None, variant: str
     p = _check_period(period, 3, two_d=False)
     if p is not None and variant != "glm":
         raise ValueError("periodic noise uses psrdnoise's kernel; variant='fixed' has no periodic form")
-    x, y, z = _as_float_arrays(x, y, z)
+    x, y, z = as_float_arrays(x, y, z)
     return _simplex3(x, y, z, p, variant)
 
 

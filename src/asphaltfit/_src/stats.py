@@ -100,6 +100,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from asphaltfit._src import pyramid
 from asphaltfit._src.numerics import safe_sqrt
 
 EPS = 1e-12
@@ -512,6 +513,25 @@ for _stat in (
     ),
 ):
     register_statistic(_stat)
+
+
+def _texture_group(name: str):
+    def compute(image, *, shared, **_):
+        if "texture_statistics" not in shared:
+            shared["texture_statistics"] = pyramid.texture_statistics(image)
+        return shared["texture_statistics"][name]
+
+    return compute
+
+
+# Portilla-Simoncelli joint statistics of the complex steerable pyramid (pyramid.py: 4 scales, 4
+# orientations, 7 x 7 auto-correlations): not in the default loss, since they cost about 0.5 s a step at
+# 512^2 on two CPU cores (value and gradient); weight them in a config to fit structure, or use them
+# to score a fit they did not drive.
+for _name in pyramid.STAT_NAMES:
+    register_statistic(
+        Statistic(name=_name, kinds=_SCALAR, min_size=128, distance=rms_distance, compute=_texture_group(_name))
+    )
 
 KINDS = ("height", "normal", "photo")
 
