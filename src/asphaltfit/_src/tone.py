@@ -36,7 +36,7 @@ from asphaltfit._src.numerics import safe_ratio
 __all__ = ["SLOPE_FLOOR", "apply_tone", "curve_from_logits", "logits_from_curve", "tangents"]
 
 #: Each secant of a fitted curve is at least this fraction of its mean slope.
-SLOPE_FLOOR = 0.25
+SLOPE_FLOOR = 0.5
 _GAP_FLOOR = 1e-6
 
 
