@@ -4,23 +4,25 @@ Usage::
 
     python scripts/make_fingerprints.py [REFERENCES_DIR] [--out references]
 
-``REFERENCES_DIR`` defaults to ``../shared/references`` beside the checkout. The scans themselves
-are never
-copied: only their statistics (rounded to 6 significant digits) and their provenance go into the
-  JSONs.
+``REFERENCES_DIR`` defaults to ``$ASPHALTFIT_REFERENCES``, else ``../shared/references`` beside the
+checkout (as the tests find them). The scans themselves are never copied: the JSONs hold their
+statistics (rounded to 6 significant digits), their provenance and a 128-pixel thumbnail of each
+(8-bit PNG, area-downsampled; CC0 permits it), for previews; each JSON stays under about 60 KB.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.fingerprint import fingerprint_from_image, write_fingerprint
+from asphaltfit._src.fingerprint import THUMBNAIL_SIZE, fingerprint_from_image, write_fingerprint
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = (256, 512, 1024)
+DEFAULT_REFERENCES = Path(os.environ.get("ASPHALTFIT_REFERENCES", ROOT.parent / "shared" / "references"))
 
 # Provenance from ../shared/references/README.md.
 SETS = {
@@ -61,14 +63,14 @@ def jobs(references: Path):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("references", nargs="?", type=Path, default=ROOT.parent / "shared" / "references")
+    parser.add_argument("references", nargs="?", type=Path, default=DEFAULT_REFERENCES)
     parser.add_argument("--out", type=Path, default=ROOT / "references")
     args = parser.parse_args(argv)
     try:
         for image, kind, provenance, out_name in jobs(args.references):
-            fp = fingerprint_from_image(image, kind=kind, sizes=SIZES, provenance=provenance)
+            fp = fingerprint_from_image(image, kind=kind, sizes=SIZES, provenance=provenance, thumbnail=THUMBNAIL_SIZE)
             write_fingerprint(args.out / out_name, fp)
-            print(f"wrote {args.out / out_name}")
+            print(f"wrote {args.out / out_name} ({(args.out / out_name).stat().st_size} bytes)")
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import base64
 import importlib.util
+import io
 import json
 from pathlib import Path
 
@@ -36,11 +38,13 @@ def test_shipped_fingerprints_are_valid_and_small(name):
     assert fp["tile_size_m"] == (3.0 if "_02_" in name else 4.04)
     assert "Poly Haven" in fp["source"] and fp["author"]
     assert sorted(fp["stats"], key=int) == ["256", "512", "1024"]
-    assert (SHIPPED / name).stat().st_size < 16_000
+    assert (SHIPPED / name).stat().st_size < 60_000  # statistics ~15 KB, the 128-pixel thumbnail the rest
+    thumb = F.fingerprint_thumbnail(fp)
+    assert thumb.dtype == np.uint8 and thumb.shape == ((128, 128) if "height" in name else (128, 128, 3))
 
 
 def test_no_scan_is_shipped():
-    """Only statistics ship: the CC0 scans stay in ../shared/references."""
+    """Only statistics and 128-pixel thumbnails ship: the CC0 scans stay in ../shared/references."""
     assert set(NAMES) <= {p.name for p in SHIPPED.iterdir()}
     assert all(p.suffix == ".json" for p in SHIPPED.iterdir())
 
@@ -59,6 +63,44 @@ def test_shipped_fingerprints_match_the_scans(references_dir):
                 np.testing.assert_allclose(
                     stored[stat], values, rtol=RTOL, atol=ATOL, err_msg=f"{out_name} {size} {stat}"
                 )
+
+
+def _block_mean(a: np.ndarray, side: int) -> np.ndarray:
+    """Area downsampling of a square [N, N, ...] array by whole blocks, in float64 (the oracle)."""
+    n = a.shape[0] // side
+    return a.astype(np.float64).reshape(side, n, side, n, *a.shape[2:]).mean(axis=(1, 3))
+
+
+def _srgb_decode(c):
+    return np.where(c <= 0.04045, c / 12.92, ((np.maximum(c, 0.04045) + 0.055) / 1.055) ** 2.4)
+
+
+def _srgb_encode(v):
+    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.maximum(v, 0.0031308) ** (1 / 2.4) - 0.055)
+
+
+def _expected_thumbnail(path: Path, kind: str, side: int) -> np.ndarray:
+    """The thumbnail of a square image re-derived from its 8-bit codes with NumPy alone (fingerprint
+    module docstring): block means of grey levels, of unit normal vectors (renormalized), of linear
+    RGB."""
+    with Image.open(path) as im:
+        codes = np.asarray(im.convert("L" if kind == "height" else "RGB"), dtype=np.float64) / 255
+    if kind == "height":
+        levels = _block_mean(codes, side)
+    elif kind == "normal":
+        n = 2 * codes - 1
+        n = _block_mean(n / np.linalg.norm(n, axis=-1, keepdims=True), side)
+        levels = (n / np.linalg.norm(n, axis=-1, keepdims=True) + 1) / 2
+    else:
+        levels = _srgb_encode(np.clip(_block_mean(_srgb_decode(codes), side), 0, 1))
+    return np.round(levels * 255)
+
+
+def test_shipped_thumbnails_are_the_scans_downsampled(references_dir):
+    """Each shipped thumbnail is its scan area-downsampled to 128 pixels, within one 8-bit level."""
+    for image, kind, _, out_name in _script().jobs(references_dir):
+        thumb = F.fingerprint_thumbnail(F.read_fingerprint(SHIPPED / out_name))
+        assert np.max(np.abs(thumb - _expected_thumbnail(image, kind, 128))) <= 1, out_name
 
 
 # ------------------------------------------------------------------------------- round trip, errors
@@ -82,6 +124,70 @@ def test_fingerprint_from_image_and_round_trip(small_fp, tmp_path):
     at = F.stats_at(again, 32)
     assert at["band_power_db"].shape == (5,) and at["quantiles"].dtype == np.float64
     assert all(float(f"{v:.6g}") == v for values in at.values() for v in values)  # rounded
+
+
+@pytest.mark.parametrize("kind", ["height", "normal", "photo"])
+def test_thumbnail_round_trip(tmp_path, kind):
+    """Written, read back and decoded, the thumbnail is the image area-downsampled (within 1 level)."""
+    rng = np.random.default_rng(1)
+    path = tmp_path / "scan.png"
+    if kind == "height":
+        Image.fromarray(rng.integers(0, 256, (64, 64), dtype=np.uint8)).save(path)
+    else:  # colours with z > 0 for a normal map, any for a photo
+        low = (0, 0, 150) if kind == "normal" else (0, 0, 0)
+        Image.fromarray(rng.integers(low, 256, (64, 64, 3), dtype=np.uint8)).save(path)
+    fp = F.fingerprint_from_image(path, kind=kind, sizes=(32,), thumbnail=16)
+    F.write_fingerprint(tmp_path / "fp.json", fp)
+    thumb = F.fingerprint_thumbnail(F.read_fingerprint(tmp_path / "fp.json"))
+    assert fp["thumbnail"]["size"] == [16, 16] and thumb.dtype == np.uint8
+    assert thumb.shape == ((16, 16) if kind == "height" else (16, 16, 3))
+    assert np.max(np.abs(thumb - _expected_thumbnail(path, kind, 16))) <= 1
+
+
+def test_thumbnail_is_never_larger_than_the_image(small_fp, tmp_path):
+    assert small_fp["thumbnail"]["size"] == [48, 48]  # a 64 x 48 image: its centred 48-pixel square
+    assert F.fingerprint_thumbnail(small_fp).shape == (48, 48)
+    Image.new("L", (32, 32)).save(tmp_path / "s.png")
+    assert "thumbnail" not in F.fingerprint_from_image(tmp_path / "s.png", kind="height", sizes=(32,), thumbnail=None)
+    with pytest.raises(ValueError, match="thumbnail must be"):
+        F.fingerprint_from_image(tmp_path / "s.png", kind="height", sizes=(32,), thumbnail=0)
+
+
+def test_old_fingerprint_without_thumbnail_loads(tmp_path, small_fp):
+    old = _broken(small_fp, lambda fp: fp.pop("thumbnail"))
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    fp = F.read_fingerprint(tmp_path / "old.json")
+    assert "thumbnail" not in fp and F.fingerprint_thumbnail(fp) is None
+    assert F.stats_at(fp, 32)["quantiles"].shape == (64,)
+
+
+def _png(array: np.ndarray) -> str:
+    buf = io.BytesIO()
+    Image.fromarray(array).save(buf, format="PNG")
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+@pytest.mark.parametrize(
+    "thumbnail, match",
+    [
+        ({"size": [48, 48], "png": "not base64 at all!"}, "'thumbnail' png is not valid base64"),
+        ({"size": [48, 48], "png": base64.b64encode(b"GIF89a, not a PNG").decode()}, "not a readable PNG"),
+        ({"size": [4, 4], "png": _png(np.full((4, 4), 9, np.uint8))[:60]}, "not a readable PNG"),
+        ({"size": [4, 4], "png": _png(np.zeros((4, 4, 3), np.uint8))}, "4x4 RGB image, but a height thumbnail"),
+        ({"size": [8, 4], "png": _png(np.zeros((4, 4), np.uint8))}, "4x4 L image, but"),
+        ({"size": [48], "png": ""}, "'thumbnail' size must be"),
+        ({"size": [48, 48], "png": 7}, "must be a base64 string"),
+        ("iVBORw0KGgo=", "'thumbnail' must be an object"),
+    ],
+)
+def test_corrupt_thumbnail_is_a_clear_error(tmp_path, small_fp, thumbnail, match):
+    broken = _broken(small_fp, lambda fp: fp.update(thumbnail=thumbnail))
+    (tmp_path / "fp.json").write_text(json.dumps(broken))
+    with pytest.raises(UserError, match=match) as info:
+        F.read_fingerprint(tmp_path / "fp.json")
+    assert str(info.value).startswith(str(tmp_path / "fp.json") + ": ")
+    with pytest.raises(ValueError, match=match):
+        F.write_fingerprint(tmp_path / "out.json", broken)
 
 
 def test_stats_at_names_the_sizes(small_fp):

@@ -1,4 +1,5 @@
-"""preview_figure: the named panels exist (asserted on titles and labels, not pixels)."""
+"""preview_figure: the named panels exist and hold what they say (asserted on titles, labels, the
+axes' images and line data, not on pixels of the PNG)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from asphaltfit._src import fingerprint as F
 from asphaltfit._src.config import load_config
-from asphaltfit._src.preview import preview_figure, write_preview
+from asphaltfit._src.preview import _density_from_quantiles, preview_figure, write_preview
+from asphaltfit._src.stats import quantiles
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 64
@@ -23,6 +26,15 @@ def configs():
 
 def _titles(fig) -> list[str]:
     return [ax.get_title() for ax in fig.axes]
+
+
+def _axes(fig, title: str):
+    return next(ax for ax in fig.axes if ax.get_title() == title)
+
+
+def _lines(ax) -> dict[str, np.ndarray]:
+    """{legend label: y data} of an axes' curves."""
+    return {line.get_label(): np.asarray(line.get_ydata(), np.float64) for line in ax.get_lines()}
 
 
 def _history(path: Path) -> Path:
@@ -40,7 +52,7 @@ def test_rows_and_columns(configs):
         for col in ("height map", "normal map (RGB)", "road scene"):
             assert f"{row}: {col}" in titles
     assert not any(t.startswith("reference") for t in titles)
-    assert {"octave-band power spectrum", "value quantiles", "slope distribution"} <= set(titles)
+    assert {"octave-band power spectrum", "value quantiles", "value density", "slope distribution"} <= set(titles)
     assert "fit loss" not in titles
     spectrum = next(ax for ax in fig.axes if ax.get_title() == "octave-band power spectrum")
     assert spectrum.get_xscale() == "log" and spectrum.get_xlabel() == "frequency (cycles / pixel)"
@@ -57,15 +69,75 @@ def test_history_adds_loss_panel(configs, tmp_path):
     assert "loss" in labels and "height.band_power_db" in labels
 
 
-def test_fingerprint_reference_adds_curves_not_images(configs):
-    after, before = configs
-    fig = preview_figure(after, compare=before, reference=ROOT / "references" / "asphalt_02_height.json", size=256)
-    titles = _titles(fig)
-    assert not any(t.startswith("reference:") for t in titles)  # a fingerprint has no pixels
-    for name in ("octave-band power spectrum", "value quantiles", "slope distribution"):
-        ax = next(a for a in fig.axes if a.get_title() == name)
-        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+@pytest.fixture(scope="module")
+def posterized_vs_fingerprint(configs, tmp_path_factory):
+    """asphalt.toml with a tone curve flat over the middle half of its range (posterized: a third or
+    more of the pixels on one level), against the asphalt_02 height fingerprint."""
+    path = tmp_path_factory.mktemp("poster") / "poster.toml"
+    path.write_text(
+        f'base = "{(ROOT / "configs" / "asphalt.toml").as_posix()}"\n[tone]\ncurve = [0.0, 0.5, 0.5, 0.5, 1.0]\n'
+    )
+    reference = ROOT / "references" / "asphalt_02_height.json"
+    return preview_figure(load_config(path), compare=configs[1], reference=reference, size=256), reference
+
+
+def test_fingerprint_reference_shows_its_thumbnail(posterized_vs_fingerprint):
+    fig, reference = posterized_vs_fingerprint
+    thumb = F.fingerprint_thumbnail(F.read_fingerprint(reference))
+    assert thumb.shape == (128, 128)
+    panel = _axes(fig, "reference: height map (thumbnail, 128 x 128 px)")
+    (image,) = panel.get_images()
+    shown = np.asarray(image.get_array())
+    # enlarged 128 -> 256 by nearest neighbour: each stored pixel a 2 x 2 block, grey levels / 255
+    np.testing.assert_allclose(shown, np.repeat(np.repeat(thumb, 2, axis=0), 2, axis=1) / 255, atol=1e-6)
+    assert image.get_cmap().name == "gray" and image.get_clim() == (0.0, 1.0)
+    for name in ("reference: normal map (RGB)", "reference: road scene"):  # a height thumbnail is all it has
+        assert not _axes(fig, name).get_images()
+    for name in ("octave-band power spectrum", "value quantiles", "value density", "slope distribution"):
+        labels = [t.get_text() for t in _axes(fig, name).get_legend().get_texts()]
         assert len(labels) == 3 and labels[0].startswith("reference")
+
+
+def test_density_panel_shows_the_posterization_spike(posterized_vs_fingerprint):
+    fig, reference = posterized_vs_fingerprint
+    density = _axes(fig, "value density")
+    assert density.get_yscale() == "log" and "8-bit level" in density.get_ylabel()
+    # empty levels are drawn as gaps (NaN) on the log axis
+    ref, after, before = (np.nan_to_num(_lines(density)[k]) for k in ("reference (asphalt_02)", "after", "before"))
+    # the reference's curve is its level_histogram statistic itself
+    np.testing.assert_allclose(ref, F.stats_at(F.read_fingerprint(reference), 256)["level_histogram"])
+    assert after.sum() == pytest.approx(1.0, abs=1e-4) and ref.sum() == pytest.approx(1.0, abs=1e-4)
+    assert after.max() > 0.1 and after.max() > 5 * ref.max()  # the plateau's level
+    assert np.argmax(after) in (127, 128)  # the flat part's output, 0.5 = 127.5 / 255
+    assert before.max() < 3 * ref.max()  # a smooth texture has no spike
+
+
+def test_old_fingerprint_without_thumbnail_or_histogram(configs, tmp_path):
+    """A fingerprint without a thumbnail adds curves, no image row; without ``level_histogram`` its
+    density comes from its quantiles."""
+    rng = np.random.default_rng(0)
+    Image.fromarray((rng.uniform(0.3, 0.7, (SIZE, SIZE)) * 255).astype(np.uint8)).save(tmp_path / "scan.png")
+    fp = F.fingerprint_from_image(tmp_path / "scan.png", kind="height", sizes=(SIZE,), thumbnail=None)
+    del fp["stats"][str(SIZE)]["level_histogram"]
+    F.write_fingerprint(tmp_path / "old.json", fp)
+    fig = preview_figure(configs[0], reference=tmp_path / "old.json", size=SIZE)
+    assert not any(t.startswith("reference:") for t in _titles(fig))
+    lines = _lines(_axes(fig, "value density"))
+    ref = np.nan_to_num(lines["reference (unknown) (from quantiles)"])
+    assert ref.sum() == pytest.approx(1.0)
+    levels = np.arange(256) / 255
+    assert np.all(ref[(levels < 0.28) | (levels > 0.72)] == 0)  # uniform on [0.3, 0.7]
+
+
+def test_density_from_quantiles_keeps_a_plateau_in_one_bin():
+    rng = np.random.default_rng(0)
+    values = rng.uniform(0.0, 1.0, 100_000)
+    values[:20_000] = 100.2 / 255  # 20% of the pixels on one value
+    edges = (np.arange(257) - 0.5) / 255
+    share = _density_from_quantiles(np.asarray(quantiles(values.astype(np.float32))), edges)
+    assert share.sum() == pytest.approx(1.0) and np.all(share >= 0)
+    assert np.argmax(share) == 100 and share[100] == pytest.approx(0.2, abs=1.5 / 64)
+    assert np.median(share) == pytest.approx(0.8 / 255, rel=0.3)
 
 
 def test_image_reference_adds_a_row(configs, tmp_path):
@@ -75,6 +147,8 @@ def test_image_reference_adds_a_row(configs, tmp_path):
     fig = preview_figure(configs[0], reference=img, size=SIZE)
     titles = _titles(fig)
     assert {"reference: height map", "reference: normal map (RGB)", "reference: road scene"} <= set(titles)
+    labels = [t.get_text() for t in _axes(fig, "value density").get_legend().get_texts()]
+    assert labels == ["reference (scan.png)", "after"]
 
 
 def test_write_preview_png(configs, tmp_path):

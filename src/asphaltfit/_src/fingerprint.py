@@ -14,16 +14,28 @@ Format (version 1)::
      "image_size": [H, W],
      "tile_size_m": 3.0,       # only when known
      "window": false,          # the band-power window the stats were taken with
+     "thumbnail": {"size": [h, w], "png": "<base64>"},   # optional
      "stats": {"256": {name: [numbers]}, "512": {...}, "1024": {...}}}
 
 Conventions: numbers are rounded to ``SIGNIFICANT_DIGITS = 6`` significant digits (relative error
 at most 5e-6), so a recomputation agrees to ``rtol = 5e-6``. Statistics are computed in float64.
 Normal maps are downsampled per component and renormalized (as mip-maps are); photos are averaged
 in linear luminance.
+
+The optional thumbnail is a picture of the scan, for previews, not a statistic: the scan
+area-downsampled (``images.resample``, the centred square of a non-square scan) to at most
+``THUMBNAIL_SIZE`` = 128 pixels a side and stored as an 8-bit PNG, base64-encoded (``size`` is its
+``[h, w]``). Heights: grey ``round(255 h)``; normal maps: RGB ``round(255 (n + 1) / 2)`` of the
+renormalized OpenGL normals (``normals.encode_normals``); photos: sRGB-coded RGB8 of the colours
+averaged in linear light (grey, from the luminance, when the file has no colour). Fingerprints
+without one still read; ``fingerprint_thumbnail`` decodes it.
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
+import io
 import json
 import math
 import os
@@ -34,18 +46,24 @@ from typing import Any
 
 import jax
 import numpy as np
+from PIL import Image
 
 from asphaltfit._src import stats as stats_lib
+from asphaltfit._src.color import srgb_decode, srgb_encode
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.files import write_text
 from asphaltfit._src.images import read_image, resample, unit_normals
+from asphaltfit._src.normals import encode_normals
 
 FORMAT = "asphaltfit-fingerprint"
 VERSION = 1
 SIGNIFICANT_DIGITS = 6
 _TEXT_FIELDS = ("source", "licence", "author", "material")
 _REQUIRED = ("format", "version", "kind", "image_size", "stats", *_TEXT_FIELDS)
-_OPTIONAL = ("tile_size_m", "window")
+_OPTIONAL = ("tile_size_m", "window", "thumbnail")
+THUMBNAIL_SIZE = 128
+# A thumbnail is a preview picture: refuse to decode anything larger than a 1024-pixel scan.
+_THUMBNAIL_MAX_SIDE = 1024
 
 
 def _round(x: float) -> float:
@@ -82,6 +100,11 @@ def _problems(fp: Any) -> list[str]:
         problems.append("'tile_size_m' must be a positive number")
     if "window" in fp and not isinstance(fp["window"], bool):
         problems.append("'window' must be true or false")
+    if "thumbnail" in fp:
+        try:
+            _decode_thumbnail(fp["thumbnail"], kind)
+        except ValueError as e:
+            problems.append(str(e))
     table = fp["stats"]
     if not isinstance(table, dict) or not table:
         return problems + ["'stats' must be a non-empty object {size: {name: [numbers]}}"]
@@ -111,13 +134,100 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+# ---------------------------------------------------------------------------------------- thumbnail
+def _thumbnail_mode(kind: str) -> str:
+    return "L" if kind == "height" else "RGB"
+
+
+def _decode_thumbnail(entry: Any, kind: str) -> np.ndarray:
+    """The uint8 pixels of a ``"thumbnail"`` entry; ValueError with a short phrase when malformed."""
+    if not (isinstance(entry, dict) and set(entry) == {"size", "png"}):
+        raise ValueError('\'thumbnail\' must be an object {"size": [h, w], "png": "<base64>"}')
+    size = entry["size"]
+    sides_ok = isinstance(size, list) and len(size) == 2
+    if not (sides_ok and all(_is_int(v) and 0 < v <= _THUMBNAIL_MAX_SIDE for v in size)):
+        raise ValueError(f"'thumbnail' size must be [h, w], two integers in 1..{_THUMBNAIL_MAX_SIDE}")
+    if not isinstance(entry["png"], str):
+        raise ValueError("'thumbnail' png must be a base64 string")
+    try:
+        data = base64.b64decode(entry["png"], validate=True)
+    except (binascii.Error, ValueError):
+        raise ValueError("'thumbnail' png is not valid base64") from None
+    mode = _thumbnail_mode(kind)
+    pixels = None
+    try:
+        with Image.open(io.BytesIO(data), formats=("PNG",)) as im:
+            width, height, found = im.size[0], im.size[1], im.mode
+            if (height, width) == tuple(size) and found == mode:  # checked before decoding the pixels
+                im.load()
+                pixels = np.asarray(im, dtype=np.uint8)
+    except Exception as e:  # noqa: BLE001 - Pillow raises OSError, SyntaxError, EOFError ... for a bad PNG
+        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise ValueError(f"'thumbnail' png is not a readable PNG ({reason})") from None
+    if pixels is None:
+        raise ValueError(
+            f"'thumbnail' PNG is a {width}x{height} {found} image, but a {kind} thumbnail of size {size} is a "
+            f"{size[1]}x{size[0]} {mode} image"
+        )
+    return pixels
+
+
+def fingerprint_thumbnail(fp: Mapping) -> np.ndarray | None:
+    """The fingerprint's thumbnail of its scan as stored, or None when it has none.
+
+    Returns:
+      ``uint8`` ``[h, w]`` for a height fingerprint (grey levels ``round(255 h)``), ``[h, w, 3]`` for a
+      normal map (its OpenGL RGB encoding) or a photo (sRGB-coded RGB); module docstring.
+
+    Raises:
+      ValueError: for a malformed thumbnail (``read_fingerprint`` has already refused those).
+
+    Example::
+
+        pixels = fingerprint_thumbnail(read_fingerprint("references/asphalt_02_height.json"))  # (128, 128)
+    """
+    if "thumbnail" not in fp:
+        return None
+    return _decode_thumbnail(fp["thumbnail"], str(fp.get("kind")))
+
+
+def _photo_linear_rgb(path: str | os.PathLike, shape: tuple[int, ...]) -> np.ndarray | None:
+    """The linear RGB of a colour photo file (sRGB-decoded), or None for a grey, 16-bit, float or
+    ``.npy`` file (whose thumbnail is then grey)."""
+    try:
+        with Image.open(path) as im:
+            if im.mode not in ("RGB", "RGBA", "RGBX", "P", "CMYK", "YCbCr", "LAB", "HSV"):
+                return None
+            coded = np.asarray(im.convert("RGB"), dtype=np.float64) / 255
+    except Exception:  # noqa: BLE001 - read_image has read this file; anything else has no colour to give
+        return None
+    return srgb_decode(coded) if coded.shape[:2] == tuple(shape[:2]) else None
+
+
+def _thumbnail(path: str | os.PathLike, image: np.ndarray, kind: str, size: int) -> dict[str, Any]:
+    side = min(int(size), *image.shape[:2])
+    if kind == "height":
+        pixels = np.round(np.clip(resample(image, side).astype(np.float64), 0.0, 1.0) * 255).astype(np.uint8)
+    elif kind == "normal":
+        pixels = np.asarray(encode_normals(unit_normals(resample(image, side).astype(np.float64))))
+    else:
+        rgb = _photo_linear_rgb(path, image.shape)
+        small = resample(rgb if rgb is not None else image, side).astype(np.float64)
+        if small.ndim == 2:
+            small = np.repeat(small[..., None], 3, axis=-1)
+        pixels = np.round(srgb_encode(np.clip(small, 0.0, 1.0)) * 255).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(pixels, dtype=np.uint8)).save(buf, format="PNG", optimize=True)
+    return {"size": [int(pixels.shape[0]), int(pixels.shape[1])], "png": base64.b64encode(buf.getvalue()).decode()}
+
+
 # ------------------------------------------------------------------------------------------ reading
 def read_fingerprint(path: str | os.PathLike) -> dict:
     """Reads and validates a fingerprint JSON file.
 
     Raises:
       UserError: ``path: what`` for a missing, unreadable, non-JSON, foreign, wrong-version or
-        malformed file, or one holding NaN/Infinity.
+        malformed file, one holding NaN/Infinity, or one whose thumbnail is not valid base64 PNG.
     """
     where = str(path)
     try:
@@ -187,6 +297,7 @@ def fingerprint_from_image(
     sizes: Sequence[int] = (256, 512, 1024),
     provenance: Mapping[str, Any] | None = None,
     convention: str = "opengl",
+    thumbnail: int | None = THUMBNAIL_SIZE,
 ) -> dict:
     """Measures every statistic of ``kind`` on the image at each of ``sizes`` (float64), rounded.
 
@@ -198,6 +309,8 @@ def fingerprint_from_image(
       provenance: ``source``, ``licence``, ``author``, ``material`` (strings) and optionally
         ``tile_size_m``; ``source`` defaults to the file name, the others to "unknown".
       convention: for normal maps, "opengl" or "directx".
+      thumbnail: pixels a side of the stored thumbnail (at most the image's short side; module
+        docstring), or None for none.
 
     Returns:
       A fingerprint dict (module docstring), ready for ``write_fingerprint``.
@@ -227,6 +340,12 @@ def fingerprint_from_image(
     if provenance:
         raise ValueError(f"fingerprint_from_image: unknown provenance keys {sorted(provenance)}")
     fp["window"] = False
+    if thumbnail is not None:
+        if not 1 <= int(thumbnail) <= _THUMBNAIL_MAX_SIDE:
+            raise ValueError(
+                f"fingerprint_from_image: thumbnail must be 1..{_THUMBNAIL_MAX_SIDE} pixels or None, got {thumbnail!r}"
+            )
+        fp["thumbnail"] = _thumbnail(path, image, kind, int(thumbnail))
     fp["stats"] = {str(s): _stats_at_size(image, kind, int(s)) for s in sorted(set(sizes))}
     return fp
 

@@ -3,14 +3,27 @@
 ``preview_figure(cfg, reference=..., compare=..., history=...)`` returns a matplotlib ``Figure``
 (Agg, no display, no pyplot state) laid out as:
 
-* image rows, top to bottom: **reference** (only for an image file; a fingerprint JSON has no
-  pixels, only curves), **before** (``compare``, e.g. ``seed.toml``), **after** (``cfg``); columns:
-  height map (grey, 0 = black, 1 = white), normal map (its 8-bit OpenGL RGB encoding), and the
-  config's road scene (pinhole camera, linear RGB clipped and sRGB-encoded, as ``render.png``);
+* image rows, top to bottom: **reference**, **before** (``compare``, e.g. ``seed.toml``), **after**
+  (``cfg``); columns: height map (grey, 0 = black, 1 = white), normal map (its 8-bit OpenGL RGB
+  encoding), and the config's road scene (pinhole camera, linear RGB clipped and sRGB-encoded, as
+  ``render.png``). An image reference shows the image (a photo in the first column, sRGB-coded) and
+  what can be made from it; a fingerprint JSON shows its 128-pixel thumbnail
+  (``fingerprint.fingerprint_thumbnail``) in its kind's column, enlarged to the panel's pixels by
+  nearest neighbour (or area-averaged when the panel is smaller), captioned "thumbnail"; an old
+  fingerprint without one adds no image row, only curves;
 * one row of plots with a curve per row above (and the fingerprint's): octave-band power spectra (x:
   band centre ``2^-(k + 1/2)`` cycles/pixel, log axis; y: dB), value quantiles (x: probability; y:
-  value), slope distributions (cumulative distribution of ``|grad h|`` in height units per pixel),
-  and, when a fit history CSV is given, the loss per step (log y), its statistic terms thin.
+  value), the value density, slope distributions (cumulative distribution of ``|grad h|`` in height
+  units per pixel), and, when a fit history CSV is given, the loss per step (log y), its statistic
+  terms thin.
+
+The value density is the share of pixels per 8-bit level ``j / 255`` (``stats.level_histogram``, the
+fit's statistic; for a normal reference: per bin of 1/256 of the tilt range shown), on a log y axis,
+so that posterization (one level holding 10-20% of the pixels, where a smooth texture has under 1%)
+stands out as a spike. A fingerprint's comes from its ``level_histogram``; one without it (older
+fingerprints, normal maps) gives the density implied by its quantiles (the piecewise-linear
+cumulative distribution through them, differenced over the bins), which smooths a spike over a
+quantile interval.
 
 Statistics are ``stats.image_stats`` at ``size`` pixels of the kind of the reference ("height"
 without one): height and photo references compare height statistics (photo: of the top-down render's
@@ -36,12 +49,12 @@ from asphaltfit._src import files
 from asphaltfit._src.color import luminance, srgb_encode
 from asphaltfit._src.config import Config
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.fingerprint import stats_at
+from asphaltfit._src.fingerprint import fingerprint_thumbnail, stats_at
 from asphaltfit._src.images import resample, unit_normals
 from asphaltfit._src.normals import encode_normals, normal_map
 from asphaltfit._src.references import fingerprint_kind, is_fingerprint, read_reference
 from asphaltfit._src.scene import Camera, render
-from asphaltfit._src.stats import QUANTILE_COUNT, image_stats
+from asphaltfit._src.stats import HISTOGRAM_LEVELS, QUANTILE_COUNT, image_stats, tilt
 from asphaltfit._src.texture import texture_height, texture_normals, texture_render
 
 __all__ = ["preview_figure", "write_preview"]
@@ -57,6 +70,14 @@ _LABELS = {
     "photo": ("luminance (linear)", "luminance slope (per pixel)"),
     "normal": ("tilt from +z (rad)", "tilt from +z (rad)"),
 }
+# The value density per kind: the level-histogram statistic (None: from pixels or quantiles), its
+# quantiles and the y label.
+_DENSITY = {
+    "height": ("level_histogram", "quantiles", "share of pixels per 8-bit level"),
+    "photo": ("level_histogram", "quantiles", "share of pixels per 8-bit level"),
+    "normal": (None, "tilt_quantiles", "share of pixels per tilt bin"),
+}
+_DENSITY_BINS = 256
 _ROW_STYLE = {
     "reference": ("black", "-"),
     "before": ("tab:orange", "--"),
@@ -85,8 +106,20 @@ def _config_row(cfg: Config, size: int, kind: str) -> dict:
     return row
 
 
+def _which(kind: str) -> tuple[str, ...]:
+    """The statistics the panels of ``kind`` plot."""
+    level_stat = _DENSITY[kind][0]
+    return tuple(dict.fromkeys(_PANELS[kind] + ((level_stat,) if level_stat else ())))
+
+
+def _measured(image, kind: str) -> dict[str, np.ndarray]:
+    stats = {k: np.asarray(v, np.float64) for k, v in image_stats(image, kind=kind, which=_which(kind)).items()}
+    if kind == "normal":  # the tilt of every pixel, for its density
+        stats["tilt"] = np.asarray(tilt(image), np.float64).ravel()
+    return stats
+
+
 def _row_stats(cfg: Config, h, n, kind: str) -> dict[str, np.ndarray]:
-    which = tuple(dict.fromkeys(_PANELS[kind]))
     if kind == "height":
         image = h
     elif kind == "normal":
@@ -94,7 +127,19 @@ def _row_stats(cfg: Config, h, n, kind: str) -> dict[str, np.ndarray]:
     else:  # photo: luminance of the texture seen straight down (top-down camera, config's lights)
         top = dataclasses.replace(cfg.scene, camera=Camera(kind="topdown"))
         image = luminance(render(top, {"normal": n}))
-    return {k: np.asarray(v, np.float64) for k, v in image_stats(image, kind=kind, which=which).items()}
+    return _measured(image, kind)
+
+
+def _panel_pixels(pixels: np.ndarray, size: int) -> np.ndarray:
+    """An [h, w] or [h, w, 3] picture at ``size`` x ``size``: enlarged by nearest neighbour (each
+    stored pixel a visible block, nothing invented), or area-averaged (``images.resample``) when
+    the panel is smaller."""
+    h, w = pixels.shape[:2]
+    if size < min(h, w):
+        return resample(pixels, size)
+    rows = np.arange(size) * h // size
+    cols = np.arange(size) * w // size
+    return pixels[rows][:, cols]
 
 
 def _reference_kind(cfg: Config, path: Path, kind: str | None) -> str:
@@ -113,7 +158,12 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
     if is_fingerprint(path):
         kind = fingerprint_kind(path, "height")
         ref = read_reference(path, kind)
-        return kind, {"stats": stats_at(ref.fingerprint, size), "source": ref.source}
+        row: dict = {"stats": stats_at(ref.fingerprint, size, where=str(path)), "source": ref.source}
+        thumb = fingerprint_thumbnail(ref.fingerprint)
+        if thumb is not None:  # coded 8-bit values: grey heights, normal-map RGB, sRGB photo
+            row["photo" if kind == "photo" else kind] = _panel_pixels(thumb.astype(np.float32) / 255, size)
+            row["thumbnail"] = thumb.shape[:2]
+        return kind, row
     kind = _reference_kind(cfg, path, kind)
     image = resample(read_reference(path, kind).image, size).astype(np.float32)
     row: dict = {"source": path.name}
@@ -121,21 +171,58 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
         h = jnp.asarray(image)
         n = normal_map(h, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
         row.update(height=image, normal=np.asarray(encode_normals(n)), render=_srgb(texture_render(cfg, n)))
-        row["stats"] = {
-            k: np.asarray(v, np.float64) for k, v in image_stats(h, kind="height", which=_PANELS["height"]).items()
-        }
+        row["stats"] = _measured(h, "height")
     elif kind == "normal":
         n = jnp.asarray(unit_normals(image), jnp.float32)
         row.update(normal=np.asarray(encode_normals(n)), render=_srgb(texture_render(cfg, n)))
-        which = tuple(dict.fromkeys(_PANELS["normal"]))
-        row["stats"] = {k: np.asarray(v, np.float64) for k, v in image_stats(n, kind="normal", which=which).items()}
+        row["stats"] = _measured(n, "normal")
     else:
-        row.update(photo=image)
-        which = tuple(dict.fromkeys(_PANELS["photo"]))
-        row["stats"] = {
-            k: np.asarray(v, np.float64) for k, v in image_stats(jnp.asarray(image), kind="photo", which=which).items()
-        }
+        row.update(photo=_srgb(image))  # linear luminance, shown sRGB-coded
+        row["stats"] = _measured(jnp.asarray(image), "photo")
     return kind, row
+
+
+def _density_from_quantiles(q: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Share of the pixels in each bin between ``edges``, from quantiles at the midpoint probabilities
+    ``(i + 1/2) / Q``: the piecewise-linear cumulative distribution through them (half a quantile
+    step of probability beyond each end, over half the end interval), differenced at the edges. A
+    value held by many quantiles is a jump of the distribution: its whole share falls in one bin."""
+    q = np.sort(np.asarray(q, np.float64))
+    count = len(q)
+    p = (np.arange(count) + 0.5) / count
+    lo = q[0] - (q[1] - q[0]) / 2 if count > 1 else q[0]
+    hi = q[-1] + (q[-1] - q[-2]) / 2 if count > 1 else q[-1]
+    x = np.concatenate([[lo], q, [hi]])
+    y = np.concatenate([[0.0], p, [1.0]])
+    # F(e) between the last knot <= e and the first knot > e (side="right"): tied knots (a plateau)
+    # are a jump, never a division by a zero interval.
+    j = np.clip(np.searchsorted(x, edges, side="right") - 1, 0, len(x) - 2)
+    left, right = x[j], x[j + 1]
+    t = np.clip((edges - left) / np.where(right > left, right - left, 1.0), 0.0, 1.0)
+    cdf = np.where(edges < x[0], 0.0, np.where(edges >= x[-1], 1.0, y[j] + t * (y[j + 1] - y[j])))
+    return np.diff(cdf)
+
+
+def _densities(rows: dict[str, dict], kind: str) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, str]]]:
+    """(bin centres, {row: (share per bin, how)}) of the value density panel (module docstring)."""
+    level_stat, quantile_stat, _ = _DENSITY[kind]
+    if level_stat is not None:  # the 8-bit levels j / 255, each bin one level wide around it
+        centres = np.arange(HISTOGRAM_LEVELS) / (HISTOGRAM_LEVELS - 1)
+        edges = (np.arange(HISTOGRAM_LEVELS + 1) - 0.5) / (HISTOGRAM_LEVELS - 1)
+    else:  # tilt: bins over [0, 1.25 x the largest top quantile], at most pi / 2
+        top = max(float(np.max(r["stats"][quantile_stat])) for r in rows.values() if quantile_stat in r["stats"])
+        edges = np.linspace(0.0, min(1.25 * top, np.pi / 2) or 1.0, _DENSITY_BINS + 1)
+        centres = (edges[1:] + edges[:-1]) / 2
+    out = {}
+    for name, row in rows.items():
+        st = row["stats"]
+        if level_stat is not None and level_stat in st:
+            out[name] = (st[level_stat], "")
+        elif "tilt" in st:
+            out[name] = (np.histogram(st["tilt"], bins=edges)[0] / st["tilt"].size, "")
+        elif quantile_stat in st:
+            out[name] = (_density_from_quantiles(st[quantile_stat], edges), " (from quantiles)")
+    return centres, out
 
 
 def _read_history(path: Path) -> dict[str, np.ndarray]:
@@ -199,8 +286,8 @@ def preview_figure(
 
     image_rows = [name for name, row in rows.items() if any(k in row for k in ("height", "normal", "render", "photo"))]
     n_img = len(image_rows)
-    n_plots = 4 if hist is not None else 3
-    fig = Figure(figsize=(4.2 * max(3, n_plots), 3.9 * n_img + 4.2), dpi=100, layout="constrained")
+    n_plots = 5 if hist is not None else 4
+    fig = Figure(figsize=(4.0 * n_plots, 3.9 * n_img + 4.2), dpi=100, layout="constrained")
     grid = fig.add_gridspec(n_img + 1, 12, height_ratios=[1.0] * n_img + [1.05])
     for i, name in enumerate(image_rows):
         row = rows[name]
@@ -211,13 +298,16 @@ def preview_figure(
             ax.set_xticks([])
             ax.set_yticks([])
             label = f"{name}: {what}"
-            if key == "height" and "photo" in row:
-                ax.imshow(_srgb(row["photo"]), cmap="gray", vmin=0, vmax=1)
-                label = f"{name}: photo"
-            elif key in row:
-                extra = {"cmap": "gray", "vmin": 0.0, "vmax": 1.0} if key == "height" else {}
-                ax.imshow(row[key], interpolation="nearest" if key != "render" else "antialiased", **extra)
+            shown = "photo" if key == "height" and "photo" in row else key
+            if shown in row:
+                extra = {"cmap": "gray", "vmin": 0.0, "vmax": 1.0} if row[shown].ndim == 2 else {}
+                ax.imshow(row[shown], interpolation="nearest" if key != "render" else "antialiased", **extra)
+                if shown == "photo":
+                    label = f"{name}: photo"
+                if "thumbnail" in row:
+                    label += f" (thumbnail, {row['thumbnail'][1]} x {row['thumbnail'][0]} px)"
             else:
+                ax.set_box_aspect(1)  # square, as the pictures beside it
                 ax.text(
                     0.5,
                     0.5,
@@ -233,9 +323,10 @@ def preview_figure(
 
     spec_name, value_name, dist_name = _PANELS[kind]
     value_label, dist_label = _LABELS[kind]
-    width = 12 // n_plots
-    axes = [fig.add_subplot(grid[n_img, k * width : (k + 1) * width]) for k in range(n_plots)]
+    plots = grid[n_img, :].subgridspec(1, n_plots)
+    axes = [fig.add_subplot(plots[0, k]) for k in range(n_plots)]
     probs = (np.arange(QUANTILE_COUNT) + 0.5) / QUANTILE_COUNT
+    density_x, densities = _densities(rows, kind)
     for name, row in rows.items():
         color, style = _ROW_STYLE[name]
         label = name if name != "reference" else f"reference ({str(row.get('source', '')).split(',')[0]})"
@@ -246,8 +337,12 @@ def preview_figure(
             axes[0].plot(centres, bands, style, color=color, marker="o", ms=3, label=label)
         if value_name in st:
             axes[1].plot(probs, st[value_name], style, color=color, label=label)
+        if name in densities:
+            share, how = densities[name]
+            shown = np.where(share > 0, share, np.nan)  # empty bins: gaps on the log axis
+            axes[2].plot(density_x, shown, style, color=color, lw=1.0, drawstyle="steps-mid", label=label + how)
         if dist_name in st:
-            axes[2].plot(st[dist_name], probs, style, color=color, label=label)
+            axes[3].plot(st[dist_name], probs, style, color=color, label=label)
     axes[0].set_xscale("log")
     axes[0].set_title("octave-band power spectrum" + (" (nx, ny)" if kind == "normal" else ""))
     axes[0].set_xlabel("frequency (cycles / pixel)")
@@ -255,11 +350,18 @@ def preview_figure(
     axes[1].set_title("tilt quantiles" if kind == "normal" else "value quantiles")
     axes[1].set_xlabel("probability")
     axes[1].set_ylabel(value_label)
-    axes[2].set_title("tilt distribution" if kind == "normal" else "slope distribution")
-    axes[2].set_xlabel(dist_label)
-    axes[2].set_ylabel("cumulative probability")
+    axes[2].set_title("tilt density" if kind == "normal" else "value density")
+    axes[2].set_xlabel(value_label)
+    axes[2].set_ylabel(_DENSITY[kind][2] + " (log)")
+    axes[2].set_yscale("log")
+    if densities:  # four decades below the highest bin: the tails stay in view, a spike stands out
+        top = max(float(np.max(d)) for d, _ in densities.values())
+        axes[2].set_ylim(max(top, 1e-3) * 1e-4, max(top, 1e-3) * 2.0)
+    axes[3].set_title("tilt distribution" if kind == "normal" else "slope distribution")
+    axes[3].set_xlabel(dist_label)
+    axes[3].set_ylabel("cumulative probability")
     if hist is not None:
-        ax = axes[3]
+        ax = axes[4]
         steps = hist["step"]
         for col, values in hist.items():
             if col in ("step", "loss", "seconds"):
