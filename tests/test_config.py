@@ -26,7 +26,8 @@ SCENE_KEYS = (
     "effects, width, height, mip_levels, camera, lights, repeat, ambient, base_color, specular, shininess, background"
 )
 FIT_KEYS = (
-    "steps, size, optimizer, learning_rate, schedule, free, realization, realizations, seed, checkpoint_seconds, targets"
+    "steps, size, optimizer, learning_rate, schedule, free, realization, realizations, seed, checkpoint_seconds,"
+    " targets"
 )
 HEIGHT_STATS = (
     "band_power_db, hann_band_power_db, quantiles, level_histogram, slope_quantiles, pyramid_var_db, pyramid_skew,"
@@ -73,13 +74,22 @@ CASES = [
     ),
     (OCT.replace('"2d"', '"4d"'), KINDS_4D),
     (OCT.replace('"2d"', '"3D"'), KINDS_4D.replace('"4d"', '"3D"') + '; try kind = "3d"'),
-    (OCT.replace("amplitude = 1.0", "amplitude = 1.0\njitter = 1.5"), "octaves[0].jitter: got 1.5; expected a number in [0, 1]"),
-    (OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwidth = 0"), "octaves[0].width: got 0; expected a number in (0, 1]"),
+    (
+        OCT.replace("amplitude = 1.0", "amplitude = 1.0\njitter = 1.5"),
+        "octaves[0].jitter: got 1.5; expected a number in [0, 1]",
+    ),
+    (
+        OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwidth = 0"),
+        "octaves[0].width: got 0; expected a number in (0, 1]",
+    ),
     (
         OCT.replace("amplitude = 1.0", "amplitude = 1.0\nsharpness = -1"),
         "octaves[0].sharpness: got -1; expected a number in (0, 64]",
     ),
-    (OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwarp = 9"), "octaves[0].warp: got 9; expected a number in [0, 4]"),
+    (
+        OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwarp = 9"),
+        "octaves[0].warp: got 9; expected a number in [0, 4]",
+    ),
     (OCT.replace("0.0625", "-1"), "octaves[0].frequency: got -1; expected a number in (0, 64]"),
     (OCT.replace("0.0625", '"high"'), 'octaves[0].frequency: got "high"; expected a number in (0, 64]'),
     (OCT.replace("1.0", "-3"), "octaves[0].amplitude: got -3; expected a number >= 0"),
@@ -255,7 +265,8 @@ CASES = [
     ),
     (
         TARGET + "weights = {}\n" + OCT,
-        "fit.targets[0].weights: got {}; expected a table of height statistic = weight, e.g. { hann_band_power_db = 1.0 }",
+        "fit.targets[0].weights: got {}; expected a table of height statistic = weight,"
+        " e.g. { hann_band_power_db = 1.0 }",
     ),
     (
         TARGET + "weights = { quantile = 20 }\n" + OCT,

@@ -12,12 +12,18 @@ import pytest
 from PIL import Image
 
 from asphaltfit._src import export as export_lib
-from asphaltfit._src.texture import raw_height, raw_height_tiled, texture_params, texture_spec
-from asphaltfit._src.config import load_config, parse_config
 from asphaltfit._src.color import srgb_encode_u8 as srgb_encode
+from asphaltfit._src.config import load_config, parse_config
 from asphaltfit._src.export import export_textures
 from asphaltfit._src.normals import decode_normals, encode_normals, normal_map
-from asphaltfit._src.texture import texture_height, texture_render
+from asphaltfit._src.texture import (
+    raw_height,
+    raw_height_tiled,
+    texture_height,
+    texture_params,
+    texture_render,
+    texture_spec,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("height.png", "normal.png", "render.png", "asphaltfit.toml")

@@ -38,7 +38,7 @@ def test_shipped_fingerprints_are_valid_and_small(name):
     assert fp["tile_size_m"] == (3.0 if "_02_" in name else 4.04)
     assert "Poly Haven" in fp["source"] and fp["author"]
     assert sorted(fp["stats"], key=int) == ["256", "512", "1024"]
-    assert (SHIPPED / name).stat().st_size < 60_000  # statistics ~15 KB, the 128-pixel thumbnail the rest
+    assert (SHIPPED / name).stat().st_size < 80_000  # statistics ~35 KB (Portilla-Simoncelli groups), the thumbnail
     thumb = F.fingerprint_thumbnail(fp)
     assert thumb.dtype == np.uint8 and thumb.shape == ((128, 128) if "height" in name else (128, 128, 3))
 

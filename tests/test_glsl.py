@@ -31,8 +31,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src.config import load_config, parse_config
 from asphaltfit._src.color import srgb_encode_u8 as srgb_encode
+from asphaltfit._src.config import load_config, parse_config
 from asphaltfit._src.export import export_textures
 from asphaltfit._src.glsl import glsl_source, road_shader_source
 from asphaltfit._src.normals import normal_map

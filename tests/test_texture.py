@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jaxpr_tools import primitive_counts
 
 from asphaltfit import simplex2, simplex3
 from asphaltfit._src.config import load_config
@@ -21,7 +22,6 @@ from asphaltfit._src.texture import (
     texture_params,
     texture_spec,
 )
-from jaxpr_tools import primitive_counts
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 64
