@@ -1,5 +1,6 @@
 """The fit: compiles once, recovers known coefficients, survives degenerate starts, resumes after a kill."""
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -9,8 +10,10 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import finite
 
 from asphaltfit._src import config as config_lib
 from asphaltfit._src.fit import make_fit, run_fit
@@ -87,7 +90,7 @@ def test_degenerate_starts_stay_finite(amps):
     doc = dict(DOC)
     doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], amps, strict=True)]
     cfg = _with_target(_cfg(doc, free=["amplitudes", "tone"]))
-    with pytest.warns(UserWarning, match="zero") if max(amps) == 0 else _nullcontext():
+    with pytest.warns(UserWarning, match="zero") if max(amps) == 0 else contextlib.nullcontext():
         fit = make_fit(cfg, ref_stats=[_stats_of(_cfg())])
     state = fit.init()
     for _ in range(20):
@@ -144,14 +147,6 @@ def test_float32_and_float64_fits_agree():
     m32, m64 = out["f32", 0.1][1], out["f64", 0.1][1]
     assert m32["height.band_power_db"] < 0.05 and m64["height.band_power_db"] < 0.05  # dB
     assert abs(m32["height.quantiles"] - m64["height.quantiles"]) < 1e-3
-
-
-class _nullcontext:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
 
 
 def _write_cfg(tmp_path, steps):
@@ -233,3 +228,82 @@ def test_sigint_stops_cleanly_and_resume_finishes(tmp_path):
     cfg = config_lib.load_config(path)
     res = run_fit(cfg, out, steps=done + 5, resume=True, progress=False)
     assert res.steps == done + 5 and len(res.history) == done + 5
+
+
+# ------------------------------------------------------ degenerate starts (from the hard-case catalogue)
+FIT_SIZE = 32
+FIT_DOC = {
+    "texture": {"size": FIT_SIZE},
+    "octaves": [
+        {"kind": "3d", "frequency": 4 / FIT_SIZE, "amplitude": 1.0, "z": 0.37, "periodic": True},
+        {"kind": "2d", "frequency": 2 / FIT_SIZE, "amplitude": 0.5, "periodic": True},
+        {"kind": "2d", "frequency": 8 / FIT_SIZE, "amplitude": 0.3, "periodic": True},
+    ],
+    "fit": {"steps": 20, "size": FIT_SIZE, "learning_rate": 0.1, "free": ["amplitudes"]},
+}
+FIT_NAMES = ("band_power_db", "quantiles", "slope_quantiles", "pyramid_skew", "pyramid_kurt")
+
+
+def _fit_cfg(amps, **fit):
+    doc = {k: (dict(v) if isinstance(v, dict) else [dict(o) for o in v]) for k, v in FIT_DOC.items()}
+    doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(doc["octaves"], amps, strict=True)]
+    doc["fit"] = {**doc["fit"], **fit}
+    cfg = config_lib.parse_config(doc, path=ROOT / "tests" / "hard_cases.toml")
+    target = config_lib.Target("<synthetic>", "height", tuple((n, 1.0) for n in FIT_NAMES))
+    return dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, targets=(target,)))
+
+
+def _synthetic_ref():
+    rng = np.random.default_rng(3)
+    img = jnp.asarray(rng.random((FIT_SIZE, FIT_SIZE)), jnp.float32)
+    return {k: np.asarray(v) for k, v in image_stats(img, kind="height", which=FIT_NAMES).items()}
+
+
+@pytest.mark.parametrize(
+    ("amps", "free", "lr"),
+    [
+        pytest.param((0.0, 0.0, 0.0), ("amplitudes",), 10.0, id="zero_amplitudes-lr10"),
+        pytest.param((0.0, 0.0, 0.0), ("amplitudes", "tone", "z"), 0.1, id="zero_amplitudes-all_free"),
+        pytest.param((1e30, 1e30, 1e30), ("amplitudes", "tone", "z"), 10.0, id="huge_amplitudes-lr10"),
+        pytest.param((1e30, 1.0, 1e-30), ("amplitudes", "tone", "z"), 10.0, id="amplitudes_1e30_to_1e-30-lr10"),
+        pytest.param((1e30, 1.0, 1e-30), ("amplitudes",), 0.1, id="amplitudes_1e30_to_1e-30"),
+    ],
+)
+def test_fit_degenerate_starts_no_nan_in_any_step(amps, free, lr):
+    cfg = _fit_cfg(amps, free=list(free), learning_rate=lr)
+    ctx = pytest.warns(UserWarning, match="zero") if max(amps) == 0 else contextlib.nullcontext()
+    with ctx:
+        fit = make_fit(cfg, ref_stats=[_synthetic_ref()])
+    state = fit.init()
+    for _ in range(8):
+        state, m = fit.step(state)
+        assert finite(state.params) and finite(state.opt_state)
+        # a non-finite step is not taken; when it is taken, every metric is finite
+        if bool(m["finite"]):
+            assert all(np.isfinite(np.asarray(m[n])) for n in fit.names) and np.isfinite(float(m["loss"]))
+    assert int(state.step) >= 1  # at least one step was taken
+    assert finite(fit.texture(state.params, state.key))
+    assert all(np.isfinite(v).all() for v in fit.decode(state.params).values() if isinstance(v, list))
+
+
+def test_fit_non_finite_step_is_not_taken():
+    """A NaN reference makes every loss NaN: no step is taken and the parameters stay where they were."""
+    cfg = _fit_cfg((1.0, 0.5, 0.3), learning_rate=10.0)
+    ref = {k: np.full_like(v, np.nan) for k, v in _synthetic_ref().items()}
+    fit = make_fit(cfg, ref_stats=[ref])
+    state0 = fit.init()
+    state, m = fit.step(state0)
+    assert not bool(m["finite"]) and int(state.step) == 0
+    for a, b in zip(jax.tree_util.tree_leaves(state.params), jax.tree_util.tree_leaves(state0.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_fit_float64_degenerate_start_finite():
+    with jax.enable_x64():
+        cfg = _fit_cfg((1e30, 1.0, 1e-30), learning_rate=10.0, free=["amplitudes", "tone"])
+        fit = make_fit(cfg, ref_stats=[_synthetic_ref()], dtype=jnp.float64)
+        state = fit.init()
+        for _ in range(5):
+            state, m = fit.step(state)
+            assert bool(m["finite"]) and finite(state.params)
+        assert all(np.asarray(v).dtype == np.float64 for v in jax.tree_util.tree_leaves(state.params))

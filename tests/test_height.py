@@ -1,11 +1,13 @@
-"""Octave height fields against a per-octave NumPy/asphaltfit.simplex oracle, and their normalization."""
+"""Octave height fields against a per-octave NumPy/asphaltfit.simplex oracle, their normalization, degenerate inputs."""
 
+import functools
 import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DTYPES, finite, precision, weights
 
 import asphaltfit as af
 from asphaltfit import Octave
@@ -175,3 +177,207 @@ def test_supersampling_removes_aliased_power():
     err1 = np.sqrt(np.mean((fields[1] - fields[16]) ** 2))
     err4 = np.sqrt(np.mean((fields[4] - fields[16]) ** 2))
     assert err4 < 0.3 * err1
+
+
+# ============================================================== degenerate inputs (from the hard-case catalogue)
+TWO_OCTAVES = (("3d", 1 / 8, 0.3), ("2d", 1 / 4, 0.0))
+
+
+def _octaves(amps, *, periodic=False, base=16):
+    return [
+        Octave(kind, freq if not periodic else 4 / base, a, z=z, offset=(0.3, 1.7), periodic=periodic)
+        for (kind, freq, z), a in zip(TWO_OCTAVES, amps, strict=True)
+    ]
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _field_grads(params, spec, shape):
+    """Gradients of a fixed weighting of the normalized and of the standardized field; jitted (one compile per
+    spec, shape and dtype: amplitudes are traced). Values are computed eagerly, see ``_height_case``."""
+    w = weights(shape, params.amplitude.dtype)
+
+    def weighted(p, normalize):
+        return jnp.sum(w * normalize(af.height_field(p, spec, shape)))
+
+    return (
+        jax.grad(lambda p: weighted(p, af.normalize_minmax))(params),
+        jax.grad(lambda p: weighted(p, af.standardize))(params),
+    )
+
+
+def _height_case(amps, shape, dtype, *, periodic=False, base=16):
+    """Normalized field, its parameter gradient, standardized field, its gradient (two octaves, ``amps``)."""
+    octs = _octaves(amps, periodic=periodic, base=base)
+    spec = af.height_spec(octs, base_size=base)
+    with precision(dtype) as dt:
+        params = af.height_params(octs, dtype=dt)
+        raw = af.height_field(params, spec, shape)
+        g, g_std = _field_grads(params, spec, shape)
+        return np.asarray(af.normalize_minmax(raw)), g, np.asarray(af.standardize(raw)), g_std
+
+
+def test_height_frequency_at_and_above_nyquist_finite_values_and_gradients():
+    """0.5 and 8 cycles/pixel, 2D and 3D, plain and periodic (float32): finite values and gradients."""
+    size = 8
+    for freq in (0.5, 8.0):
+        for kind in ("2d", "3d"):
+            for periodic in (False, True):
+                where = f"freq {freq:g} cycles/pixel, {kind}, periodic={periodic}"
+                octs = [Octave(kind, freq, 1.0, z=0.25, periodic=periodic)]
+                spec = af.height_spec(octs, base_size=size)
+                params = af.height_params(octs, dtype=jnp.float32)
+                v = af.height_field(params, spec, (size, size))
+                std = af.standardize(v)
+                g, g_std = _field_grads(params, spec, (size, size))
+                assert finite(v) and np.abs(np.asarray(v)).max() <= 1.0 + 1e-5, where
+                if periodic:  # the period fixes the frequency: its gradient is not defined
+                    g, g_std = g._replace(frequency=jnp.zeros(1)), g_std._replace(frequency=jnp.zeros(1))
+                assert finite(g) and finite(std) and finite(g_std), where
+
+
+def test_check_aliasing_warns_at_nyquist():
+    octs = [Octave("2d", 0.5, 1.0)]
+    spec = af.height_spec(octs, base_size=8)
+    with pytest.warns(UserWarning, match="aliases"):
+        assert af.check_aliasing(spec, [0.5], 8) == [0]
+
+
+SHAPES = {"1x1": (1, 1), "2x2": (2, 2), "3x3": (3, 3), "1x7": (1, 7), "5x2": (5, 2), "16x16": (16, 16)}
+# Suite-time budget: every shape plain in float32; periodic and float64 on the smallest and a non-square one.
+TINY_CASES = {
+    "float32": [(s, False) for s in SHAPES] + [("1x1", True), ("5x2", True)],
+    "float64": [("1x1", False), ("5x2", True)],
+}
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_height_tiny_and_non_square_images_finite_values_and_param_gradients(dtype):
+    for shape, periodic in TINY_CASES[dtype]:
+        where = f"{shape}, periodic={periodic}"
+        n, g, std, g_std = _height_case((1.0, 0.5), SHAPES[shape], dtype, periodic=periodic)
+        assert n.shape == SHAPES[shape], where
+        assert np.isfinite(n).all() and n.min() >= 0.0 and n.max() <= 1.0, where
+        assert finite(g) and finite(std) and finite(g_std), where
+
+
+@pytest.mark.xfail(
+    reason="normalize_minmax promises [0, 1]; under jit (as in the fit) the min pixel of this 3x3 field comes out "
+    "-1.5e-8 in float32 (eager: exactly 0)",
+    strict=False,  # depends on XLA's fusion and rounding on the backend
+)
+def test_normalize_minmax_under_jit_stays_in_the_unit_interval():
+    octs = _octaves((1.0, 0.5))
+    h = af.height_field(af.height_params(octs), af.height_spec(octs, base_size=16), (3, 3))
+    n = np.asarray(jax.jit(af.normalize_minmax)(h))
+    assert n.min() >= 0.0 and n.max() <= 1.0, (n.min(), n.max() - 1.0)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_height_all_amplitudes_zero_gives_zeros_and_zero_gradients(dtype):
+    n, g, std, g_std = _height_case((0.0, 0.0), (16, 16), dtype)
+    assert np.all(n == 0) and np.all(std == 0)
+    assert finite(g) and finite(g_std)
+    assert all(np.all(np.asarray(v) == 0) for v in (g.frequency, g.z, g.offset))
+
+
+def _flat_and_spiky(dt):
+    return {
+        "constant": jnp.full((8, 8), 3.5, dt),
+        "one_pixel": jnp.zeros((8, 8), dt).at[3, 4].set(1.0),
+        "two_levels": jnp.asarray(np.indices((8, 8)).sum(0) % 2, dt),
+        "1x1": jnp.full((1, 1), -2.0, dt),
+    }
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_normalization_of_flat_and_spiky_fields_finite_with_gradients(dtype):
+    with precision(dtype) as dt:
+        for case, h in _flat_and_spiky(dt).items():
+            for name in ("normalize_minmax", "standardize"):
+                f = getattr(af, name)
+                out = f(h)
+                jac = jax.jacrev(f)(h)
+                assert finite(out) and finite(jac), (case, name)
+                if case in ("constant", "1x1"):
+                    assert np.all(np.asarray(out) == 0), (case, name)
+                if case == "one_pixel" and name == "normalize_minmax":
+                    assert float(out[3, 4]) == 1.0 and float(jnp.sum(out)) == 1.0
+                if case == "two_levels":  # independent oracle: NumPy float64 on the same input
+                    x = np.asarray(h, np.float64)
+                    ref = (x - x.min()) / np.ptp(x) if name == "normalize_minmax" else (x - x.mean()) / x.std()
+                    np.testing.assert_allclose(np.asarray(out, np.float64), ref, atol=1e-6, err_msg=name)
+
+
+# Amplitude sweep. normalize_minmax divides by the field's peak magnitude first, so it is scale invariant
+# over the whole float range (a field counts as flat only when its range is below 4 eps of its peak).
+# Values vs float64: atol 2e-6 (measured 8e-7).
+AMPS = [1e-30, 1e-20, 1e-10, 1e-3, 1.0, 1e3, 1e10, 1e20, 1e30]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_height_amplitude_sweep_values_match_unit_amplitude_and_gradients_finite(dtype):
+    ref, *_ = _height_case((1.0, 1.0), (16, 16), "float64")
+    for amp in AMPS:
+        n, g, std, g_std = _height_case((amp, amp), (16, 16), dtype)
+        assert np.isfinite(n).all() and finite(g) and finite(std) and finite(g_std), amp
+        np.testing.assert_allclose(n, ref, atol=2e-6, err_msg=f"amplitude {amp:g}")
+
+
+def test_height_gradients_float32_match_float64():
+    """Moderate amplitudes: rtol 1e-3 of the largest gradient component (measured 3e-6)."""
+    for amp in (1e-10, 1.0, 1e10):
+        _, g32, _, _ = _height_case((amp, amp), (16, 16), "float32")
+        _, g64, _, _ = _height_case((amp, amp), (16, 16), "float64")
+        for name, a, b in zip(g32._fields, g32, g64, strict=True):
+            a, b = np.asarray(a, np.float64), np.asarray(b)
+            np.testing.assert_allclose(a, b, atol=1e-3 * max(np.abs(b).max(), 1e-30), err_msg=f"{name}, {amp:g}")
+
+
+def test_height_gradients_float32_match_float64_at_extreme_amplitudes():
+    """Was a bug: d/d(range) = -num * range**-2 underflowed to 0 in float32 for a range ~1e30, silently
+    losing the gradient through the min and max pixels. Fixed by normalizing by the peak magnitude first."""
+    for amp in (1e-30, 1e30):
+        _, g32, _, _ = _height_case((amp, amp), (16, 16), "float32")
+        _, g64, _, _ = _height_case((amp, amp), (16, 16), "float64")
+        for name in ("frequency", "z", "offset"):
+            a, b = np.asarray(getattr(g32, name), np.float64), np.asarray(getattr(g64, name))
+            np.testing.assert_allclose(a, b, atol=1e-3 * np.abs(b).max(), err_msg=f"{name}, {amp:g}")
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_height_one_octave_dominating_by_1e8_keeps_gradient_of_the_small_one(dtype):
+    n, g, std, g_std = _height_case((1e8, 1.0), (16, 16), dtype)
+    _, g64, _, _ = _height_case((1e8, 1.0), (16, 16), "float64")
+    assert np.isfinite(n).all() and finite(g) and finite(std) and finite(g_std)
+    # the small octave is below float32 resolution in the values, but its gradients are linear: rtol 1e-3
+    np.testing.assert_allclose(np.asarray(g.amplitude[1], np.float64), np.asarray(g64.amplitude[1]), rtol=1e-3)
+    np.testing.assert_allclose(np.asarray(g.offset[1], np.float64), np.asarray(g64.offset[1]), rtol=1e-3, atol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_quantize_degenerate_heights_finite_straight_through_gradient(dtype):
+    with precision(dtype) as dt:
+        h = jnp.asarray([[0.0, 1.0, 0.5, 1e-30], [-1.0, 2.0, 1.0 - 1e-7, 0.0]], dt)
+        for bits in (8, 16):
+            q = af.quantize(h, bits=bits)
+            jac = jax.jacrev(lambda x, b=bits: af.quantize(x, bits=b))(h)
+            assert finite(q) and finite(jac), bits
+            np.testing.assert_array_equal(np.asarray(jac).reshape(8, 8), np.eye(8))
+
+
+def test_height_refuses_unstable_inputs_before_computing():
+    with pytest.raises(ValueError, match="amplitude"):
+        af.height_spec([Octave("2d", 0.1, -1.0)], base_size=16)
+    with pytest.raises(ValueError, match="amplitude"):
+        af.height_spec([Octave("2d", 0.1, float("nan"))], base_size=16)
+    with pytest.raises(ValueError, match="frequency"):
+        af.height_spec([Octave("2d", 0.0, 1.0)], base_size=16)
+    with pytest.raises(ValueError, match="frequency"):
+        af.height_spec([Octave("2d", float("inf"), 1.0)], base_size=16)
+    with pytest.raises(ValueError, match="at least one octave"):
+        af.height_spec([], base_size=16)
+    octs = [Octave("2d", 0.1, 1.0)]
+    with pytest.raises(ValueError, match="shape"):
+        af.height_field(af.height_params(octs), af.height_spec(octs, base_size=16), (0, 4))
+    with pytest.raises(ValueError, match="bits"):
+        af.quantize(jnp.zeros((2, 2)), bits=4)

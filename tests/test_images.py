@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import finite
 from PIL import Image
 
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.images import LUMA_WEIGHTS, MIN_SIDE, read_image, resample
+from asphaltfit._src.stats import AVAILABLE_STATS, image_stats
 
 RNG = np.random.default_rng(0)
 GREY8 = RNG.integers(0, 256, (24, 20), dtype=np.uint8)
@@ -244,3 +247,57 @@ def test_fractional_factors_use_pillow_box_and_lanczos():
     np.testing.assert_array_equal(grown, np.asarray(Image.fromarray(image).resize((45, 45), Image.LANCZOS)))
     with pytest.raises(ValueError):
         resample(image, 0)
+
+
+# ------------------------------------------------------ degenerate references (from the hard-case catalogue)
+def test_read_reference_degenerate_images_give_finite_stats(tmp_path):
+    """Constant, binary and three-level 16-bit PNGs and a constant .npy: exact levels, finite statistics."""
+    r, c = np.indices((32, 32))
+    np.save(tmp_path / "c.npy", np.full((32, 32), 0.25, np.float64))
+    cases = {
+        "constant_png": (save(tmp_path, "c.png", Image.fromarray(np.full((32, 32), 128, np.uint8))), {128 / 255.0}),
+        "binary_png": (save(tmp_path, "b.png", Image.fromarray(((r + c) % 2 * 255).astype(np.uint8))), {0.0, 1.0}),
+        "levels16_png": (
+            save(tmp_path, "l.png", Image.fromarray(np.choose((r + 2 * c) % 3, [0, 30000, 65535]).astype(np.uint16))),
+            {0.0, 30000 / 65535.0, 1.0},
+        ),
+        "constant_npy": (tmp_path / "c.npy", {0.25}),
+    }
+    for case, (path, want) in cases.items():
+        h = read_image(path, kind="height")
+        assert h.dtype == np.float32 and h.shape == (32, 32), case
+        np.testing.assert_allclose(np.unique(h), sorted(want), atol=1e-6, err_msg=case)
+        assert finite(image_stats(jnp.asarray(h), kind="height", which=AVAILABLE_STATS["height"])), case
+
+
+def test_read_npy_with_nan_or_inf_raises_clear_user_error(tmp_path):
+    for bad in ("nan", "inf", "-inf", "all_nan"):
+        a = np.full((32, 32), 0.5, np.float32)
+        if bad == "all_nan":
+            a[:] = np.nan
+        else:
+            a[3, 4] = float(bad)
+        path = tmp_path / f"bad_{bad}.npy"
+        np.save(path, a)
+        with pytest.raises(UserError, match="NaN or infinite") as info:
+            read_image(path, kind="height")
+        assert str(path) in str(info.value), bad
+
+
+def test_read_reference_smaller_than_statistics_need_raises_user_error(tmp_path):
+    for shape in ((8, 8), (1, 64), (15, 40)):
+        for fmt in ("png", "npy"):
+            path = tmp_path / f"s_{shape[0]}x{shape[1]}.{fmt}"
+            if fmt == "png":
+                Image.fromarray(np.zeros(shape, np.uint8)).save(path)
+            else:
+                np.save(path, np.zeros(shape, np.float32))
+            with pytest.raises(UserError, match="at least 16x16"):
+                read_image(path, kind="height")
+
+
+def test_read_normal_map_with_zero_vectors_raises_user_error(tmp_path):
+    path = tmp_path / "n.npy"
+    np.save(path, np.zeros((16, 16, 3), np.float32))
+    with pytest.raises(UserError, match="zero-length"):
+        read_image(path, kind="normal")

@@ -1,18 +1,21 @@
-"""Simplex noise against PyGLM (the original project's GLM), and its properties."""
+"""Simplex noise against PyGLM (the original project's GLM), its properties, and its degenerate inputs."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DTYPES, HYP, finite, precision
+from hypothesis import given
+from hypothesis import strategies as st
 
-from asphaltfit import simplex2, simplex3
-
-glm = pytest.importorskip("glm", reason="PyGLM is the oracle for GLM's noise (pip install PyGLM)")
+from asphaltfit import simplex2, simplex3, wrap_offset
 
 RNG = np.random.default_rng(20160520)
 
 
 def _glm_ref(points, dim):
+    # Only the PyGLM comparisons skip without PyGLM; the degenerate-input cases below need no oracle package.
+    glm = pytest.importorskip("glm", reason="PyGLM is the oracle for GLM's noise (pip install PyGLM)")
     if dim == 2:
         return np.array([glm.simplex(glm.vec2(float(a), float(b))) for a, b in points[:, :2]], np.float32)
     return np.array([glm.simplex(glm.vec3(*map(float, p))) for p in points], np.float32)
@@ -220,3 +223,181 @@ def test_jit_vmap_and_broadcasting_agree():
     np.testing.assert_allclose(
         np.asarray(e2), np.asarray(jax.vmap(lambda a: simplex2(a, y, period=(8, 8)))(x)), atol=1e-6
     )
+
+
+# ============================================================== degenerate inputs (from the hard-case catalogue)
+# |f32 - f64| over 4096 random points in [c, c + 10)^2 (z in [0, 10)), measured on this code:
+#   c = 1e4: 2D glm 0.0055, 3D glm 0.0063, 3D fixed 0.0075, 2D periodic 0.0028  -> bound 0.02
+#   c = 1e6: 0.51 / 0.54 / 0.52 / 0.18 (float32 keeps 1/16 cell)                   -> only range & finiteness
+FAR_TOL = {1e2: 2e-4, 1e3: 2e-3, 1e4: 2e-2}
+NOISES = {
+    "simplex2": lambda x, y, z: simplex2(x, y),
+    "simplex2_periodic": lambda x, y, z: simplex2(x, y, period=(16, 16)),
+    "simplex3_glm": lambda x, y, z: simplex3(x, y, z),
+    "simplex3_fixed": lambda x, y, z: simplex3(x, y, z, variant="fixed"),
+    "simplex3_periodic": lambda x, y, z: simplex3(x, y, z, period=(16, 16, 16)),
+}
+
+
+def _points(c, n=4096, seed=0):
+    rng = np.random.default_rng(seed)
+    return c + rng.uniform(0, 10, n), c + rng.uniform(0, 10, n), rng.uniform(0, 10, n)
+
+
+def test_noise_far_from_origin_float32_within_stated_tolerance_of_float64():
+    """Every noise at every origin in ``FAR_TOL``: float32 within the origin's bound of float64."""
+    for c, tol in FAR_TOL.items():
+        x, y, z = _points(c)
+        for name, f in NOISES.items():
+            f32 = np.asarray(f(*(jnp.asarray(a, jnp.float32) for a in (x, y, z))))
+            with jax.enable_x64():
+                f64 = np.asarray(f(*(jnp.asarray(a, jnp.float64) for a in (x, y, z))))
+            assert np.isfinite(f32).all(), (name, c)
+            assert np.abs(f32 - f64).max() < tol, (name, c)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_noise_far_from_origin_values_in_range_and_gradients_finite(dtype):
+    """Every noise at origin 1e6, where float32 keeps 1/16 of a cell: in range, finite gradients."""
+    x, y, z = _points(1e6, n=256)
+    with precision(dtype) as dt:
+        args = tuple(jnp.asarray(a, dt) for a in (x, y, z))
+        for name, f in NOISES.items():
+            v = np.asarray(f(*args))
+            grads = jax.grad(lambda *a, f=f: jnp.sum(f(*a)), argnums=(0, 1, 2))(*args)
+            assert np.isfinite(v).all() and np.abs(v).max() <= 1.0 + 1e-5, name
+            assert finite(grads), name
+
+
+def test_wrap_offset_keeps_float32_periodic_noise_equal_to_float64_unwrapped():
+    period = 16
+    rng = np.random.default_rng(1)
+    x, y, z = rng.uniform(0, 3, (3, 512))
+    periodic = {
+        2: lambda a, b, c: simplex2(a, b, period=(period, period)),
+        3: lambda a, b, c: simplex3(a, b, c, period=(period, period, period)),
+    }
+    for offset in (1e6 + 0.37, -1e6 + 0.37, 123456.789):
+        wrapped = wrap_offset(offset, period)
+        assert 0.0 <= wrapped < period, offset
+        for dim, f in periodic.items():
+            f32 = np.asarray(f(*(jnp.asarray(a, jnp.float32) for a in (x + wrapped, y + wrapped, z))))
+            with jax.enable_x64():
+                f64 = np.asarray(f(*(jnp.asarray(a, jnp.float64) for a in (x + offset, y + offset, z))))
+            # float32 at coordinates < 20: measured max error 2.1e-5 (3D), 4e-6 (2D). Bound: 1e-4.
+            np.testing.assert_allclose(f32, f64, atol=1e-4, err_msg=f"offset {offset}, {dim}D")
+
+
+def test_wrap_offset_without_period_is_identity():
+    assert wrap_offset(1e6 + 0.5, 0) == 1e6 + 0.5
+
+
+# Lattice vertices in a z = k slice. GLM lattice: integer points with x + y + z = 0 mod 3 (the unskew of
+# an integer point I is I - sum(I)/6, integer iff sum(I) = 0 mod 6). psrdnoise3 BCC lattice: every integer
+# point (and every all-half-integer one).
+LATTICE_PLANES = (0, 1, 2, -1, 5)
+
+
+def _glm_vertices(k):
+    pts = [(x, y) for x in range(-3, 4) for y in range(-3, 4) if (x + y + k) % 3 == 0]
+    return np.asarray(pts, np.float64).T
+
+
+def _glm_vertices_on_planes(planes):
+    """``x, y, z`` of the GLM vertices in every ``z = k`` plane of ``planes``, concatenated."""
+    xs, ys, zs = [], [], []
+    for k in planes:
+        vx, vy = _glm_vertices(k)
+        xs.append(vx), ys.append(vy), zs.append(np.full_like(vx, float(k)))
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(zs)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_simplex3_fixed_zero_at_vertices_on_lattice_plane(dtype):
+    vx, vy, vz = _glm_vertices_on_planes(LATTICE_PLANES)
+    with precision(dtype) as dt:
+        v = np.asarray(simplex3(*(jnp.asarray(a, dt) for a in (vx, vy, vz)), variant="fixed"))
+    # GLM vertices (multiples of 1/6) are not representable in binary: half an ulp of a coordinate below
+    # 8 (float32: 4.8e-7) times the kernel's largest slope (< 8) bounds the value at the rounded vertex.
+    np.testing.assert_allclose(v, 0.0, atol=4e-6 if dtype == "float32" else 1e-12)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_simplex3_periodic_zero_at_vertices_on_lattice_plane(dtype):
+    gx, gy, gz = np.meshgrid(np.arange(-4.0, 5.0), np.arange(-4.0, 5.0), np.asarray(LATTICE_PLANES, np.float64))
+    with precision(dtype) as dt:
+        v = np.asarray(simplex3(*(jnp.asarray(a, dt) for a in (gx, gy, gz)), period=(8, 8, 8)))
+    np.testing.assert_allclose(v, 0.0, atol=1e-6)
+
+
+# Continuity: along lines in the slice, adjacent samples h apart differ by at most L * h + tol. Measured
+# max slope of the fixed / periodic kernels over these lines: < 8 (fixed), < 6 (periodic); bound L = 16.
+# GLM's kernel (radius 0.6) jumps up to ~0.1 across simplex faces, so the glm variant is only checked finite.
+def _slice_lines(k, n=4001):
+    t = np.linspace(-3.0, 3.0, n)
+    lines = [(t, np.full_like(t, 0.0)), (t, np.full_like(t, 0.5)), (t, t * 0.5 + 0.1), (t, -t)]
+    return t[1] - t[0], [(x, y, np.full_like(t, float(k))) for x, y in lines]
+
+
+CONTINUOUS = {
+    "fixed": lambda x, y, z: simplex3(x, y, z, variant="fixed"),
+    "periodic": lambda x, y, z: simplex3(x, y, z, period=(8, 8, 8)),
+}
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_simplex3_continuous_on_lattice_plane_slices(dtype):
+    """Both continuous variants, lattice planes z = 0, 1, 3, four lines each: Lipschitz bound 16."""
+    with precision(dtype) as dt:
+        for k in (0, 1, 3):
+            step, lines = _slice_lines(k)
+            x, y, z = (jnp.asarray(np.stack(a), dt) for a in zip(*lines, strict=True))  # [line, sample]
+            for variant, f in CONTINUOUS.items():
+                v = np.asarray(f(x, y, z), np.float64)
+                assert np.isfinite(v).all(), (variant, k)
+                assert np.abs(np.diff(v, axis=-1)).max() < 16.0 * step + 1e-5, (variant, k)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_simplex3_glm_tie_quirk_on_lattice_plane_is_finite(dtype):
+    """GLM picks a simplex the point is not in where the three cell coordinates tie (see ``_glm3``): the
+    value at a vertex is then not 0 (up to ~0.7), but stays finite and in range; gradients are finite."""
+    planes = (0, 1, 2)
+    vx, vy, vz = _glm_vertices_on_planes(planes)
+    with precision(dtype) as dt:
+        args = tuple(jnp.asarray(a, dt) for a in (vx, vy, vz))
+        v = np.asarray(simplex3(*args))
+        g = jax.grad(lambda *a: jnp.sum(simplex3(*a)), argnums=(0, 1, 2))(*args)
+        for k in planes:
+            _, lines = _slice_lines(k, n=601)
+            w = np.asarray(simplex3(*(jnp.asarray(np.stack(a), dt) for a in zip(*lines, strict=True))))
+            assert np.isfinite(w).all() and np.abs(w).max() <= 1.0 + 1e-5, k
+    assert np.isfinite(v).all() and np.abs(v).max() <= 1.0
+    assert finite(g)
+
+
+@HYP
+@given(
+    mag=st.sampled_from([0.0, 1.0, 1e2, 1e4, 1e6]),
+    sign=st.sampled_from([-1.0, 1.0]),
+    frac=st.tuples(*(st.floats(0, 1) for _ in range(3))),
+    noise=st.sampled_from(sorted(NOISES)),
+)
+def test_property_noise_values_in_range_and_gradients_finite_float32(mag, sign, frac, noise):
+    x, y, z = (jnp.asarray([sign * mag + 7.0 * f], jnp.float32) for f in frac)
+    f = NOISES[noise]
+    v = f(x, y, z)
+    g = jax.grad(lambda *a: jnp.sum(f(*a)), argnums=(0, 1, 2))(x, y, z)
+    assert finite(v) and float(jnp.max(jnp.abs(v))) <= 1.0 + 1e-5
+    assert finite(g)
+
+
+def test_noise_refuses_bad_period_and_variant_before_computing():
+    with pytest.raises(ValueError, match="even"):
+        simplex2(0.1, 0.2, period=(4, 3))
+    with pytest.raises(ValueError, match="non-negative integers"):
+        simplex2(0.1, 0.2, period=2.5)
+    with pytest.raises(ValueError, match="variant"):
+        simplex3(0.1, 0.2, 0.3, variant="nope")
+    with pytest.raises(ValueError, match="fixed"):
+        simplex3(0.1, 0.2, 0.3, period=4, variant="fixed")

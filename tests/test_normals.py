@@ -1,9 +1,14 @@
-"""Normal maps: analytic planes, a float64 NumPy oracle, jit/vmap, encoding, reference scans."""
+"""Normal maps: analytic planes, a float64 NumPy oracle, jit/vmap, encoding, reference scans, degenerate inputs."""
+
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DTYPES, HYP, finite, height_image, precision, weights
+from hypothesis import given
+from hypothesis import strategies as st
 from jax.test_util import check_grads
 
 from asphaltfit._src.normals import (
@@ -283,3 +288,112 @@ def test_matches_polyhaven_normal_map(references_dir):
     n = normals[best]
     cross = (_corr(n[..., 0], ref[..., 1]), _corr(n[..., 1], ref[..., 0]))
     assert max(abs(c) for c in cross) < 0.1, cross
+
+
+# ============================================================== degenerate inputs (from the hard-case catalogue)
+# |n| - 1: float32 3e-7 measured -> 2e-6; float64 -> 1e-12.
+UNIT_TOL = {"float32": 2e-6, "float64": 1e-12}
+# triangles8 against the float64 NumPy oracle above, on these maps (cliffs up to depth 1e4):
+# float32 measured 6.5e-8 -> 1e-6; float64 measured 3.3e-13 -> 1e-12.
+ORACLE_TOL = {"float32": 1e-6, "float64": 1e-12}
+NORMAL_DEPTHS = (0.0, 1.0, 1e4)
+SQUARE_CASES = ("flat", "cliff", "spike", "checker")  # 8x8: evaluated together under vmap, one compile
+
+
+def _normal_groups(dtype):
+    """``(stencil, cases)`` groups of one image shape each.
+
+    Every stencil on the four 8x8 maps; the tiny maps for triangles8 (the original's) and sobel5 (the widest
+    footprint), the 1x1 map for the others; float64 on triangles8 (suite-time budget: each tiny map costs a
+    compile per stencil and edge mode).
+    """
+    if dtype == "float64":
+        return [("triangles8", SQUARE_CASES), ("triangles8", ("1x1",)), ("triangles8", ("2x2",))]
+    out = []
+    for stencil in STENCILS:
+        out.append((stencil, SQUARE_CASES))
+        tiny = ("1x1", "2x2", "3x3", "1x5") if stencil in ("triangles8", "sobel5") else ("1x1",)
+        out.extend((stencil, (case,)) for case in tiny)
+    return out
+
+
+@functools.cache
+def _normals_and_grads(stencil, wrap):
+    """``[case, depth]`` normals and gradients of ``sum(w * n)`` w.r.t. height and depth, one jit per shape."""
+
+    def one(h, depth, w):
+        n = normal_map(h, depth=depth, stencil=stencil, wrap=wrap)
+        return jnp.sum(w * n), n
+
+    f = jax.value_and_grad(one, argnums=(0, 1), has_aux=True)
+    f = jax.vmap(jax.vmap(f, in_axes=(None, 0, None)), in_axes=(0, None, None))
+    return jax.jit(f)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_normal_map_degenerate_heights_unit_length_with_finite_gradients(dtype):
+    """Flat, cliff, spike, checker and tiny (1x1 to 3x3, 1x5) maps, wrapped and clamped, depth 0, 1, 1e4."""
+    with precision(dtype) as dt:
+        depths = jnp.asarray(NORMAL_DEPTHS, dt)
+        for stencil, cases in _normal_groups(dtype):
+            heights = jnp.stack([height_image(c, dt) for c in cases])
+            w = weights(heights.shape[1:] + (3,), dt)
+            for wrap in (True, False):
+                (_, n), (gh, gd) = _normals_and_grads(stencil, wrap)(heights, depths, w)
+                group = f"{stencil} {'wrap' if wrap else 'clamp'} {cases}"
+                assert n.shape == (len(cases), len(depths)) + heights.shape[1:] + (3,), group
+                assert finite(gh) and finite(gd), group
+                n = np.asarray(n, np.float64)
+                for i, case in enumerate(cases):
+                    for j, depth in enumerate(NORMAL_DEPTHS):
+                        where = f"{stencil}-{case}-{'wrap' if wrap else 'clamp'}-depth{depth:g}"
+                        m = n[i, j]
+                        assert np.isfinite(m).all(), where
+                        np.testing.assert_allclose(np.linalg.norm(m, axis=-1), 1.0, atol=UNIT_TOL[dtype], err_msg=where)
+                        assert (m[..., 2] > 0).all(), where  # a height field's normal never points into the surface
+                        if depth == 0.0 or case == "flat":
+                            up = np.broadcast_to([0.0, 0.0, 1.0], m.shape)
+                            np.testing.assert_allclose(m, up, atol=UNIT_TOL[dtype], err_msg=where)
+                        if stencil == "triangles8":
+                            want = _reference_triangles8(np.asarray(heights[i]), depth, wrap)
+                            np.testing.assert_allclose(m, want, atol=ORACLE_TOL[dtype], err_msg=where)
+
+
+def test_normal_map_cliff_depth_1e4_float32_matches_float64():
+    """A 0 -> 1 step at depth 1e4, every stencil: normals nearly horizontal; float32 within 1e-5 of float64
+    (measured 1e-7)."""
+    for stencil in STENCILS:
+        with jax.enable_x64():
+            ref = np.asarray(normal_map(height_image("cliff", jnp.float64), depth=1e4, stencil=stencil))
+        got = np.asarray(normal_map(height_image("cliff", jnp.float32), depth=1e4, stencil=stencil), np.float64)
+        np.testing.assert_allclose(got, ref, atol=1e-5, err_msg=stencil)
+
+
+@HYP
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    log_depth=st.floats(-6, 6),
+    scale=st.sampled_from([0.0, 1e-20, 1.0, 1e10]),
+    stencil=st.sampled_from(STENCILS),
+    wrap=st.booleans(),
+)
+def test_property_normal_map_unit_length_and_finite_gradients(seed, log_depth, scale, stencil, wrap):
+    h = jnp.asarray(np.random.default_rng(seed).random((5, 6)) * scale, jnp.float32)
+    d = jnp.asarray(10.0**log_depth, jnp.float32)
+    n = normal_map(h, depth=d, stencil=stencil, wrap=wrap)
+    gh, gd = jax.grad(
+        lambda a, b: jnp.sum(normal_map(a, depth=b, stencil=stencil, wrap=wrap)[..., :2]), argnums=(0, 1)
+    )(h, d)
+    assert finite(n) and finite(gh) and finite(gd)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(n, np.float64), axis=-1), 1.0, atol=2e-6)
+
+
+def test_normal_map_refuses_bad_inputs_before_computing():
+    with pytest.raises(ValueError, match="float"):
+        normal_map(jnp.zeros((4, 4), jnp.uint8))
+    with pytest.raises(ValueError, match=r"\[H, W\]"):
+        normal_map(jnp.zeros((4,)))
+    with pytest.raises(ValueError, match="stencil"):
+        normal_map(jnp.zeros((4, 4)), stencil="sobel7")
+    with pytest.raises(ValueError, match="scalar"):
+        normal_map(jnp.zeros((4, 4)), depth=jnp.ones(2))

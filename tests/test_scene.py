@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DTYPES, finite, height_image, precision, weights
 from jaxpr_tools import primitive_counts
 
 from asphaltfit._src.normals import normal_map
@@ -419,6 +420,66 @@ def test_degenerate_scenes_give_finite_values_and_gradients():
     assert grad._cache_size() == 1
     below = dict(_stability_scenes())["camera below road"]
     np.testing.assert_allclose(render(below, tex), np.broadcast_to(below.background, (H, W, 3)))
+
+
+# Degenerate cameras and lights (from the hard-case catalogue).
+CAMERAS = {
+    "default": Camera(),
+    "grazing_1e-3": Camera(position=(0.0, 1e-3, 0.0), look_at=(0.0, 0.0, -8.0)),
+    "grazing_1e-6": Camera(position=(0.0, 1e-6, 0.0), look_at=(0.0, 0.0, -8.0)),
+    "on_road": Camera(position=(0.0, 0.0, 0.0), look_at=(0.0, 0.0, -8.0)),
+    "below_road": Camera(position=(0.0, -1.0, 0.0), look_at=(0.0, 0.0, -8.0)),
+    "looking_up": Camera(position=(0.0, 1.6, 0.0), look_at=(0.0, 10.0, -1.0)),
+    "straight_down": Camera(position=(0.0, 2.0, 0.0), look_at=(0.0, 0.0, 0.0)),
+    "fov_179": Camera(fov_deg=179.0),
+    "topdown": Camera(kind="topdown"),
+}
+LIGHTS = {
+    "default": (Light(),),
+    "grazing": (Light(direction=(1.0, 1e-7, 0.0)),),
+    "below": (Light(direction=(0.0, -1.0, 0.2)),),
+    "two_mixed": (Light(direction=(0.3, -0.01, -1.0)), Light(direction=(0.0, 1.0, 0.0))),
+    "none": (),
+}
+# Suite-time budget: every camera with the default light and every light with the 1e-6 grazing camera in
+# float32 (shininess 1e4); two combinations in float64 (shininess 32).
+GRAZING_RENDER_CASES = {
+    "float32": [(c, "default") for c in CAMERAS] + [("grazing_1e-6", li) for li in LIGHTS if li != "default"],
+    "float64": [("grazing_1e-6", "grazing"), ("topdown", "two_mixed")],
+}
+
+
+@jax.jit
+def _render_and_grads(scene, normal):
+    """The image and the gradients of a fixed weighting of it w.r.t. every scene number and the normal texture;
+    one compile per scene structure (camera kind, light count) and dtype."""
+
+    def f(s, n):
+        img = render(s, {"normal": n})
+        return jnp.sum(img * weights(img.shape, img.dtype)), img
+
+    (g_scene, g_tex), img = jax.grad(f, argnums=(0, 1), has_aux=True)(scene, normal)
+    return img, g_scene, g_tex
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_render_grazing_cameras_and_lights_finite_values_and_gradients(dtype):
+    shininess = 1e4 if dtype == "float32" else 32.0
+    for camera, lights in GRAZING_RENDER_CASES[dtype]:
+        where = f"camera {camera}, lights {lights}"
+        scene = dataclasses.replace(
+            default_scene(), width=12, height=8, camera=CAMERAS[camera], lights=LIGHTS[lights], shininess=shininess
+        )
+        with precision(dtype) as dt:
+            normal = normal_map(height_image("cliff", dt), depth=1e4, stencil="triangles8")
+            numbers = jax.tree_util.tree_map(lambda v, dt=dt: jnp.asarray(v, dt), scene)
+            img, g_scene, g_tex = _render_and_grads(numbers, normal)
+        img = np.asarray(img)
+        assert img.dtype == np.dtype(dtype), where
+        assert np.isfinite(img).all(), where
+        assert finite(g_scene) and finite(g_tex), where
+        if camera in ("below_road", "on_road", "looking_up"):  # no ray meets the road: all background
+            np.testing.assert_allclose(img, np.broadcast_to(scene.background, img.shape), rtol=1e-6, err_msg=where)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -9,9 +9,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DTYPES, HYP, finite, precision
+from hypothesis import given
+from hypothesis import strategies as st
 from jax.test_util import check_grads
 
 from asphaltfit._src import stats as S
+from asphaltfit._src.normals import normal_map
 
 # Per-dtype tolerances for a comparison with the float64 NumPy oracle: (rtol, atol in the stat's
 # units).
@@ -404,3 +408,142 @@ def test_shapes_and_defaults():
     assert S.stat_shapes("normal", (1024, 1024))["normal_band_power_db"] == (9,)
     for kind, names in S.DEFAULT_STATS.items():
         assert set(names) <= set(S.AVAILABLE_STATS[kind])
+
+
+# ------------------------------------------------------ degenerate inputs (from the hard-case catalogue)
+def _stat_image(case, dt, size=32):
+    r, c = np.indices((size, size))
+    return {
+        "constant": jnp.full((size, size), 0.5, dt),
+        "zeros": jnp.zeros((size, size), dt),
+        "binary": jnp.asarray((r // 3 + c // 5) % 2, dt),
+        "one_pixel": jnp.zeros((size, size), dt).at[5, 7].set(1.0),
+        "levels16": jnp.asarray(np.choose((r * 7 + c * 3) % 3, [0, 20000, 65535]) / 65535.0, dt),
+        "tiny_variance": jnp.asarray(0.5 + 1e-7 * ((r + c) % 2), dt),
+        "non_square": jnp.asarray(np.random.default_rng(0).random((size, size + 9)), dt),
+    }[case]
+
+
+STAT_CASES = ["constant", "zeros", "binary", "one_pixel", "levels16", "tiny_variance", "non_square"]
+# Suite-time budget: every case for heights and normals in float32, two for photos; float64 on two cases.
+DEGENERATE_STAT_CASES = {
+    "float32": [(c, k) for c in STAT_CASES for k in ("height", "normal")]
+    + [("constant", "photo"), ("binary", "photo")],
+    "float64": [(c, k) for c in ("constant", "one_pixel") for k in ("height", "normal")],
+}
+
+
+def _stat_input(case, kind, dt):
+    """The image of ``case`` as ``kind`` wants it: normals of the height image (depth 4) for ``normal``."""
+    img = _stat_image(case, dt)
+    return normal_map(img, depth=4.0) if kind == "normal" else img
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
+    """Every statistic of the kind: finite, of the input's dtype; distance gradients finite against another
+    image and against itself (distance 0: gradient 0, not NaN)."""
+    for case, kind in DEGENERATE_STAT_CASES[dtype]:
+        where = f"{case}-{kind}"
+        which = S.AVAILABLE_STATS[kind]
+        with precision(dtype) as dt:
+            img = _stat_input(case, kind, dt)
+            other = "binary" if img.shape[:2] == _stat_image("binary", dt).shape else "non_square"
+            ref_img = _stat_input(other, kind, dt) * (1.0 if other == "binary" else 0.5)
+            ref = S.image_stats(ref_img, kind=kind, which=which)
+            stats = S.image_stats(img, kind=kind, which=which)
+
+            def loss(x, target, kind=kind, which=which):
+                s = S.image_stats(x, kind=kind, which=which)
+                return sum(S.stat_distance(k, s[k], target[k]) for k in which)
+
+            g_other = jax.grad(loss)(img, ref)
+            g_self = jax.grad(loss)(img, stats)
+            self_distance = sum(float(S.stat_distance(k, stats[k], stats[k])) for k in which)
+        assert finite(stats), where
+        assert all(np.asarray(v).dtype == np.dtype(dtype) for v in stats.values()), where
+        assert finite(g_other) and finite(g_self), where
+        assert self_distance == 0.0, (where, self_distance)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_stats_constant_image_documented_values(dtype):
+    """stats.py's docstring: a flat image gives -120 dB powers, skew 0 and kurt 0; its quantiles are its value."""
+    with precision(dtype) as dt:
+        s = S.image_stats(_stat_image("constant", dt), kind="height", which=S.AVAILABLE_STATS["height"])
+        s = {k: np.asarray(v) for k, v in s.items()}
+    np.testing.assert_allclose(s["band_power_db"], -120.0, atol=1e-3)
+    np.testing.assert_allclose(s["quantiles"], 0.5, atol=1e-7)
+    np.testing.assert_allclose(s["slope_quantiles"], 0.0, atol=1e-7)
+    np.testing.assert_allclose(s["pyramid_var_db"], -120.0, atol=1e-3)
+    np.testing.assert_allclose(s["pyramid_skew"], 0.0, atol=1e-6)
+    np.testing.assert_allclose(s["pyramid_kurt"], 0.0, atol=1e-6)
+
+
+def test_stats_float32_match_float64():
+    """The 16-bit three-level, binary and one-pixel images: dB stats atol 1e-3 dB (measured 2e-5), pyramid
+    moments 1e-4, others 1e-5."""
+    which = S.AVAILABLE_STATS["height"]
+    for case in ("levels16", "binary", "one_pixel"):
+        s32 = S.image_stats(_stat_image(case, jnp.float32), kind="height", which=which)
+        with jax.enable_x64():
+            s64 = S.image_stats(_stat_image(case, jnp.float64), kind="height", which=which)
+            s64 = {k: np.asarray(v) for k, v in s64.items()}
+        for k in which:
+            tol = 1e-3 if k.endswith("_db") else 1e-4 if k.startswith("pyramid") else 1e-5
+            np.testing.assert_allclose(np.asarray(s32[k], np.float64), s64[k], atol=tol, err_msg=f"{case}: {k}")
+
+
+def test_stats_image_smaller_than_needed_raises_value_error_before_computing():
+    """Every statistic that needs more than one pixel, for each kind it belongs to, one row short."""
+    checked = 0
+    for kind in ("height", "normal"):
+        for name in S.AVAILABLE_STATS[kind]:
+            need = S.MIN_SIZE[name]
+            if need <= 1:
+                continue
+            shape = (need - 1, need + 5) + ((3,) if kind == "normal" else ())
+            img = jnp.full(shape, jnp.nan, jnp.float32)  # NaN: a result would show that it computed
+            with pytest.raises(ValueError, match=f"at least {need}x{need}"):
+                S.image_stats(img, kind=kind, which=(name,))
+            checked += 1
+    assert checked, "the loop checked nothing"
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_stats_one_pixel_images_for_statistics_that_allow_it(dtype):
+    for kind in ("height", "normal"):
+        which = tuple(n for n in S.AVAILABLE_STATS[kind] if S.MIN_SIZE[n] <= 1)
+        assert which, kind
+        with precision(dtype) as dt:
+            img = jnp.asarray([[[0.0, 0.0, 1.0]]], dt) if kind == "normal" else jnp.full((1, 1), 0.3, dt)
+            s = S.image_stats(img, kind=kind, which=which)
+            g = jax.grad(
+                lambda x, kind=kind, which=which: sum(
+                    jnp.sum(v) for v in S.image_stats(x, kind=kind, which=which).values()
+                )
+            )(img)
+        assert finite(s) and finite(g), kind
+
+
+def test_stat_distance_refuses_mismatched_shapes_and_unknown_names():
+    with pytest.raises(ValueError, match="shapes differ"):
+        S.stat_distance("quantiles", jnp.zeros(3), jnp.zeros(4))
+    with pytest.raises(ValueError, match="unknown"):
+        S.stat_distance("median", jnp.zeros(3), jnp.zeros(3))
+
+
+@HYP
+@given(seed=st.integers(0, 2**31 - 1), levels=st.sampled_from([1, 2, 3, 256]), size=st.sampled_from([16, 17, 24]))
+def test_property_stat_distance_gradients_finite_for_quantized_images(seed, levels, size):
+    rng = np.random.default_rng(seed)
+    which = S.AVAILABLE_STATS["height"]
+    img = jnp.asarray(rng.integers(0, levels, (size, size)) / max(levels - 1, 1), jnp.float32)
+    ref = S.image_stats(jnp.asarray(rng.random((size, size)), jnp.float32), kind="height", which=which)
+
+    def loss(x):
+        s = S.image_stats(x, kind="height", which=which)
+        return sum(S.stat_distance(k, s[k], ref[k]) for k in s)
+
+    v, g = jax.value_and_grad(loss)(img)
+    assert finite(v) and finite(g)
