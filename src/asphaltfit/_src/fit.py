@@ -53,6 +53,8 @@ from asphaltfit._src.texture import TextureParams, target_images, texture_spec
 __all__ = ["FitState", "Fit", "make_fit", "fit_targets", "TONE_KNOTS"]
 
 TONE_KNOTS = 17
+#: Weight of the tone curve's roughness (``tone.roughness``) in every loss that frees the tone.
+TONE_SMOOTHNESS = 1.0
 _NONPERIODIC_OFFSET_RANGE = 256.0  # random offsets for GLM octaves: keeps float32 coordinates < 300
 
 
@@ -276,6 +278,8 @@ def make_fit(
     def loss_refs(p, key, refs):
         imgs = images(p, key)
         dists, total = {}, jnp.zeros((), dtype)
+        if "tone" in p:  # a smooth curve: no staircase of steep and flat segments (plateaus, speckled edges)
+            total = total + TONE_SMOOTHNESS * tone.roughness(tone.curve_from_logits(p["tone"]))
         for t, ref in zip(targets, refs, strict=True):
             ours = image_stats(imgs[t.kind], kind=t.kind, which=tuple(n for n, _ in t.weights))
             for n, w in t.weights:

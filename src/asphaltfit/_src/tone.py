@@ -33,7 +33,7 @@ import numpy as np
 
 from asphaltfit._src.numerics import safe_ratio
 
-__all__ = ["SLOPE_FLOOR", "apply_tone", "curve_from_logits", "logits_from_curve", "tangents"]
+__all__ = ["SLOPE_FLOOR", "apply_tone", "curve_from_logits", "logits_from_curve", "roughness", "tangents"]
 
 #: Each secant of a fitted curve is at least this fraction of its mean slope.
 SLOPE_FLOOR = 0.5
@@ -94,3 +94,12 @@ def logits_from_curve(curve, *, floor: float = SLOPE_FLOOR) -> np.ndarray:
     shares = np.maximum((inner - span * floor / inner.size) / (1 - floor), _GAP_FLOOR * span)
     w = np.concatenate([gaps[:1], shares * span / shares.sum(), gaps[-1:]])
     return np.log(w / w.sum())
+
+
+def roughness(curve: jax.Array) -> jax.Array:
+    """``mean_i (log d_{i+1} - log d_i)^2`` over the secants ``d_i`` of ``curve``: 0 for a curve of constant
+    slope, large for a staircase of steep and flat segments (which makes plateaus with speckled edges even
+    where each segment obeys the floor). Finite for any increasing curve; secants are floored at 1e-12."""
+    d = jnp.maximum(curve[1:] - curve[:-1], 1e-12)
+    steps = jnp.diff(jnp.log(d))
+    return jnp.mean(steps * steps) if steps.shape[0] else jnp.zeros((), curve.dtype)
