@@ -642,6 +642,9 @@ def main(argv=None) -> int:
         from benchmarks import export as export_bench
 
         md += ["### 4. Large exports (tiled)", "", export_bench.run((2048, 4096, 8192, 16384)), ""]
+        from benchmarks import fidelity  # also writes fidelity.md/.json/_02.png/_04.png beside bench.md
+
+        md += [fidelity.run(out, number="5. "), ""]
 
     def speedup(d, n=1024):
         mine = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("asphaltfit")), None)
