@@ -31,7 +31,8 @@ FIT_KEYS = (
 )
 HEIGHT_STATS = (
     "band_power_db, hann_band_power_db, quantiles, level_histogram, slope_quantiles, pyramid_var_db, pyramid_skew,"
-    " pyramid_kurt"
+    " pyramid_kurt, ps_lowpass_autocorr, ps_magnitude_autocorr, ps_cross_orientation, ps_cross_scale_magnitude,"
+    " ps_cross_scale_phase, ps_band_energy_db"
 )
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
 FREE = '"amplitudes", "tone", "frequencies", "z", "depth"'

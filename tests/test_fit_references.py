@@ -1,4 +1,7 @@
-"""With the CC0 scans present: fitting asphalt_02 and asphalt_04 beats the seed config on every statistic."""
+"""With the CC0 scans present: fitting asphalt_02 and asphalt_04 beats the seed config on every statistic,
+and the fitted texture looks like the scan where posterization and outliers showed: the most common 8-bit
+level holds at most 1.5 times the scan's share, and the pixel kurtosis is within 20% of the scan's
+(both measured here with NumPy on the 8-bit images, not with asphaltfit's statistics)."""
 
 import dataclasses
 import warnings
@@ -15,7 +18,7 @@ from asphaltfit._src.texture import texture_height
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 256
-NAMES = ("band_power_db", "quantiles", "slope_quantiles")
+NAMES = ("hann_band_power_db", "quantiles", "slope_quantiles")
 
 
 @pytest.mark.parametrize(
@@ -44,3 +47,22 @@ def test_fit_to_real_scan_beats_seed_on_every_statistic(references_dir, scan):
     after = {n: float(m[f"height.{n}"]) for n in NAMES}
     for n in NAMES:
         assert after[n] < 0.5 * before[n], (n, before, after)  # "well below": at most half the seed's
+
+    from asphaltfit._src.fit_loop import fitted_config
+    from asphaltfit._src.images import read_image
+
+    fitted = np.asarray(texture_height(fitted_config(cfg, fit.decode(state.params)), SIZE), np.float64)
+    scan_image = resample(read_image(path, kind="height"), SIZE).astype(np.float64)
+    ours, theirs = _marginals(fitted), _marginals(scan_image)
+    assert ours["mode_share"] <= 1.5 * theirs["mode_share"], (ours, theirs)
+    assert abs(ours["kurtosis"] / theirs["kurtosis"] - 1) <= 0.2, (ours, theirs)
+
+
+def _marginals(h: np.ndarray) -> dict[str, float]:
+    """The share of the most common 8-bit level and the pixel kurtosis (Gaussian: 3) of a [0, 1] height."""
+    levels = np.round(np.clip(h, 0, 1) * 255).astype(int)
+    c = h - h.mean()
+    return {
+        "mode_share": float(np.bincount(levels.ravel(), minlength=256).max() / levels.size),
+        "kurtosis": float((c**4).mean() / (c**2).mean() ** 2),
+    }

@@ -8,8 +8,9 @@ import pytest
 from helpers import finite
 from PIL import Image
 
+from asphaltfit._src.color import LUMA_WEIGHTS
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.images import LUMA_WEIGHTS, MIN_SIDE, read_image, resample
+from asphaltfit._src.images import MIN_SIDE, read_image, resample
 from asphaltfit._src.stats import AVAILABLE_STATS, image_stats
 
 RNG = np.random.default_rng(0)
@@ -267,7 +268,13 @@ def test_read_reference_degenerate_images_give_finite_stats(tmp_path):
         h = read_image(path, kind="height")
         assert h.dtype == np.float32 and h.shape == (32, 32), case
         np.testing.assert_allclose(np.unique(h), sorted(want), atol=1e-6, err_msg=case)
-        assert finite(image_stats(jnp.asarray(h), kind="height", which=AVAILABLE_STATS["height"])), case
+        assert finite(
+            image_stats(
+                jnp.asarray(h),
+                kind="height",
+                which=tuple(n for n in AVAILABLE_STATS["height"] if not n.startswith("ps_")),
+            )
+        ), case
 
 
 def test_read_npy_with_nan_or_inf_raises_clear_user_error(tmp_path):

@@ -17,6 +17,10 @@ from jax.test_util import check_grads
 from asphaltfit._src import stats as S
 from asphaltfit._src.normals import normal_map
 
+# Every statistic but the Portilla-Simoncelli groups, which need 128 pixels and are checked against
+# pyrtools in test_pyramid.py.
+ALL = {kind: tuple(n for n in names if not n.startswith("ps_")) for kind, names in S.AVAILABLE_STATS.items()}
+
 # Per-dtype tolerances for a comparison with the float64 NumPy oracle: (rtol, atol in the stat's
 # units).
 TOL = {
@@ -154,7 +158,7 @@ def x64(dtype):
 def test_height_stats_match_numpy(dtype, shape, window):
     rng = np.random.default_rng(1)
     h = smooth_random(rng, shape, dtype)
-    which = ("band_power_db",) if window else S.AVAILABLE_STATS["height"]  # the window changes only that
+    which = ("band_power_db",) if window else ALL["height"]  # the window changes only that
     with x64(dtype):
         got = S.image_stats(jnp.asarray(h), kind="height", which=which, window=window)
     assert list(got) == list(which)  # the order of `which`
@@ -165,14 +169,14 @@ def test_height_stats_match_numpy(dtype, shape, window):
 def test_normal_stats_match_numpy(dtype):
     n = random_normals(np.random.default_rng(2), (32, 64), dtype)
     with x64(dtype):
-        got = S.image_stats(jnp.asarray(n), kind="normal", which=S.AVAILABLE_STATS["normal"])
+        got = S.image_stats(jnp.asarray(n), kind="normal", which=ALL["normal"])
     assert_matches_reference(got, ref_stats(n, "normal"), dtype)
 
 
 def test_photo_stats_are_the_height_definitions():
     p = smooth_random(np.random.default_rng(3), (32, 32))
-    a = S.image_stats(p, kind="photo", which=S.AVAILABLE_STATS["photo"])
-    b = S.image_stats(p, kind="height", which=S.AVAILABLE_STATS["photo"])
+    a = S.image_stats(p, kind="photo", which=ALL["photo"])
+    b = S.image_stats(p, kind="height", which=ALL["photo"])
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
 
@@ -234,13 +238,13 @@ def test_constant_and_binary_images_give_finite_values():
         jnp.zeros((16, 16)),
         (jnp.arange(16 * 16).reshape(16, 16) % 7 < 3) * 1.0,
     ):
-        out = S.image_stats(image, kind="height", which=S.AVAILABLE_STATS["height"])
+        out = S.image_stats(image, kind="height", which=ALL["height"])
         assert all(bool(jnp.all(jnp.isfinite(v))) for v in out.values())
-    flat = S.image_stats(jnp.full((16, 16), 0.3), kind="height", which=S.AVAILABLE_STATS["height"])
+    flat = S.image_stats(jnp.full((16, 16), 0.3), kind="height", which=ALL["height"])
     np.testing.assert_allclose(flat["band_power_db"], -120, atol=1e-3)
     np.testing.assert_array_equal(flat["pyramid_skew"], 0)
     np.testing.assert_array_equal(flat["slope_quantiles"], 0)
-    normals = S.image_stats(jnp.zeros((16, 16, 3)), kind="normal", which=S.AVAILABLE_STATS["normal"])
+    normals = S.image_stats(jnp.zeros((16, 16, 3)), kind="normal", which=ALL["normal"])
     assert all(bool(jnp.all(jnp.isfinite(v))) for v in normals.values())
 
 
@@ -277,7 +281,7 @@ def test_same_with_and_without_jit_and_under_vmap(kind):
     rng = np.random.default_rng(6)
     make = random_normals if kind == "normal" else smooth_random
     batch = np.stack([make(rng, (16, 16)) for _ in range(2)])
-    which = S.AVAILABLE_STATS[kind]
+    which = ALL[kind]
     stats = functools.partial(S.image_stats, kind=kind, which=which)
     jitted = [stats(jnp.asarray(b)) for b in batch]
     with jax.disable_jit():  # op by op: slow, so one image
@@ -342,7 +346,7 @@ def _distances(kind, window, which):
 def test_gradients_of_every_distance_are_finite(dtype, kind, window, which):
     # The gradient of the sum of all the distances: a NaN or Inf in any one gradient reaches the sum
     # (one compiled program instead of a jacobian's vmapped backward pass, 3x quicker to build).
-    which = S.AVAILABLE_STATS[kind] if which is None else which
+    which = ALL[kind] if which is None else which
     distances = _distances(kind, window, which)
     with x64(dtype):
         fn = jax.jit(jax.value_and_grad(lambda x: (jnp.sum(d := distances(x)), d), has_aux=True))
@@ -357,7 +361,7 @@ def test_gradients_of_every_distance_are_finite(dtype, kind, window, which):
 
 def test_gradient_at_equality_is_zero():
     h = jnp.asarray(smooth_random(np.random.default_rng(9), (16, 16)))
-    which = S.AVAILABLE_STATS["height"]
+    which = ALL["height"]
     jacobian = jax.jit(jax.jacrev(_distances("height", False, which)))(h)
     np.testing.assert_array_equal(jacobian[0::3], 0)  # rows 0, 3, ...: distance to its own statistics
     assert bool(jnp.all(jnp.any(jacobian[1::3] != 0, axis=(1, 2))))  # and the others do pull
@@ -371,8 +375,8 @@ def test_gradients_match_finite_differences():
         h = jnp.asarray(smooth_random(np.random.default_rng(10), (16, 16), np.float64))
         n = jnp.asarray(random_normals(np.random.default_rng(11), (16, 16), np.float64))
         for kind, image in (("height", h), ("normal", n)):
-            bands = tuple(k for k in S.AVAILABLE_STATS[kind] if k.endswith("band_power_db"))
-            for which, window in ((S.AVAILABLE_STATS[kind], False), (bands, True)):
+            bands = tuple(k for k in ALL[kind] if k.endswith("band_power_db"))
+            for which, window in ((ALL[kind], False), (bands, True)):
                 f = functools.partial(S.image_stats, kind=kind, which=which, window=window)
                 check_grads(f, (image,), order=1, modes=("rev",), eps=1e-8, atol=1e-5, rtol=1e-5)
 
@@ -419,6 +423,12 @@ def test_shapes_and_defaults():
         "pyramid_var_db": (6,),
         "pyramid_skew": (6,),
         "pyramid_kurt": (6,),
+        "ps_lowpass_autocorr": (120,),
+        "ps_magnitude_autocorr": (384,),
+        "ps_cross_orientation": (24,),
+        "ps_cross_scale_magnitude": (48,),
+        "ps_cross_scale_phase": (96,),
+        "ps_band_energy_db": (18,),
     }
     assert S.stat_shapes("normal", (1024, 1024))["normal_band_power_db"] == (10,)
     for kind, names in S.DEFAULT_STATS.items():
@@ -460,7 +470,7 @@ def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
     image and against itself (distance 0: gradient 0, not NaN)."""
     for case, kind in DEGENERATE_STAT_CASES[dtype]:
         where = f"{case}-{kind}"
-        which = S.AVAILABLE_STATS[kind]
+        which = ALL[kind]
         with precision(dtype) as dt:
             img = _stat_input(case, kind, dt)
             other = "binary" if img.shape[:2] == _stat_image("binary", dt).shape else "non_square"
@@ -485,7 +495,7 @@ def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
 def test_stats_constant_image_documented_values(dtype):
     """stats.py's docstring: a flat image gives -120 dB powers, skew 0 and kurt 0; its quantiles are its value."""
     with precision(dtype) as dt:
-        s = S.image_stats(_stat_image("constant", dt), kind="height", which=S.AVAILABLE_STATS["height"])
+        s = S.image_stats(_stat_image("constant", dt), kind="height", which=ALL["height"])
         s = {k: np.asarray(v) for k, v in s.items()}
     np.testing.assert_allclose(s["band_power_db"], -120.0, atol=1e-3)
     np.testing.assert_allclose(s["quantiles"], 0.5, atol=1e-7)
@@ -498,7 +508,7 @@ def test_stats_constant_image_documented_values(dtype):
 def test_stats_float32_match_float64():
     """The 16-bit three-level, binary and one-pixel images: dB stats atol 1e-3 dB (measured 2e-5), pyramid
     moments 1e-4, others 1e-5."""
-    which = S.AVAILABLE_STATS["height"]
+    which = ALL["height"]
     for case in ("levels16", "binary", "one_pixel"):
         s32 = S.image_stats(_stat_image(case, jnp.float32), kind="height", which=which)
         with jax.enable_x64():
@@ -552,7 +562,7 @@ def test_stat_distance_refuses_mismatched_shapes_and_unknown_names():
 @given(seed=st.integers(0, 2**31 - 1), levels=st.sampled_from([1, 2, 3, 256]), size=st.sampled_from([16, 17, 24]))
 def test_property_stat_distance_gradients_finite_for_quantized_images(seed, levels, size):
     rng = np.random.default_rng(seed)
-    which = S.AVAILABLE_STATS["height"]
+    which = ALL["height"]
     img = jnp.asarray(rng.integers(0, levels, (size, size)) / max(levels - 1, 1), jnp.float32)
     ref = S.image_stats(jnp.asarray(rng.random((size, size)), jnp.float32), kind="height", which=which)
 
