@@ -95,10 +95,6 @@ void main() {{
 _TOL = {
     "configs/asphalt.toml": (1e-6, 1e-7, 5e-6),
     "configs/seed.toml": (1e-5, 5e-7, 1e-4),
-    # cracks, plates and ridges: measured max 4.5e-6 (a few texels on warped crack edges, where the
-    # smoothstep's slope 1 / width = 25 per cell amplifies float32 differences of the warped coordinates;
-    # the ridges go through the GPU's own pow), mean well below 1e-7
-    "configs/structured.toml": (1e-5, 1e-7, 1e-4),
 }
 
 
