@@ -79,6 +79,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.run import fmt, load
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 SCANS_DIR = Path(os.environ.get("ASPHALTFIT_SCANS", "/work/shared/references"))
@@ -325,27 +327,10 @@ def with_weights(cfg, weights: tuple):
 
 
 # ------------------------------------------------------------------------------------------- output
-def _fmt(v) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, str):
-        return v
-    if v == 0:
-        return "0"
-    if abs(v) >= 1000 or abs(v) < 1e-3:
-        return f"{v:.2e}"
-    return f"{v:.3g}"
-
-
 def _table(header: list[str], rows: list[list]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
+    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
-
-
-def _load() -> str:
-    a, b, c = os.getloadavg()
-    return f"load average {a:.2f} / {b:.2f} / {c:.2f} on {os.cpu_count()} CPUs"
 
 
 def _marks(weights) -> dict[str, str]:
@@ -384,7 +369,7 @@ def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("a
 
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    load_start = _load()
+    load_start = load()
     missing = [str(SCANS_DIR / p) for p, _ in SCANS.values() if not (SCANS_DIR / p).exists()]
     if missing:
         text = f"### {number}Fidelity\n\nskipped: scans not found: {', '.join(missing)} (set ASPHALTFIT_SCANS)\n"
@@ -493,7 +478,7 @@ def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("a
         "jax": jax.__version__,
         "platform": jax.devices()[0].platform,
         "load_start": load_start,
-        "load_end": _load(),
+        "load_end": load(),
         "seconds": seconds,
         "hb_seed": HB_SEED,
     }

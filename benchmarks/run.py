@@ -55,7 +55,7 @@ def load() -> str:
     return f"load average {a:.2f} / {b:.2f} / {c:.2f} on {os.cpu_count()} CPUs"
 
 
-def _fmt(v, digits=3):
+def fmt(v, digits=3):
     if v is None:
         return "—"
     if isinstance(v, str):
@@ -76,7 +76,7 @@ def table(title: str, header: list[str], rows: list[list]) -> str:
         "| " + " | ".join(header) + " |",
         "|" + "|".join("---" for _ in header) + "|",
     ]
-    lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
+    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
 
@@ -655,12 +655,12 @@ def main(argv=None) -> int:
     tg = [
         [
             "2D simplex ≥ 8× GLM C++ at 1024²",
-            _fmt(s2) + "×",
+            fmt(s2) + "×",
             "met" if s2 and s2 >= 8 else ("n/a" if s2 is None else "NOT met"),
         ],
         [
             "3D slice ≥ 6× GLM C++ at 1024²",
-            _fmt(s3) + "×",
+            fmt(s3) + "×",
             "met" if s3 and s3 >= 6 else ("n/a" if s3 is None else "NOT met"),
         ],
     ]
