@@ -350,7 +350,7 @@ def fingerprint_from_image(
     return fp
 
 
-def measure(image: np.ndarray, kind: str, size: int) -> dict[str, np.ndarray]:
+def measure(image: np.ndarray, kind: str, size: int, which: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
     """All statistics of ``kind`` of ``image`` (from ``read_image``) resampled to ``size`` x
     ``size`` (``images.resample``: area averaging, normals renormalized), in float64, not rounded.
 
@@ -360,7 +360,8 @@ def measure(image: np.ndarray, kind: str, size: int) -> dict[str, np.ndarray]:
     small = resample(image, size).astype(np.float64)
     if kind == "normal":
         small = unit_normals(small)
-    which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
+    if which is None:  # every statistic the size allows (what a fingerprint stores)
+        which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
     with jax.enable_x64():
         out = stats_lib.image_stats(small, kind=kind, which=which, window=False)
         out = {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}

@@ -19,6 +19,7 @@ import numpy as np
 from asphaltfit._src import fingerprint as fp_lib
 from asphaltfit._src import images
 from asphaltfit._src.errors import UserError
+from asphaltfit._src.stats import MIN_SIZE
 
 __all__ = ["Reference", "is_fingerprint", "fingerprint_kind", "read_reference", "reference_stats"]
 
@@ -83,7 +84,8 @@ def reference_stats(path: str | os.PathLike, kind: str, size: int, names: tuple[
                 f" {size}; it is upsampled, which adds no detail",
                 stacklevel=2,
             )
-        stats = fp_lib.measure(ref.image, kind, size)
+        allowed = tuple(n for n in names if n in MIN_SIZE and size >= MIN_SIZE[n])  # the rest: refused below
+        stats = fp_lib.measure(ref.image, kind, size, allowed)  # only what the fit compares
     missing = [n for n in names if n not in stats]
     if missing:
         raise UserError(str(path), f"has no statistics {missing} at size {size}")
