@@ -75,8 +75,11 @@ def _reject_constant(name: str) -> float:
 
 
 # --------------------------------------------------------------------------------------- validation
-def _problems(fp: Any) -> list[str]:
-    """Every problem with a fingerprint dict, as short phrases (empty when valid)."""
+def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
+    """Every problem with a fingerprint dict, as short phrases (empty when valid). The lengths of the
+    statistics ``names`` are checked against ``stats.stat_shapes`` (default: every statistic; a
+    reader passes the ones it will use, so that reading a fingerprint for its band powers does not
+    trace the steerable pyramid)."""
     if not isinstance(fp, dict):
         return [f"expected a JSON object, got {type(fp).__name__}"]
     if fp.get("format") != FORMAT:
@@ -115,13 +118,14 @@ def _problems(fp: Any) -> list[str]:
         if not isinstance(entry, dict):
             problems.append(f"stats[{key!r}] must be an object")
             continue
-        shapes = stats_lib.stat_shapes(kind, (int(key), int(key)))
+        known = stats_lib.AVAILABLE_STATS[kind]
+        shapes = stats_lib.stat_shapes(kind, (int(key), int(key)), tuple(n for n in entry if n in known and (names is None or n in names)))
         for name, values in entry.items():
-            if name not in shapes:
+            if name not in known or int(key) < stats_lib.MIN_SIZE[name]:
                 problems.append(f"stats[{key!r}]: {name!r} is not a {kind} statistic at size {key}")
             elif not (isinstance(values, list) and all(_is_number(v) for v in values)):
                 problems.append(f"stats[{key!r}][{name!r}] must be a list of finite numbers")
-            elif (len(values),) != shapes[name]:
+            elif name in shapes and (len(values),) != shapes[name]:
                 problems.append(f"stats[{key!r}][{name!r}] has {len(values)} values, expected {shapes[name][0]}")
     return problems
 
@@ -222,8 +226,9 @@ def _thumbnail(path: str | os.PathLike, image: np.ndarray, kind: str, size: int)
 
 
 # ------------------------------------------------------------------------------------------ reading
-def read_fingerprint(path: str | os.PathLike) -> dict:
-    """Reads and validates a fingerprint JSON file.
+def read_fingerprint(path: str | os.PathLike, *, names: tuple[str, ...] | None = None) -> dict:
+    """Reads and validates a fingerprint JSON file (the lengths of the statistics ``names``, default
+    all of them: a reader passes the ones it uses).
 
     Raises:
       UserError: ``path: what`` for a missing, unreadable, non-JSON, foreign, wrong-version or
@@ -240,7 +245,7 @@ def read_fingerprint(path: str | os.PathLike) -> dict:
         fp = json.loads(text, parse_constant=_reject_constant)
     except ValueError as e:  # json.JSONDecodeError is a ValueError; so is our NaN rejection
         raise UserError(where, f"not valid fingerprint JSON ({str(e).splitlines()[0]})") from None
-    problems = _problems(fp)
+    problems = _problems(fp, names)
     if problems:
         raise UserError(where, "; ".join(problems))
     return fp

@@ -50,18 +50,19 @@ def fingerprint_kind(path: str | os.PathLike, default: str) -> str:
     """The kind a fingerprint records (``default`` for an image, whose kind the caller says)."""
     if not is_fingerprint(path):
         return default
-    return str(fp_lib.read_fingerprint(path).get("kind", default))
+    return str(fp_lib.read_fingerprint(path, names=()).get("kind", default))
 
 
-def read_reference(path: str | os.PathLike, kind: str) -> Reference:
-    """Reads an image or fingerprint as a reference of ``kind``.
+def read_reference(path: str | os.PathLike, kind: str, names: tuple[str, ...] | None = None) -> Reference:
+    """Reads an image or fingerprint as a reference of ``kind`` (for a fingerprint, the lengths of the
+    statistics ``names`` are checked, default all).
 
     Raises:
       UserError: unreadable, corrupt or non-finite input, or a fingerprint of another kind.
     """
     path = Path(path)
     if is_fingerprint(path):
-        fp = fp_lib.read_fingerprint(path)
+        fp = fp_lib.read_fingerprint(path, names=names)
         if fp.get("kind") != kind:
             raise UserError(str(path), f"is a {fp.get('kind')} fingerprint, but the target's kind is {kind!r}")
         return Reference(path, kind, fingerprint=fp)
@@ -74,7 +75,7 @@ def reference_stats(path: str | os.PathLike, kind: str, size: int, names: tuple[
     Raises:
       UserError: a bad reference, missing statistics at that size, or a non-finite statistic.
     """
-    ref = read_reference(path, kind)
+    ref = read_reference(path, kind, names)
     if ref.fingerprint is not None:
         stats = fp_lib.stats_at(ref.fingerprint, size)
     else:

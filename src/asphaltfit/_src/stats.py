@@ -621,15 +621,21 @@ def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
     return STATISTICS[name].distance(a, b)
 
 
-@functools.lru_cache(maxsize=256)
-def stat_shapes(kind: str, size: tuple[int, int]) -> dict[str, tuple[int, ...]]:
-    """Shapes of every statistic of ``AVAILABLE_STATS[kind]`` that an image of ``size = (H, W)``
-    pixels allows (``MIN_SIZE``), found by ``jax.eval_shape`` (nothing is computed)."""
+def stat_shapes(kind: str, size: tuple[int, int], which: tuple[str, ...] | None = None) -> dict[str, tuple[int, ...]]:
+    """Shapes of the statistics ``which`` (default every one of ``AVAILABLE_STATS[kind]``) that an
+    image of ``size = (H, W)`` pixels allows (``MIN_SIZE``; the others are left out), found by
+    ``jax.eval_shape`` one statistic at a time (nothing is computed, and asking for the band powers
+    does not trace the steerable pyramid)."""
     if kind not in KINDS:
         raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
+    names = AVAILABLE_STATS[kind] if which is None else which
+    return {n: _stat_shape(kind, tuple(size), n) for n in names if n in AVAILABLE_STATS[kind] and min(size) >= MIN_SIZE[n]}
+
+
+@functools.lru_cache(maxsize=1024)
+def _stat_shape(kind: str, size: tuple[int, int], name: str) -> tuple[int, ...]:
     height, width = size
-    which = tuple(n for n in AVAILABLE_STATS[kind] if min(height, width) >= MIN_SIZE[n])
     shape = (height, width, 3) if kind == "normal" else (height, width)
     spec = jax.ShapeDtypeStruct(shape, jnp.float32)
-    out = jax.eval_shape(functools.partial(image_stats, kind=kind, which=which), spec)
-    return {k: tuple(v.shape) for k, v in out.items()}
+    out = jax.eval_shape(functools.partial(image_stats, kind=kind, which=(name,)), spec)
+    return tuple(out[name].shape)
