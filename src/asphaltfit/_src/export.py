@@ -16,7 +16,13 @@ itself.
 * ``asphaltfit.toml``: the config used (``config_document(cfg)``, written from typed values, reference paths
   absolute), so ``asphaltfit export DIR/asphaltfit.toml --out DIR2 --size N`` reproduces the export
   exactly.
-* with ``glsl=FILE``: ``glsl_source`` of the config, its constants measured at the export size.
+* with ``glsl=FILE``: ``glsl_source`` of the config, its constants measured at the export size, its
+  normal in ``normal_convention``.
+* with ``gltf=True``: ``material.gltf``, a tiled plane with the normal map and the material
+  (``gltf.gltf_document``); with ``blender=True``: ``material.py``, a Blender script building the
+  material from the textures (``blender_script.blender_script``). Both need the OpenGL normal
+  convention (glTF and Blender read tangent normal maps as +Y green).
+* ``render_size=(W, H)`` renders ``render.png`` at W x H pixels instead of the scene's own size.
 
 Large sizes (8192 x 8192 on a 24 GiB, 2-core machine): nothing holds the full ``(K, H, W)`` noise
 basis. The raw octave sum is evaluated in square tiles (``texture.raw_height_tiled``: the same lattice
@@ -37,6 +43,8 @@ the files.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import json
 import math
 import os
 from pathlib import Path
@@ -46,10 +54,12 @@ import numpy as np
 from PIL import Image
 
 from asphaltfit._src import files
+from asphaltfit._src.blender_script import blender_script
 from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.config import Config, config_document, dump_config
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.glsl import glsl_source
+from asphaltfit._src.gltf import gltf_document
 from asphaltfit._src.height import check_aliasing
 from asphaltfit._src.normals import HALO, decode_normals, encode_normals, normal_map
 from asphaltfit._src.progress import Progress
@@ -59,8 +69,6 @@ __all__ = ["export_textures", "DEFAULT_TILE"]
 
 #: Tile side in pixels for the tiled passes: a 1024^2 tile of 7 octaves needs a few hundred MiB.
 DEFAULT_TILE = 1024
-#: Exports with at least this many pixels show a progress bar (when ``progress=True``).
-_PROGRESS_PIXELS = 2048 * 2048
 # zlib level 3: noise textures barely compress; against Pillow's default 6, level 3 writes a 4096^2
 # 16-bit height and RGB normal map in 3.9 s instead of 10 s, for files 1% (height) and 24% (normal)
 # larger.
@@ -135,6 +143,28 @@ def _config_text(cfg: Config, size: int) -> str:
     return head + dump_config(config_document(cfg))
 
 
+def _write_materials(cfg: Config, tmp: dict[str, Path], paths: dict[str, Path], size: int) -> None:
+    """``material.gltf`` and/or ``material.py`` naming the textures of this export by relative path."""
+    textures = {"normal": paths["normal"].name}  # photo fits add "albedo", "roughness" here
+    name = cfg.name or "asphalt"
+    if "gltf" in tmp:
+        doc = gltf_document(
+            cfg.scene, textures, name=name, height=paths["height"].name, depth=cfg.depth, texture_size=size
+        )
+        _write_text(tmp["gltf"], json.dumps(doc, indent=2) + "\n")
+    if "blender" in tmp:
+        script = blender_script(
+            cfg.scene,
+            {**textures, "height": paths["height"].name},
+            name=name,
+            depth=cfg.depth,
+            texture_size=size,
+            source=str(cfg.path),
+            script_name=paths["blender"].name,
+        )
+        _write_text(tmp["blender"], script)
+
+
 def export_textures(
     cfg: Config,
     out_dir: str | os.PathLike,
@@ -143,6 +173,9 @@ def export_textures(
     height_bits: int = 8,
     normal_convention: str = "opengl",
     glsl: str | os.PathLike | None = None,
+    gltf: bool = False,
+    blender: bool = False,
+    render_size: tuple[int, int] | None = None,
     progress: bool = True,
     tile: int = DEFAULT_TILE,
 ) -> dict[str, Path]:
@@ -160,11 +193,15 @@ def export_textures(
       glsl: also write ``glsl_source`` of the config (aligned to this export's texel grid and
       min/max) to
         this path.
-      progress: show a progress bar on stderr for exports of 2048^2 pixels or more.
+      gltf: also write ``material.gltf`` (module docstring).
+      blender: also write ``material.py``, a Blender script (module docstring).
+      render_size: ``(width, height)`` of ``render.png`` in pixels; the scene's when ``None``.
+      progress: show a progress bar on stderr (each step named: noise, normals, render, files).
       tile: tile side of the tiled passes (results do not depend on it).
 
     Returns:
-      ``{"height": path, "normal": path, "render": path, "config": path}`` (and ``"glsl"``).
+      ``{"height": path, "normal": path, "render": path, "config": path}`` (and ``"glsl"``,
+      ``"gltf"``, ``"blender"``).
 
     Raises:
       UserError: a bad size, or ``out_dir`` cannot be written.
@@ -182,6 +219,14 @@ def export_textures(
         raise UserError("--normal-convention", f"expected 'opengl' or 'directx', got {normal_convention!r}")
     if int(tile) < 1:
         raise ValueError(f"export_textures: tile must be positive, got {tile!r}")
+    if (gltf or blender) and normal_convention != "opengl":
+        flag = "--gltf" if gltf else "--blender"
+        raise UserError(flag, "glTF and Blender read normal maps as OpenGL (+Y green); drop --normal-convention directx")
+    if render_size is not None:
+        width, height = (int(v) for v in render_size)
+        if not (1 <= width <= 16384 and 1 <= height <= 16384):
+            raise UserError("--render-size", f"expected WxH with each side 1..16384 pixels, got {width}x{height}")
+        cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, width=width, height=height))
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -195,12 +240,16 @@ def export_textures(
     }
     if glsl is not None:
         paths["glsl"] = Path(glsl)
+    if gltf:
+        paths["gltf"] = out / "material.gltf"
+    if blender:
+        paths["blender"] = out / "material.py"
 
     n_tiles = math.ceil(size / tile) ** 2
     n_bands = math.ceil(size / tile)
     spec, params = texture_spec(cfg), texture_params(cfg)
     check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
-    show = bool(progress) and size * size >= _PROGRESS_PIXELS
+    show = bool(progress)
     bar = Progress(2 * n_tiles + n_bands + n_tiles + 1, f"export {size}x{size}", enabled=show)
     try:
         with contextlib.ExitStack() as stack:
@@ -228,7 +277,11 @@ def export_textures(
             _write_png(tmp["normal"], rgb, "RGB")
             bar.advance(n_tiles / 4)
             if "glsl" in tmp:
-                _write_text(tmp["glsl"], glsl_source(cfg, size=size, raw_range=(lo, hi)))
+                bar.phase("glsl")
+                _write_text(
+                    tmp["glsl"],
+                    glsl_source(cfg, size=size, raw_range=(lo, hi), normal_convention=normal_convention),
+                )
             del height
             # the scene, from what normal.png stores
             bar.phase("render")
@@ -239,6 +292,8 @@ def export_textures(
             bar.advance(n_tiles / 4)
             _write_png(tmp["render"], srgb_encode_u8(image), "RGB")
             _write_text(tmp["config"], _config_text(cfg, size))
+            if "gltf" in tmp or "blender" in tmp:
+                _write_materials(cfg, tmp, paths, size)
             bar.advance(n_tiles / 4 + 1)
             # leaving the stack renames every temporary file onto its name (or removes them all on
             # error)

@@ -44,6 +44,11 @@ from asphaltfit._src.tone import tangents as tone_tangents
 
 __all__ = ["glsl_source", "road_shader_source"]
 
+_CONVENTION_NOTE = {
+    "opengl": "OpenGL (+y green, toward v = 0)",
+    "directx": "DirectX (-y green: y points toward v = 1)",
+}
+
 
 def _octave_call(o, k: int, size: int, base_size: int, variant: str, period: int) -> tuple[str, str]:
     """(constant declarations, expression) of octave ``k``'s unit noise at lattice point ``p``."""
@@ -119,7 +124,13 @@ def _normal_source(cfg: Config, size: int) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float, float] | None = None) -> str:
+def glsl_source(
+    cfg: Config,
+    *,
+    size: int | None = None,
+    raw_range: tuple[float, float] | None = None,
+    normal_convention: str = "opengl",
+) -> str:
     """GLSL source of ``asphalt_height(vec2 uv)`` and ``asphalt_normal(vec2 uv)`` for a config.
 
     Args:
@@ -130,6 +141,8 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
       raw_range: ``(min, max)`` of the raw octave sum used to normalize; when ``None`` it is
       measured
         over the texel grid at ``cfg.size`` (tiled, ``texture.raw_height_tiled``).
+      normal_convention: ``"opengl"`` (``asphalt_normal`` returns +y toward v = 0, green up) or
+        ``"directx"`` (y flipped, as a DirectX normal map stores it); the header says which.
 
     Returns:
       GLSL 3.30+ source (no ``#version`` line: paste or include it), starting with a comment block
@@ -142,6 +155,8 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
     size = int(cfg.size if size is None else size)
     if size < 1:
         raise ValueError(f"glsl_source: size must be positive, got {size}")
+    if normal_convention not in ("opengl", "directx"):
+        raise ValueError(f"glsl_source: normal_convention must be 'opengl' or 'directx', got {normal_convention!r}")
     if raw_range is None:
         raw = raw_height_tiled(texture_spec(cfg), texture_params(cfg), cfg.size)
         raw_range = (float(raw.min()), float(raw.max()))
@@ -219,12 +234,13 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
             "// Use: paste (or #include) this after your #version line (GLSL 3.30 core",
             "// or later, 4.x works too) and call",
             "//   float h = asphalt_height(uv);  // [0, 1] height, brighter = higher",
-            "//   vec3  n = asphalt_normal(uv);  // unit tangent-space normal, OpenGL (+y green)",
+            "//   vec3  n = asphalt_normal(uv);  // unit tangent-space normal, " + _CONVENTION_NOTE[normal_convention],
             f"// uv is in texture units, one tile per unit: (u, v) = (column, row) / {size},",
             "// v = 0 at the top row of the exported PNGs (= the first row uploaded to OpenGL).",
             "// For the original's road, uv = world.xz * repeat (global UVs), and the normal",
             "// goes to world space with T = +x, B = -z, N = +y:",
-            "//   vec3 n_world = vec3(n.x, n.z, -n.y);  // n.x T + n.y B + n.z N",
+            "//   vec3 n_world = vec3(n.x, n.z, -n.y);  // n.x T + n.y B + n.z N"
+            + ("  (OpenGL n; DirectX: n.y = -n.y first)" if normal_convention == "directx" else ""),
             f"// At texel centres uv = (c + 0.5, r + 0.5) / {size} the height equals the exported",
             f"// height at {size} x {size} pixels (before 8/16-bit storage) to float32 rounding;",
             "// between them it is the continuous noise, not an interpolation of texels.",
@@ -258,7 +274,16 @@ def glsl_source(cfg: Config, *, size: int | None = None, raw_range: tuple[float,
         + wrap_uv
         + "    return asphalt_height_texel(uv * ASPHALT_SIZE - 0.5);\n}\n\n"
     )
-    return header + glsl_sources(cfg.octaves) + "\n" + consts + "\n" + tone + height_fn + _normal_source(cfg, size)
+    normal_fn = _normal_source(cfg, size)
+    if normal_convention == "directx":
+        normal_fn = normal_fn.replace("vec3 asphalt_normal(vec2 uv) {", "vec3 asphalt_normal_opengl(vec2 uv) {", 1) + (
+            "\n// DirectX convention (-Y green): the OpenGL normal with y flipped, as a DirectX normal map stores it.\n"
+            "vec3 asphalt_normal(vec2 uv) {\n"
+            "    vec3 n = asphalt_normal_opengl(uv);\n"
+            "    return vec3(n.x, -n.y, n.z);\n"
+            "}\n"
+        )
+    return header + glsl_sources(cfg.octaves) + "\n" + consts + "\n" + tone + height_fn + normal_fn
 
 
 def _scene_vec(v) -> str:

@@ -1,0 +1,190 @@
+"""glTF material and Blender script of an export: the glTF against the Khronos specification's rules
+(checked here from the bytes, not from the builder) and pygltflib's validator; the Blender script's
+text; and, where the ``bpy`` wheel is installed (``make test-blender``), a Cycles render of it."""
+
+from __future__ import annotations
+
+import base64
+import copy
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asphaltfit._src.blender_script import blender_script
+from asphaltfit._src.config import load_config, parse_config
+from asphaltfit._src.errors import UserError
+from asphaltfit._src.export import export_textures
+from asphaltfit._src.gltf import TEXTURE_ROLES, gltf_document, roughness_from_shininess
+
+ROOT = Path(__file__).resolve().parents[1]
+SIZE = 32
+
+pytestmark = pytest.mark.filterwarnings("ignore:octave .* aliases")
+
+# glTF 2.0 specification, 3.6.2.2 (accessor types) and 5.1.3 (component types): components, bytes
+_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+_COMPONENT_BYTES = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
+_STRUCT = {5120: "b", 5121: "B", 5122: "h", 5123: "H", 5125: "I", 5126: "f"}
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    doc = copy.deepcopy(load_config(ROOT / "configs" / "asphalt.toml").doc)
+    doc["scene"] = {"width": 32, "height": 24, "repeat": 0.5, "shininess": 14.0}
+    cfg = parse_config(doc, path=ROOT / "configs" / "asphalt.toml")
+    out = tmp_path_factory.mktemp("materials")
+    paths = export_textures(cfg, out, size=SIZE, gltf=True, blender=True, progress=False)
+    return cfg, paths
+
+
+def _accessor_values(doc: dict, index: int, data: bytes) -> np.ndarray:
+    a = doc["accessors"][index]
+    view = doc["bufferViews"][a["bufferView"]]
+    n = _COMPONENTS[a["type"]]
+    size = _COMPONENT_BYTES[a["componentType"]]
+    start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
+    # 3.6.2.4: accessor offsets are multiples of the component size; the data lies inside its view
+    assert start % size == 0
+    assert a.get("byteOffset", 0) + a["count"] * n * size <= view["byteLength"]
+    values = struct.unpack_from(f"<{a['count'] * n}{_STRUCT[a['componentType']]}", data, start)
+    return np.asarray(values, np.float64).reshape(a["count"], n)
+
+
+def test_gltf_follows_the_specification(exported):
+    cfg, paths = exported
+    path = paths["gltf"]
+    doc = json.loads(path.read_text())
+    assert doc["asset"]["version"] == "2.0"
+    (buffer,) = doc["buffers"]
+    prefix = "data:application/octet-stream;base64,"
+    assert buffer["uri"].startswith(prefix)
+    data = base64.b64decode(buffer["uri"][len(prefix) :])
+    assert buffer["byteLength"] == len(data)
+    for view in doc["bufferViews"]:
+        assert view["byteOffset"] + view["byteLength"] <= buffer["byteLength"]
+        assert view["target"] in (34962, 34963)
+    # references resolve
+    assert doc["scenes"][doc["scene"]]["nodes"] == [0]
+    (prim,) = doc["meshes"][doc["nodes"][0]["mesh"]]["primitives"]
+    assert prim.get("mode", 4) == 4  # triangles
+    attr = {k: _accessor_values(doc, i, data) for k, i in prim["attributes"].items()}
+    assert set(attr) >= {"POSITION", "NORMAL", "TANGENT", "TEXCOORD_0"}
+    pos_acc = doc["accessors"][prim["attributes"]["POSITION"]]
+    np.testing.assert_array_equal(attr["POSITION"].min(0), pos_acc["min"])  # 3.7.2.1: POSITION bounds
+    np.testing.assert_array_equal(attr["POSITION"].max(0), pos_acc["max"])
+    indices = _accessor_values(doc, prim["indices"], data).astype(int).ravel()
+    assert doc["accessors"][prim["indices"]]["componentType"] in (5121, 5123, 5125)
+    assert indices.max() < len(attr["POSITION"]) and len(indices) % 3 == 0
+    np.testing.assert_allclose(np.linalg.norm(attr["NORMAL"], axis=1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(attr["TANGENT"][:, :3], axis=1), 1.0, atol=1e-6)
+    assert set(attr["TANGENT"][:, 3]) <= {-1.0, 1.0}
+    # front faces are counter-clockwise (3.7.2.1) and face the vertex normal (+y up)
+    p, uv = attr["POSITION"], attr["TEXCOORD_0"]
+    for a, b, c in indices.reshape(-1, 3):
+        face = np.cross(p[b] - p[a], p[c] - p[a])
+        assert face @ attr["NORMAL"][a] > 0 and face[1] > 0
+        # uv = (x, z) * repeat + const: the scene's global UVs (repeat 0.5 here)
+        m, *_ = np.linalg.lstsq(np.c_[p[[a, b, c]][:, [0, 2]], np.ones(3)], uv[[a, b, c]], rcond=None)
+        np.testing.assert_allclose(m[:2], np.eye(2) * 0.5, atol=1e-6)
+    # the bitangent cross(N, T) * w points toward v = 0, where glTF's +Y green points (3.9.3)
+    n, t = attr["NORMAL"][0], attr["TANGENT"][0]
+    bitangent = np.cross(n, t[:3]) * t[3]
+    assert np.allclose(bitangent, [0.0, 0.0, -1.0])  # world -z: v decreases along it (dv/dz = +repeat)
+    # material: factors in range, the normal map is a texture whose image exists beside the file
+    mat = doc["materials"][prim["material"]]
+    pbr = mat["pbrMetallicRoughness"]
+    assert all(0.0 <= v <= 1.0 for v in pbr["baseColorFactor"])
+    np.testing.assert_allclose(pbr["baseColorFactor"][:3], cfg.scene.base_color)
+    assert pbr["metallicFactor"] == 0.0
+    assert pbr["roughnessFactor"] == pytest.approx((2.0 / 16.0) ** 0.25)  # shininess 14
+    tex = doc["textures"][mat["normalTexture"]["index"]]
+    assert (path.parent / doc["images"][tex["source"]]["uri"]).name == "normal.png"
+    assert (path.parent / doc["images"][tex["source"]]["uri"]).is_file()
+    sampler = doc["samplers"][tex["sampler"]]
+    assert sampler["wrapS"] == sampler["wrapT"] == 10497  # REPEAT: the tile repeats over the plane
+    assert uv.min() == 0.0 and uv.max() == mat["extras"]["asphaltfit"]["tiles"]
+    assert (path.parent / mat["extras"]["asphaltfit"]["height"]).is_file()
+
+
+@pytest.mark.filterwarnings("ignore:pygltf.utils.validator is a provisional function")
+def test_gltf_loads_and_validates_in_pygltflib(exported):
+    pygltflib = pytest.importorskip("pygltflib", reason="pygltflib is not installed (pip install -e '.[test]')")
+    from pygltflib.validator import validate
+
+    gltf = pygltflib.GLTF2().load(str(exported[1]["gltf"]))
+    validate(gltf)  # raises on an invalid accessor, buffer view, mesh mode or missing field
+    assert gltf.materials[0].normalTexture.index == 0
+    gltf.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)  # decodes the data URI
+    assert len(gltf.binary_blob()) == gltf.buffers[0].byteLength
+
+
+def test_texture_roles_add_albedo_and_roughness():
+    scene = load_config(ROOT / "configs" / "seed.toml").scene
+    doc = gltf_document(scene, {"normal": "n.png", "albedo": "a.png", "roughness": "r.png"})
+    mat = doc["materials"][0]
+    slots = {
+        "albedo": mat["pbrMetallicRoughness"]["baseColorTexture"],
+        "roughness": mat["pbrMetallicRoughness"]["metallicRoughnessTexture"],
+        "normal": mat["normalTexture"],
+    }
+    for role, slot in slots.items():
+        assert doc["images"][doc["textures"][slot["index"]]["source"]]["name"] == role
+    # a texture present: its constant factor is 1 (the texture is multiplied by the factor)
+    assert mat["pbrMetallicRoughness"]["roughnessFactor"] == 1.0
+    assert mat["pbrMetallicRoughness"]["baseColorFactor"] == [1.0, 1.0, 1.0, 1.0]
+    assert set(TEXTURE_ROLES) == {"normal", "albedo", "roughness"}
+    with pytest.raises(ValueError, match="no glTF role"):
+        gltf_document(scene, {"bump": "b.png"})
+
+
+def test_roughness_from_shininess_is_the_blinn_phong_equivalence():
+    # Walter et al. 2007: s = 2 / alpha^2 - 2; glTF alpha = roughness^2
+    for s in (1.0, 32.0, 1e4):
+        r = roughness_from_shininess(s)
+        assert 0.0 < r < 1.0
+        assert 2.0 / (r**2) ** 2 - 2.0 == pytest.approx(s, rel=1e-12)
+
+
+def test_directx_normals_are_refused_for_materials(exported, tmp_path):
+    cfg, _ = exported
+    for flag in ("gltf", "blender"):
+        with pytest.raises(UserError, match="OpenGL"):
+            export_textures(cfg, tmp_path, size=SIZE, normal_convention="directx", progress=False, **{flag: True})
+    assert not any(tmp_path.iterdir())  # refused before anything was written
+
+
+def test_blender_script_text(exported):
+    cfg, paths = exported
+    text = paths["blender"].read_text()
+    code = compile(text, str(paths["blender"]), "exec")  # valid Python; bpy is imported only when run
+    assert "bpy" in code.co_names
+    namespace: dict = {}
+    # the constants block evaluates without Blender: read the values the script will use
+    constants = text.split("import bpy\n", 1)[1].split("\ndef ", 1)[0]
+    exec(constants.replace("__file__", "_no_file_"), {"os": __import__("os"), "globals": lambda: {}}, namespace)
+    assert namespace["COLOUR_SPACES"] == {"normal": "Non-Color", "height": "Non-Color"}
+    assert namespace["TEXTURES"] == {"normal": "normal.png", "height": "height.png"}
+    assert all((paths["blender"].parent / f).is_file() for f in namespace["TEXTURES"].values())
+    # height 1.0 = depth texel spacings; a texel is 1 / (repeat * size) world units
+    assert namespace["HEIGHT_SCALE"] == pytest.approx(cfg.depth / (0.5 * SIZE))
+    assert namespace["TILES"] / namespace["REPEAT"] == pytest.approx(8.0)  # plane side in world units
+    assert namespace["BASE_COLOR"][:3] == pytest.approx(cfg.scene.base_color)
+    assert 'normal_map.space = "TANGENT"' in text and '"DISPLACEMENT"' in text
+    with pytest.raises(ValueError, match="no Blender role"):
+        blender_script(cfg.scene, {"bump": "b.png"})
+
+
+# ------------------------------------------------------------------------------ Blender (optional)
+def test_blender_render_matches_asphaltfit_shading(tmp_path):
+    """Cycles CPU renders the script's plane straight down under a low side light; the side of a bump
+    facing the light is brighter, and the luminance correlates with asphaltfit's own render (> 0.9)."""
+    bpy = pytest.importorskip("bpy", reason="bpy is not installed (make test-blender)")
+    from asphaltfit._src.blender_check import blender_and_asphaltfit_renders
+
+    got, want, facing = blender_and_asphaltfit_renders(bpy, tmp_path)
+    assert facing["toward"] > facing["away"]
+    r = np.corrcoef(got.ravel(), want.ravel())[0, 1]
+    assert r > 0.9, r
