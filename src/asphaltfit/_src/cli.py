@@ -70,6 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--material", default="unknown")
     s.add_argument("--tile-size-m", type=float, help="real-world size of the image, metres")
     s.add_argument("--convention", choices=("opengl", "directx"), default="opengl", help="normal maps only")
+    s.add_argument("--quiet", action="store_true", help="no progress output")
 
     e = verb("export", "write a config's height, normal and rendered textures")
     e.add_argument("config")
@@ -78,14 +79,19 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--height-bits", type=int, choices=(8, 16), default=8)
     e.add_argument("--normal-convention", choices=("opengl", "directx"), default="opengl")
     e.add_argument("--glsl", help="also write a GLSL function computing the tuned height and normal")
-    e.add_argument("--quiet", action="store_true")
+    e.add_argument("--gltf", action="store_true", help="also write material.gltf: a tiled plane with the material")
+    e.add_argument("--blender", action="store_true", help="also write material.py: a Blender script building it")
+    e.add_argument("--render-size", metavar="WxH", help="render.png size in pixels (default: the scene's, 320x240)")
+    e.add_argument("--quiet", action="store_true", help="no progress output")
 
     v = verb("preview", "render a comparison sheet (reference / before / after) as one PNG")
     v.add_argument("config")
     v.add_argument("--reference")
     v.add_argument("--compare", help="another config to show as 'before' (e.g. configs/seed.toml)")
     v.add_argument("--history", help="a history.csv to plot the loss curve")
-    v.add_argument("--out", required=True)
+    v.add_argument("--size", type=int, default=256, help="pixels per texture panel and statistics (default 256)")
+    v.add_argument("--out", required=True, help="the sheet; its suffix picks the format: .png .jpg .pdf .svg")
+    v.add_argument("--quiet", action="store_true", help="no progress output")
 
     b = verb("bench", "run the benchmarks: accuracy/time and peer throughput tables")
     b.add_argument("--out", default="out/bench")
@@ -175,7 +181,9 @@ def _cmd_stats(a) -> int:
         "material": a.material,
         "tile_size_m": a.tile_size_m,
     }
-    fp = fingerprint_from_image(a.image, kind=a.kind, sizes=sizes, provenance=prov, convention=a.convention)
+    fp = fingerprint_from_image(
+        a.image, kind=a.kind, sizes=sizes, provenance=prov, convention=a.convention, progress=not a.quiet
+    )
     write_fingerprint(a.out, fp)
     print(f"wrote {a.out} ({a.kind}, sizes {', '.join(map(str, sizes))})")
     return 0
@@ -195,11 +203,22 @@ def _cmd_export(a) -> int:
         height_bits=a.height_bits,
         normal_convention=a.normal_convention,
         glsl=a.glsl,
+        gltf=a.gltf,
+        blender=a.blender,
+        render_size=None if a.render_size is None else _width_by_height(a.render_size, "--render-size"),
         progress=not a.quiet,
     )
     for p in paths.values():
         print(f"wrote {p}")
     return 0
+
+
+def _width_by_height(text: str, flag: str) -> tuple[int, int]:
+    """``"640x480"`` -> ``(640, 480)``."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise UserError(flag, f"expected WIDTHxHEIGHT in pixels, e.g. 640x480, got {text!r}")
+    return int(parts[0]), int(parts[1])
 
 
 def _cmd_preview(a) -> int:
@@ -212,7 +231,9 @@ def _cmd_preview(a) -> int:
         raise UserError(a.reference, "reference not found")
     if a.history is not None and not Path(a.history).exists():
         raise UserError(a.history, "history not found")
-    write_preview(a.out, cfg, reference=a.reference, compare=compare, history=a.history)
+    write_preview(
+        a.out, cfg, reference=a.reference, compare=compare, history=a.history, size=a.size, progress=not a.quiet
+    )
     print(f"wrote {a.out}")
     return 0
 

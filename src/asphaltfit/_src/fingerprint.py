@@ -54,6 +54,7 @@ from asphaltfit._src.errors import UserError
 from asphaltfit._src.files import write_text
 from asphaltfit._src.images import read_image, resample, unit_normals
 from asphaltfit._src.normals import encode_normals
+from asphaltfit._src.progress import Progress
 
 FORMAT = "asphaltfit-fingerprint"
 VERSION = 1
@@ -298,6 +299,7 @@ def fingerprint_from_image(
     provenance: Mapping[str, Any] | None = None,
     convention: str = "opengl",
     thumbnail: int | None = THUMBNAIL_SIZE,
+    progress: bool = False,
 ) -> dict:
     """Measures every statistic of ``kind`` on the image at each of ``sizes`` (float64), rounded.
 
@@ -311,11 +313,20 @@ def fingerprint_from_image(
       convention: for normal maps, "opengl" or "directx".
       thumbnail: pixels a side of the stored thumbnail (at most the image's short side; module
         docstring), or None for none.
+      progress: show a bar on stderr, one step per size (``progress.Progress`` rules).
 
     Returns:
       A fingerprint dict (module docstring), ready for ``write_fingerprint``.
     """
-    image = read_image(path, kind=kind, convention=convention)
+    bar = Progress(len(set(sizes)) + 1, f"stats {Path(path).name}", enabled=progress)
+    bar.phase("reading")
+    with bar:
+        image = read_image(path, kind=kind, convention=convention)
+        bar.advance()
+        return _fingerprint(path, image, kind, sizes, provenance, thumbnail, bar)
+
+
+def _fingerprint(path, image, kind, sizes, provenance, thumbnail, bar) -> dict:
     height, width = image.shape[:2]
     too_big = [s for s in sizes if s > min(height, width)]
     if too_big:
@@ -346,7 +357,11 @@ def fingerprint_from_image(
                 f"fingerprint_from_image: thumbnail must be 1..{_THUMBNAIL_MAX_SIDE} pixels or None, got {thumbnail!r}"
             )
         fp["thumbnail"] = _thumbnail(path, image, kind, int(thumbnail))
-    fp["stats"] = {str(s): _stats_at_size(image, kind, int(s)) for s in sorted(set(sizes))}
+    fp["stats"] = {}
+    for s in sorted(set(sizes)):
+        bar.phase(f"measuring at {s} px")
+        fp["stats"][str(s)] = _stats_at_size(image, kind, int(s))
+        bar.advance()
     return fp
 
 

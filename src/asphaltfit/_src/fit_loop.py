@@ -152,15 +152,21 @@ def run_fit(
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
     total_steps = int(steps or fc.steps)
-    fit = make_fit(cfg, size=size, steps=total_steps, reference=reference)
-    digest = _digest(cfg, fit.size, reference)
-    ckpt = out / "checkpoint.npz"
-    state = fit.init()
-    history: list[dict] = []
-    if resume and ckpt.exists():
-        state, history = _load_checkpoint(ckpt, state, digest)
-    elif resume:
-        print(f"asphaltfit: no checkpoint in {out}; starting a new fit", file=sys.stderr)
+    bar = Progress(total_steps, "fit", enabled=progress)
+    bar.phase("measuring the reference, noise")
+    try:
+        fit = make_fit(cfg, size=size, steps=total_steps, reference=reference)
+        state = fit.init()
+        digest = _digest(cfg, fit.size, reference)
+        ckpt = out / "checkpoint.npz"
+        history: list[dict] = []
+        if resume and ckpt.exists():
+            state, history = _load_checkpoint(ckpt, state, digest)
+        elif resume:
+            print(f"asphaltfit: no checkpoint in {out}; starting a new fit", file=sys.stderr)
+    except BaseException:  # the bar's line ends before the error is printed
+        bar.close()
+        raise
 
     stop = {"signal": None}
 
@@ -168,7 +174,6 @@ def run_fit(
         stop["signal"] = signum
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
-    bar = Progress(total_steps, "fit", enabled=progress)
     bar.phase("compiling")
     t_offset = history[-1]["seconds"] if history else 0.0
     t0 = time.perf_counter()

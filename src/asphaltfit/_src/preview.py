@@ -52,12 +52,13 @@ from asphaltfit._src.errors import UserError
 from asphaltfit._src.fingerprint import fingerprint_thumbnail, stats_at
 from asphaltfit._src.images import resample, unit_normals
 from asphaltfit._src.normals import encode_normals, normal_map
+from asphaltfit._src.progress import Progress
 from asphaltfit._src.references import fingerprint_kind, is_fingerprint, read_reference
 from asphaltfit._src.scene import Camera, render
 from asphaltfit._src.stats import HISTOGRAM_LEVELS, QUANTILE_COUNT, image_stats, tilt
 from asphaltfit._src.texture import texture_height, texture_normals, texture_render
 
-__all__ = ["preview_figure", "write_preview"]
+__all__ = ["PREVIEW_FORMATS", "preview_figure", "write_preview"]
 
 # (spectrum, values, distribution) statistic per kind, with axis labels
 _PANELS = {
@@ -239,6 +240,25 @@ def _read_history(path: Path) -> dict[str, np.ndarray]:
         raise UserError(str(path), "fit history has a non-numeric value") from None
 
 
+def _rows(cfg, reference, compare, size, reference_kind, bar) -> tuple[str, dict[str, dict]]:
+    """(statistics kind, {row name: row}) of the sheet: reference, before, after, in that order."""
+    rows: dict[str, dict] = {}
+    kind = "height"
+    if reference is not None:
+        bar.phase(f"measuring {Path(reference).name}")
+        kind, ref = _reference_row(cfg, Path(reference), size, reference_kind)
+        rows["reference"] = ref
+    bar.advance()
+    if compare is not None:
+        bar.phase(f"texture and statistics of {Path(compare.path).name}")
+        rows["before"] = _config_row(compare, size, kind)
+    bar.advance()
+    bar.phase(f"texture and statistics of {Path(cfg.path).name}")
+    rows["after"] = _config_row(cfg, size, kind)
+    bar.advance()
+    return kind, rows
+
+
 def preview_figure(
     cfg: Config,
     *,
@@ -247,6 +267,7 @@ def preview_figure(
     history: str | os.PathLike | None = None,
     size: int = 256,
     reference_kind: str | None = None,
+    progress: bool = False,
 ) -> Figure:
     """A figure comparing ``cfg`` ("after") with ``compare`` ("before") and a reference (module
     docstring).
@@ -257,9 +278,10 @@ def preview_figure(
       compare: a second config, shown as "before" (e.g. ``configs/seed.toml``).
       history: a fit's ``history.csv``; adds the loss panel.
       size: pixels per side of the textures and of the statistics (a fingerprint must have this
-      size). reference_kind: the kind of a reference image; by default the kind of the fit target
-      with that path,
-        else "height". A fingerprint states its own.
+        size).
+      reference_kind: the kind of a reference image; by default the kind of the fit target with
+        that path, else "height". A fingerprint states its own.
+      progress: show what is being computed on stderr (``progress.Progress`` rules).
 
     Returns:
       A ``matplotlib.figure.Figure`` (not attached to pyplot; save it or let it be garbage
@@ -274,14 +296,8 @@ def preview_figure(
     size = int(size)
     if size < 16:
         raise UserError("--size", f"a preview needs at least 16 pixels per side, got {size}")
-    rows: dict[str, dict] = {}
-    kind = "height"
-    if reference is not None:
-        kind, ref = _reference_row(cfg, Path(reference), size, reference_kind)
-        rows["reference"] = ref
-    if compare is not None:
-        rows["before"] = _config_row(compare, size, kind)
-    rows["after"] = _config_row(cfg, size, kind)
+    with Progress(3, "preview", enabled=progress) as bar:
+        kind, rows = _rows(cfg, reference, compare, size, reference_kind, bar)
     hist = _read_history(Path(history)) if history is not None else None
 
     image_rows = [name for name, row in rows.items() if any(k in row for k in ("height", "normal", "render", "photo"))]
@@ -386,11 +402,23 @@ def preview_figure(
     return fig
 
 
+#: Sheet formats by file suffix (matplotlib's Agg, PDF and SVG backends).
+PREVIEW_FORMATS = {".png": "png", ".jpg": "jpeg", ".jpeg": "jpeg", ".pdf": "pdf", ".svg": "svg"}
+
+
 def write_preview(path: str | os.PathLike, cfg: Config, **kwargs) -> Path:
-    """Saves ``preview_figure(cfg, **kwargs)`` as a PNG at ``path``, atomically; returns the
-    path."""
+    """Saves ``preview_figure(cfg, **kwargs)`` at ``path``, atomically, in the format of its suffix
+    (:data:`PREVIEW_FORMATS`: PNG, JPEG, PDF, SVG); returns the path.
+
+    Raises:
+      UserError: an unknown suffix (before anything is computed).
+    """
+    fmt = PREVIEW_FORMATS.get(Path(path).suffix.lower())
+    if fmt is None:
+        raise UserError(str(path), "unknown preview format; expected a file ending in " + ", ".join(PREVIEW_FORMATS))
     fig = preview_figure(cfg, **kwargs)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    files.write_bytes(path, buf.getvalue())
+    with Progress(1, f"preview: drawing {Path(path).name}", enabled=kwargs.get("progress", False)):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, dpi=100)
+        files.write_bytes(path, buf.getvalue())
     return Path(path)
