@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test test-blender bench lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,11 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest -q -n auto
+
+# Blender as a Python module (~375 MB, CPython 3.11): runs the Cycles check of export --blender
+test-blender: $(VENV)/.installed
+	$(BIN)/python -m pip install -q -e '.[blender]'
+	$(BIN)/python -m pytest -q -n 0 tests/test_materials.py
 
 bench: $(VENV)/.installed
 	$(BIN)/python -m pip install -q -e '.[bench]'

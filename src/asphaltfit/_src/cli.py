@@ -7,6 +7,7 @@ User errors (a bad config key, a missing or corrupt image, NaN in a reference) p
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import warnings
@@ -14,19 +15,26 @@ from pathlib import Path
 
 from asphaltfit import __version__
 from asphaltfit._src.errors import ConfigErrors, UserError
+from asphaltfit._src.summary import describe_outputs, next_step
 
+# Each verb's examples, run in this order in a fresh clone by tests/test_examples.py (exit 0, no
+# warning): every path they read is in the repository or written by an earlier example.
 EPILOG = {
     "fit": "example:\n  asphaltfit fit configs/asphalt.toml --out out/fit\n"
-    "  asphaltfit fit configs/asphalt.toml --reference scan.png --steps 400 --size 256 --out out/scan\n"
+    "  asphaltfit fit configs/asphalt.toml --reference references/asphalt_04_height.json --steps 100"
+    " --out out/asphalt_04\n"
     "  asphaltfit fit configs/asphalt.toml --out out/fit --resume   # continue after a kill\n"
-    "  asphaltfit fit configs/asphalt.toml --reference 'references/*_height.json' --out out/library",
-    "stats": "example:\n  asphaltfit stats ../shared/references/polyhaven_asphalt_02/asphalt_02_disp_1k.jpg"
-    " --kind height --out asphalt_02.json",
-    "export": "example:\n  asphaltfit export out/demo/fitted.toml --out out/textures --size 2048 --height-bits 16"
-    " --normal-convention directx --glsl out/textures/asphalt.glsl",
-    "preview": "example:\n  asphaltfit preview out/demo/fitted.toml --compare configs/seed.toml"
-    " --reference references/asphalt_02_height.json --history out/demo/history.csv --out preview.png",
+    "  asphaltfit fit configs/asphalt.toml --reference 'references/*_height.json' --steps 100 --out out/library",
+    "stats": "example:\n  asphaltfit export configs/seed.toml --out out/seed\n"
+    "  asphaltfit stats out/seed/height.png --kind height --sizes 256,512 --out seed_height.json",
+    "export": "example:\n  asphaltfit export configs/asphalt.toml --out out/textures --size 2048 --height-bits 16"
+    " --gltf --blender --glsl out/textures/asphalt.glsl\n"
+    "  asphaltfit export configs/asphalt.toml --out out/directx --normal-convention directx --render-size 1280x720",
+    "preview": "example:\n  asphaltfit preview configs/asphalt.toml --compare configs/seed.toml"
+    " --reference references/asphalt_02_height.json --out preview.pdf",
     "bench": "example:\n  asphaltfit bench --out out/bench          # Markdown tables + a plot, under 10 minutes",
+    "config-reference": "example:\n  asphaltfit config-reference\n"
+    "  asphaltfit config-reference --write README.md   # refresh the README's section",
 }
 
 
@@ -96,6 +104,9 @@ def _parser() -> argparse.ArgumentParser:
     b = verb("bench", "run the benchmarks: accuracy/time and peer throughput tables")
     b.add_argument("--out", default="out/bench")
     b.add_argument("--quick", action="store_true", help="fewer repeats and sizes (a smoke run)")
+
+    r = verb("config-reference", "print the config reference (every table and key) generated from the validator")
+    r.add_argument("--write", metavar="README", help="replace the reference section of this Markdown file instead")
     return p
 
 
@@ -125,9 +136,10 @@ def _cmd_fit(a) -> int:
             print(f"  {n:32s} {first[n]:10.4g} -> {last[n]:10.4g}")
     if result.stopped:
         print(f"asphaltfit: {result.stopped}", file=sys.stderr)
+    written = [out / "fitted.toml", out / "history.csv", out / "checkpoint.npz"]
     if not a.no_export and not result.interrupted:
-        _export_after_fit(out, a)
-    print(f"wrote {out / 'fitted.toml'}")
+        written += _export_after_fit(out, a)
+    _print_written(written, next_line=next_step(out / "fitted.toml") if not result.interrupted else "")
     if result.interrupted:
         print("asphaltfit: interrupted; kept what was reached (continue with --resume)", file=sys.stderr)
         return 130
@@ -151,20 +163,32 @@ def _batch_fit(cfg, a) -> int:
     return 0
 
 
-def _export_after_fit(out: Path, a):
+def _print_written(paths, *, next_line: str = "") -> None:
+    """The files a verb wrote (path, pixels, what), then the next step if there is one."""
+    lines = describe_outputs(paths)
+    print(f"wrote {len(lines)} file{'s' if len(lines) != 1 else ''}:")
+    print("\n".join(lines))
+    if next_line:
+        print(next_line)
+
+
+def _export_after_fit(out: Path, a) -> list[Path]:
     """Textures and a preview beside fitted.toml: before = seed.toml beside the config, else the config."""
     from asphaltfit._src.config import load_config
     from asphaltfit._src.export import export_textures
     from asphaltfit._src.preview import write_preview
 
     fitted = load_config(out / "fitted.toml")
-    export_textures(fitted, out, progress=not a.quiet)
+    paths = export_textures(fitted, out, progress=not a.quiet)
     seed_path = Path(a.config).resolve().parent / "seed.toml"
     before = load_config(seed_path if seed_path.exists() else a.config)
     ref = a.reference
     if ref is None and fitted.fit and fitted.fit.targets:
         ref = fitted.fit.targets[0].reference
-    write_preview(out / "preview.png", fitted, reference=ref, compare=before, history=out / "history.csv")
+    preview = write_preview(
+        out / "preview.png", fitted, reference=ref, compare=before, history=out / "history.csv", progress=not a.quiet
+    )
+    return [*paths.values(), preview]
 
 
 def _cmd_stats(a) -> int:
@@ -208,8 +232,7 @@ def _cmd_export(a) -> int:
         render_size=None if a.render_size is None else _width_by_height(a.render_size, "--render-size"),
         progress=not a.quiet,
     )
-    for p in paths.values():
-        print(f"wrote {p}")
+    _print_written(paths.values())
     return 0
 
 
@@ -234,7 +257,7 @@ def _cmd_preview(a) -> int:
     write_preview(
         a.out, cfg, reference=a.reference, compare=compare, history=a.history, size=a.size, progress=not a.quiet
     )
-    print(f"wrote {a.out}")
+    _print_written([a.out])
     return 0
 
 
@@ -251,13 +274,49 @@ def _cmd_bench(a) -> int:
     return bench_main(["--out", a.out] + (["--quick"] if a.quick else []))
 
 
-COMMANDS = {"fit": _cmd_fit, "stats": _cmd_stats, "export": _cmd_export, "preview": _cmd_preview, "bench": _cmd_bench}
+def _cmd_config_reference(a) -> int:
+    from asphaltfit._src.config_reference import reference_markdown, write_reference
+
+    if a.write is None:
+        print(reference_markdown(), end="")
+    else:
+        changed = write_reference(a.write)
+        print(f"{'updated' if changed else 'unchanged'}: {a.write}")
+    return 0
+
+
+COMMANDS = {"config-reference": _cmd_config_reference, "fit": _cmd_fit, "stats": _cmd_stats, "export": _cmd_export, "preview": _cmd_preview, "bench": _cmd_bench}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     warnings.simplefilter("default")
-    warnings.formatwarning = lambda m, c, *rest: f"asphaltfit: warning: {m}\n"
+    with _own_warnings():
+        return _run(args)
+
+
+_PACKAGE = Path(__file__).resolve().parents[1]  # src/asphaltfit
+
+
+@contextlib.contextmanager
+def _own_warnings():
+    """Our warnings print as ``asphaltfit: warning: ...``; another library's keep their own format
+    (its file, line and category), so neither is mistaken for the other."""
+    original = warnings.formatwarning
+
+    def format_warning(message, category, filename, lineno, line=None):
+        if Path(filename).resolve().is_relative_to(_PACKAGE):
+            return f"asphaltfit: warning: {message}\n"
+        return original(message, category, filename, lineno, line)
+
+    warnings.formatwarning = format_warning
+    try:
+        yield
+    finally:
+        warnings.formatwarning = original
+
+
+def _run(args) -> int:
     try:
         return COMMANDS[args.verb](args)
     except ConfigErrors as e:

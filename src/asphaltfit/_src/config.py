@@ -11,6 +11,7 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     supersample = 1               # samples per pixel per axis
 
     [[octaves]]                   # one table per octave
+    name = "coarse"               # optional, unique: how a derived config addresses it
     kind = "3d"                   # "2d" | "3d"
     frequency = 0.015625          # cells per pixel at texture.size (1/64)
     amplitude = 1.0
@@ -44,6 +45,11 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     reference = "../references/asphalt_02_height.json"   # an image or a fingerprint JSON
     kind = "height"                                       # "height" | "normal" ("photo": not supported yet)
     weights = { band_power_db = 1.0, quantiles = 20.0 }   # default: stats.DEFAULT_STATS[kind], each 1.0
+
+A derived config (``base = ...``) changes one entry of an array of tables of its base without
+restating the others: ``[octaves.fine]`` (the octave with ``name = "fine"``) or ``[octaves.2]`` (by
+index) holds the keys to change; ``[scene.lights.0]`` and ``[fit.targets.0]`` work the same way. A
+written config (:func:`config_document`, ``fitted.toml``) is always complete.
 
 Relative paths are relative to the config file (a base's, relative to the base). Every problem is
 collected and reported at once (:class:`~asphaltfit._src.errors.ConfigErrors`), each as
@@ -85,7 +91,7 @@ REALIZATIONS = ("fixed", "several", "random")
 
 TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "fit")
 TEXTURE_KEYS = ("size", "variant", "supersample")
-OCTAVE_KEYS = ("kind", "frequency", "amplitude", "z", "offset", "periodic", "jitter", "width", "sharpness", "warp")
+OCTAVE_KEYS = ("name", "kind", "frequency", "amplitude", "z", "offset", "periodic", "jitter", "width", "sharpness", "warp")
 TONE_KEYS = ("curve",)
 NORMAL_KEYS = ("depth", "stencil", "wrap")
 FIT_KEYS = (
@@ -146,6 +152,8 @@ class Config:
       name: the ``name`` key, ``""`` when absent.
       size, variant, supersample: the ``[texture]`` table.
       octaves: the ``[[octaves]]`` tables.
+      octave_names: each octave's ``name`` (``""`` when it has none), by which a derived config
+        addresses it (``[octaves.fine]``).
       tone: ``[tone].curve``, or ``None``.
       depth, stencil, wrap: the ``[normal]`` table.
       scene: the ``[scene]`` table (:func:`asphaltfit.default_scene` when absent).
@@ -167,6 +175,7 @@ class Config:
     wrap: bool
     scene: Scene
     fit: FitConfig | None
+    octave_names: tuple[str, ...] = ()
     doc: dict | None = dataclasses.field(default=None, compare=False, repr=False)
     spec: HeightSpec = dataclasses.field(init=False, compare=False, repr=False)
 
@@ -192,14 +201,42 @@ def _read_toml(path: Path) -> dict:
         raise UserError(str(path), f"cannot read: {e.strerror}") from None
 
 
-def _merge(base: dict, over: dict) -> dict:
-    """``over`` on top of ``base``: tables merge key by key, anything else (lists included) replaces."""
+def _merge(base: dict, over: dict, problems: list[Problem], at: str = "") -> dict:
+    """``over`` on top of ``base``: tables merge key by key; a table over an array of tables patches
+    entries of it (:func:`_patch`); anything else (lists included) replaces."""
     out = copy.deepcopy(base)
     for k, v in over.items():
+        where = f"{at}.{k}" if at else str(k)
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
+            out[k] = _merge(out[k], v, problems, where)
+        elif isinstance(v, dict) and _is_table_array(out.get(k)):
+            out[k] = _patch(out[k], v, problems, where)
         else:
             out[k] = copy.deepcopy(v)
+    return out
+
+
+def _is_table_array(value) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(e, dict) for e in value)
+
+
+def _patch(entries: list[dict], over: dict, problems: list[Problem], at: str) -> list[dict]:
+    """``[octaves.fine]`` / ``[octaves.2]`` in a derived config: each key of ``over`` names an entry
+    of the base's array of tables, by its ``name`` key or by its index; that entry's keys merge."""
+    out = copy.deepcopy(entries)
+    names = {e["name"]: i for i, e in enumerate(out) if isinstance(e.get("name"), str) and e["name"]}
+    for key, table in over.items():
+        index = names.get(key)
+        if index is None and str(key).isdigit() and int(key) < len(out):
+            index = int(key)
+        where = f"{at}.{validate.toml_key(key)}"
+        if index is None:
+            known = ", ".join([*(validate.toml_value(n) for n in names), f"an index 0..{len(out) - 1}"])
+            problems.append(Problem(key=where, what="no such entry in the base", expected=f"one of {known}"))
+        elif not isinstance(table, dict):
+            problems.append(Problem(key=where, what=f"got {validate.show(table)}", expected=f"a table [{where}]"))
+        else:
+            out[index] = _merge(out[index], table, problems, f"{at}[{index}]")
     return out
 
 
@@ -236,7 +273,11 @@ def _resolve_base(doc: dict, path: Path, chain: tuple[Path, ...] = ()) -> dict:
     parent = _resolve_base(_read_toml(base_path), base_path, chain + (here,))
     # relative paths in the base are relative to the base file: make them absolute before merging
     parent = _absolutize(parent, base_path.parent)
-    return _merge(parent, {k: v for k, v in doc.items() if k != "base"})
+    problems: list[Problem] = []
+    merged = _merge(parent, {k: v for k, v in doc.items() if k != "base"}, problems)
+    if problems:
+        raise ConfigErrors(str(path), problems)
+    return merged
 
 
 def load_config(path: str | os.PathLike) -> Config:
@@ -250,10 +291,14 @@ def load_config(path: str | os.PathLike) -> Config:
     return parse_config(_read_toml(path), path=path)
 
 
-def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
+def parse_config(
+    doc: dict, *, path: str | os.PathLike = "<config>", checker: validate.Checker | None = None
+) -> Config:
     """Validates a TOML document (already read) and returns a :class:`Config`.
 
-    ``base`` and relative references are resolved against ``path``'s folder.
+    ``base`` and relative references are resolved against ``path``'s folder. ``checker`` (a
+    :class:`~asphaltfit._src.validate.Checker`, new by default) sees every table and key read; the
+    config reference (``config_reference.py``) passes one that records them.
 
     Raises:
       ConfigErrors: every problem in the document, at once.
@@ -265,7 +310,7 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
         raise ValueError(f"parse_config: doc must be a dict (a parsed TOML document), got {type(doc).__name__}")
     path = Path(path)
     doc = _resolve_base(doc, path)
-    c = validate.Checker()
+    c = validate.Checker() if checker is None else checker
     c.keys(doc, TOP_KEYS, "")
     name = c.value(doc, "name", "", validate.text(), default="")
 
@@ -277,7 +322,7 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
     variant = c.value(texture, "variant", "texture", validate.one_of(VARIANTS), default="glm")
     supersample = c.value(texture, "supersample", "texture", validate.integer(lo=1, hi=8), default=1)
 
-    octaves = _read_octaves(c, doc, size if size_ok else None)
+    octaves, octave_names = _read_octaves(c, doc, size if size_ok else None)
     tone = _read_tone(c, doc)
 
     normal = c.table(doc, "normal", "") or {}
@@ -304,6 +349,7 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
         variant=variant,
         supersample=supersample,
         octaves=tuple(octaves),
+        octave_names=tuple(octave_names),
         tone=tone,
         depth=depth,
         stencil=stencil,
@@ -337,10 +383,14 @@ def _check_period(c: validate.Checker, where: str, kind: str, frequency: float, 
     )
 
 
-def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> list[Octave]:
-    octaves = []
+def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> tuple[list[Octave], list[str]]:
+    octaves, names = [], []
     for where, o in c.tables(doc, "octaves", "", required=True):
         c.keys(o, OCTAVE_KEYS, where)
+        name = c.value(o, "name", where, validate.text(expected="a string (its name in derived configs)"), default="")
+        if name and name in names:
+            c.got(f"{where}.name", name, "a name no other octave has")
+        names.append(name)
         start = len(c.problems)
         kind = c.value(o, "kind", where, validate.one_of(OCTAVE_KINDS), default="2d")
         frequency = c.value(o, "frequency", where, validate.number(lo=0, hi=64, lo_open=True), default=0.01)
@@ -363,7 +413,7 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> list[Octa
         octaves.append(
             Octave(kind=kind, frequency=frequency, amplitude=amplitude, z=z, offset=offset, periodic=periodic, **shape)
         )
-    return octaves
+    return octaves, names
 
 
 def _curve(x):
@@ -501,8 +551,10 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
     if cfg.name:
         doc["name"] = cfg.name
     doc["texture"] = {"size": cfg.size, "variant": cfg.variant, "supersample": cfg.supersample}
+    names = cfg.octave_names or ("",) * len(cfg.octaves)
     doc["octaves"] = [
         {
+            "name": name,
             "kind": o.kind,
             "frequency": float(o.frequency),
             "amplitude": float(o.amplitude),
@@ -511,7 +563,7 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
             "periodic": bool(o.periodic),
             **{k: float(getattr(o, k)) for k in ("jitter", "width", "sharpness", "warp")},
         }
-        for o in cfg.octaves
+        for o, name in zip(cfg.octaves, names, strict=True)
     ]
     if cfg.tone is not None:
         doc["tone"] = {"curve": [float(v) for v in cfg.tone]}
