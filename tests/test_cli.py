@@ -102,3 +102,60 @@ def test_console_script_is_installed():
     exe = Path(sys.executable).with_name("asphaltfit")
     r = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith("asphaltfit ")
+
+
+def test_our_warnings_are_ours_and_theirs_keep_their_name():
+    import warnings
+
+    from asphaltfit._src import cli as cli_lib
+
+    ours = Path(cli_lib.__file__).with_name("height.py")
+    theirs = Path(sys.executable).parent / "site" / "jax_like.py"
+    before = warnings.formatwarning
+    with cli_lib._own_warnings():
+        assert warnings.formatwarning("octave 3 aliases", UserWarning, str(ours), 1) == (
+            "asphaltfit: warning: octave 3 aliases\n"
+        )
+        text = warnings.formatwarning("a deprecation", DeprecationWarning, str(theirs), 7)
+    assert warnings.formatwarning is before  # restored
+    assert "asphaltfit" not in text and f"{theirs}:7: DeprecationWarning: a deprecation" in text
+
+
+def test_files_written_are_listed_with_pixels_and_meaning(tmp_path, capsys):
+    from PIL import Image
+
+    from asphaltfit._src.cli import _print_written
+
+    Image.new("L", (32, 16)).save(tmp_path / "height.png")
+    Image.new("RGB", (40, 30)).save(tmp_path / "render.png")
+    (tmp_path / "fitted.toml").write_text("")
+    (tmp_path / "material.gltf").write_text("{}")
+    _print_written(
+        [tmp_path / n for n in ("fitted.toml", "height.png", "render.png", "material.gltf", "absent.png")],
+        next_line="next: asphaltfit export x",
+    )
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "wrote 4 files:"  # the absent file is not listed
+    rows = {Path(line.split()[0]).name: line for line in lines[1:5]}
+    assert "32 x 16" in rows["height.png"] and "height map" in rows["height.png"]
+    assert "40 x 30" in rows["render.png"] and "road scene" in rows["render.png"]
+    assert "x" not in rows["fitted.toml"].split("fitted.toml")[1].split("the")[0]  # no pixel size for TOML
+    assert "glTF 2.0" in rows["material.gltf"]
+    assert lines[5] == "next: asphaltfit export x"
+
+
+def test_next_step_names_an_export_that_parses():
+    from asphaltfit._src.cli import _parser
+    from asphaltfit._src.summary import next_step
+
+    line = next_step(Path("out/demo/fitted.toml"))
+    assert line.startswith("next: asphaltfit export out/demo/fitted.toml --size 2048")
+    args = _parser().parse_args(line.split()[2:])
+    assert args.verb == "export" and args.size == 2048 and args.out == "out/demo/textures_2048"
+
+
+def test_bad_render_size_is_one_line(tmp_path, capsys):
+    code, _, err = _run(
+        ["export", str(ROOT / "configs" / "asphalt.toml"), "--out", str(tmp_path), "--render-size", "640"], capsys
+    )
+    assert code == 2 and err.strip() == "asphaltfit: error: --render-size: expected WIDTHxHEIGHT in pixels, e.g. 640x480, got '640'"

@@ -69,9 +69,14 @@ CASES = [
     ("octaves = [3]\n", "octaves[0]: got 3; expected a table"),
     (
         OCT + "amplitdue = 1.0\n",
-        "octaves[0].amplitdue: unknown key; expected one of kind, frequency, amplitude, z, offset, periodic, jitter,"
-        " width, sharpness, warp;"
+        "octaves[0].amplitdue: unknown key; expected one of name, kind, frequency, amplitude, z, offset, periodic,"
+        " jitter, width, sharpness, warp;"
         " try amplitude = 1.0",
+    ),
+    (OCT + "name = 3\n", "octaves[0].name: got 3; expected a string (its name in derived configs)"),
+    (
+        OCT + 'name = "a"\n' + OCT + 'name = "a"\n',
+        'octaves[1].name: got "a"; expected a name no other octave has',
     ),
     (OCT.replace('"2d"', '"4d"'), KINDS_4D),
     (OCT.replace('"2d"', '"3D"'), KINDS_4D.replace('"4d"', '"3D"') + '; try kind = "3d"'),

@@ -208,3 +208,17 @@ def test_bad_arguments(small_scene, tmp_path):
     with pytest.raises(UserError, match="size"):
         export_textures(small_scene, tmp_path, size=2, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_render_size_sets_render_png_only(small_scene, tmp_path):
+    from asphaltfit._src.errors import UserError
+
+    paths = export_textures(small_scene, tmp_path / "r", size=SIZE, render_size=(40, 30), progress=False)
+    with Image.open(paths["render"]) as im:
+        assert im.size == (40, 30)
+    with Image.open(paths["height"]) as im:
+        assert im.size == (SIZE, SIZE)
+    # the written config keeps the scene's own size (the render size is an export option)
+    assert "width = 64" in paths["config"].read_text()
+    with pytest.raises(UserError, match="render-size"):
+        export_textures(small_scene, tmp_path / "bad", render_size=(0, 30), progress=False)

@@ -169,3 +169,17 @@ def test_road_scene_matches_render_png(gl, tmp_path):
     diff = np.abs(got8 - want8)
     assert diff.max() <= 1, diff.max()
     assert np.mean(diff.any(axis=-1)) < 0.01, np.mean(diff.any(axis=-1))
+
+
+def test_directx_normal_flips_y_and_says_so_in_the_header(gl):
+    size = 64
+    cfg = load_config(ROOT / "configs/asphalt.toml")
+    raw = _raw_range(cfg, size)
+    opengl = glsl_source(cfg, size=size, raw_range=raw)
+    directx = glsl_source(cfg, size=size, raw_range=raw, normal_convention="directx")
+    assert "OpenGL (+y green" in opengl.split("\n\n")[0] and "DirectX" not in opengl
+    assert "DirectX (-y green" in directx.split("\n\n")[0]
+    got = _draw(gl, _height_shader(directx, size, "normal"), size, size, components=3)
+    want = np.asarray(normal_map(texture_height(cfg, size), depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap))
+    want = want * np.asarray([1.0, -1.0, 1.0], np.float32)  # DirectX stores -y (green flipped)
+    assert np.abs(got - want).max() <= 5e-6  # the OpenGL tolerance of this config (module docstring)

@@ -101,7 +101,7 @@ def test_no_cross_module_underscore_imports():
 
 def test_every_private_module_is_reached_from_the_public_face():
     graph = _graph()
-    seen, todo = set(), ["asphaltfit", "asphaltfit._src.cli"]
+    seen, todo = set(), ["asphaltfit", "asphaltfit._src.cli", "asphaltfit.__main__"]  # the entry points
     while todo:
         m = todo.pop()
         if m not in seen:

@@ -156,3 +156,31 @@ def test_write_preview_png(configs, tmp_path):
     with Image.open(out) as im:
         assert im.format == "PNG" and im.size[0] >= 1000
     assert [p.name for p in out.parent.iterdir()] == ["preview.png"]
+
+
+@pytest.mark.parametrize(
+    "suffix, magic", [(".pdf", b"%PDF"), (".svg", b"<?xml"), (".jpg", b"\xff\xd8\xff"), (".png", b"\x89PNG")]
+)
+def test_write_preview_format_follows_the_suffix(tmp_path, monkeypatch, suffix, magic):
+    from matplotlib.figure import Figure
+
+    from asphaltfit._src import preview as preview_lib
+
+    def small_figure(cfg, **kwargs):  # the format is what is tested here, not the sheet
+        fig = Figure(figsize=(2, 1))
+        fig.add_subplot().plot([0, 1], [1, 0])
+        return fig
+
+    monkeypatch.setattr(preview_lib, "preview_figure", small_figure)
+    out = write_preview(tmp_path / f"sheet{suffix}", None)
+    assert out.read_bytes().startswith(magic)
+    if suffix == ".svg":
+        assert b"<svg" in out.read_bytes()[:2000]
+
+
+def test_write_preview_unknown_suffix_is_a_user_error(configs, tmp_path):
+    from asphaltfit._src.errors import UserError
+
+    with pytest.raises(UserError, match="unknown preview format; expected a file ending in .png, .jpg"):
+        write_preview(tmp_path / "sheet.tiff", configs[0], size=SIZE)
+    assert list(tmp_path.iterdir()) == []

@@ -5,11 +5,13 @@ differentiable JAX function; ``asphaltfit fit CONFIG`` tunes octave coefficients
 """
 
 from asphaltfit._src.bases import BASES, NoiseBasis
+from asphaltfit._src.blender_script import blender_script
 from asphaltfit._src.config import Config, load_config
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fingerprint import fingerprint_from_image, read_fingerprint, stats_at, write_fingerprint
 from asphaltfit._src.fit import FitState, make_fit
 from asphaltfit._src.fit_loop import run_fit
+from asphaltfit._src.gltf import TEXTURE_ROLES, gltf_document
 from asphaltfit._src.height import (
     ALIAS_FREQUENCY,
     HeightParams,
@@ -54,10 +56,13 @@ __all__ = [
     "Light",
     "STENCILS",
     "Scene",
+    "TEXTURE_ROLES",
+    "blender_script",
     "blinn_phong",
     "decode_normals",
     "default_scene",
     "encode_normals",
+    "gltf_document",
     "fingerprint_from_image",
     "image_stats",
     "load_config",
