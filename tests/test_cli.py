@@ -158,4 +158,7 @@ def test_bad_render_size_is_one_line(tmp_path, capsys):
     code, _, err = _run(
         ["export", str(ROOT / "configs" / "asphalt.toml"), "--out", str(tmp_path), "--render-size", "640"], capsys
     )
-    assert code == 2 and err.strip() == "asphaltfit: error: --render-size: expected WIDTHxHEIGHT in pixels, e.g. 640x480, got '640'"
+    assert (
+        code == 2
+        and err.strip() == "asphaltfit: error: --render-size: expected WIDTHxHEIGHT in pixels, e.g. 640x480, got '640'"
+    )

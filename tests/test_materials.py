@@ -178,13 +178,62 @@ def test_blender_script_text(exported):
 
 
 # ------------------------------------------------------------------------------ Blender (optional)
-def test_blender_render_matches_asphaltfit_shading(tmp_path):
-    """Cycles CPU renders the script's plane straight down under a low side light; the side of a bump
-    facing the light is brighter, and the luminance correlates with asphaltfit's own render (> 0.9)."""
-    bpy = pytest.importorskip("bpy", reason="bpy is not installed (make test-blender)")
-    from asphaltfit._src.blender_check import blender_and_asphaltfit_renders
+def test_blender_render_matches_asphaltfit_shading(exported):
+    """Cycles CPU renders one tile of the script's plane straight down under a low light from +x; the
+    texels whose normal faces the light are brighter, and the luminance correlates with asphaltfit's
+    own top-down render of the same light (> 0.9). Needs the bpy wheel (make test-blender)."""
+    import dataclasses
 
-    got, want, facing = blender_and_asphaltfit_renders(bpy, tmp_path)
-    assert facing["toward"] > facing["away"]
+    bpy = pytest.importorskip("bpy", reason="bpy is not installed (make test-blender)")
+    from mathutils import Vector
+    from PIL import Image
+
+    from asphaltfit._src.color import luminance, srgb_decode
+    from asphaltfit._src.normals import decode_normals
+    from asphaltfit._src.scene import Camera, Light, render
+
+    cfg, paths = exported
+    toward = (1.0, 0.35, 0.0)  # asphaltfit y-up world: low, from +x
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    namespace = {"__file__": str(paths["blender"]), "__name__": "asphaltfit_material"}
+    exec(compile(paths["blender"].read_text(), str(paths["blender"]), "exec"), namespace)
+    namespace["build_plane"](namespace["build_material"]())
+    scene = bpy.context.scene
+    tile = 1.0 / cfg.scene.repeat  # world units of one texture tile; tiles start at the plane's corner
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    cam.data.type, cam.data.ortho_scale = "ORTHO", tile
+    cam.location = (tile / 2, tile / 2, 10.0)  # the tile [0, tile]^2, looking down -Z, +Y up in the image
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy = 3.0
+    sun.rotation_mode = "QUATERNION"  # a sun shines along its -Z: turn +Z toward the light (x, -z, y)
+    sun.rotation_quaternion = Vector((0, 0, 1)).rotation_difference(Vector((toward[0], -toward[2], toward[1])))
+    scene.collection.objects.link(sun)
+    scene.world = bpy.data.worlds.new("black")
+    scene.world.color = (0.0, 0.0, 0.0)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device, scene.cycles.samples = "CPU", 8
+    scene.render.resolution_x = scene.render.resolution_y = SIZE
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"  # sRGB out, no filmic curve
+    scene.render.filepath = str(paths["blender"].parent / "blender.png")
+    bpy.ops.render.render(write_still=True)
+    got = luminance(srgb_decode(np.asarray(Image.open(scene.render.filepath).convert("RGB"), np.float64) / 255))
+
+    rgb = np.asarray(Image.open(paths["normal"]).convert("RGB"))
+    normals = np.asarray(decode_normals(rgb, bits=8))
+    top = dataclasses.replace(
+        cfg.scene,
+        camera=Camera(kind="topdown"),
+        lights=(Light(direction=toward, color=(1.0, 1.0, 1.0)),),
+        ambient=0.0,
+        specular=0.0,
+    )
+    want = np.asarray(luminance(render(top, {"normal": normals})), np.float64)
+    facing = normals[..., 0] > 0.2
+    away = normals[..., 0] < -0.2
+    assert facing.sum() > 10 and away.sum() > 10
+    assert got[facing].mean() > got[away].mean()
     r = np.corrcoef(got.ravel(), want.ravel())[0, 1]
     assert r > 0.9, r

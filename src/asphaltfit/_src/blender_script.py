@@ -136,7 +136,8 @@ def build_plane(material, name={plane_name!r}):
     """A z = 0 plane, TILES / REPEAT units on a side, UVs over [0, TILES], using ``material``."""
     half = TILES / REPEAT / 2.0
     mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata([(-half, -half, 0.0), (half, -half, 0.0), (half, half, 0.0), (-half, half, 0.0)], [], [(0, 1, 2, 3)])
+    corners = [(-half, -half, 0.0), (half, -half, 0.0), (half, half, 0.0), (-half, half, 0.0)]  # CCW from +Z
+    mesh.from_pydata(corners, [], [(0, 1, 2, 3)])
     uv_layer = mesh.uv_layers.new(name="UVMap")
     for loop in mesh.loops:
         x, y, _ = mesh.vertices[loop.vertex_index].co

@@ -285,7 +285,14 @@ def _cmd_config_reference(a) -> int:
     return 0
 
 
-COMMANDS = {"config-reference": _cmd_config_reference, "fit": _cmd_fit, "stats": _cmd_stats, "export": _cmd_export, "preview": _cmd_preview, "bench": _cmd_bench}
+COMMANDS = {
+    "config-reference": _cmd_config_reference,
+    "fit": _cmd_fit,
+    "stats": _cmd_stats,
+    "export": _cmd_export,
+    "preview": _cmd_preview,
+    "bench": _cmd_bench,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

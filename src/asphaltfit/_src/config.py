@@ -91,7 +91,19 @@ REALIZATIONS = ("fixed", "several", "random")
 
 TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "fit")
 TEXTURE_KEYS = ("size", "variant", "supersample")
-OCTAVE_KEYS = ("name", "kind", "frequency", "amplitude", "z", "offset", "periodic", "jitter", "width", "sharpness", "warp")
+OCTAVE_KEYS = (
+    "name",
+    "kind",
+    "frequency",
+    "amplitude",
+    "z",
+    "offset",
+    "periodic",
+    "jitter",
+    "width",
+    "sharpness",
+    "warp",
+)
 TONE_KEYS = ("curve",)
 NORMAL_KEYS = ("depth", "stencil", "wrap")
 FIT_KEYS = (
@@ -291,9 +303,7 @@ def load_config(path: str | os.PathLike) -> Config:
     return parse_config(_read_toml(path), path=path)
 
 
-def parse_config(
-    doc: dict, *, path: str | os.PathLike = "<config>", checker: validate.Checker | None = None
-) -> Config:
+def parse_config(doc: dict, *, path: str | os.PathLike = "<config>", checker: validate.Checker | None = None) -> Config:
     """Validates a TOML document (already read) and returns a :class:`Config`.
 
     ``base`` and relative references are resolved against ``path``'s folder. ``checker`` (a

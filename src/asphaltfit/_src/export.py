@@ -221,7 +221,9 @@ def export_textures(
         raise ValueError(f"export_textures: tile must be positive, got {tile!r}")
     if (gltf or blender) and normal_convention != "opengl":
         flag = "--gltf" if gltf else "--blender"
-        raise UserError(flag, "glTF and Blender read normal maps as OpenGL (+Y green); drop --normal-convention directx")
+        raise UserError(
+            flag, "glTF and Blender read normal maps as OpenGL (+Y green); drop --normal-convention directx"
+        )
     if render_size is not None:
         width, height = (int(v) for v in render_size)
         if not (1 <= width <= 16384 and 1 <= height <= 16384):
