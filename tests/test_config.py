@@ -70,7 +70,7 @@ CASES = [
     (
         OCT + "amplitdue = 1.0\n",
         "octaves[0].amplitdue: unknown key; expected one of name, kind, frequency, amplitude, z, offset, periodic,"
-        " jitter, width, sharpness, warp;"
+        " jitter, width, sharpness, warp, blend;"
         " try amplitude = 1.0",
     ),
     (OCT + "name = 3\n", "octaves[0].name: got 3; expected a string (its name in derived configs)"),
@@ -95,6 +95,15 @@ CASES = [
     (
         OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwarp = 9"),
         "octaves[0].warp: got 9; expected a number in [0, 4]",
+    ),
+    (
+        OCT.replace("amplitude = 1.0", 'amplitude = 1.0\nblend = "sum"'),
+        'octaves[0].blend: got "sum"; expected one of "add", "max", "min"',
+    ),
+    (
+        "[texture]\nsupersample = 2\n" + OCT + OCT.replace("amplitude = 1.0", 'amplitude = 1.0\nblend = "max"'),
+        'texture.supersample: got 2 (octave 1 has blend = "max": the box average of a max is not the max of box'
+        " averages); expected 1 when an octave blends by max or min; try supersample = 1",
     ),
     (OCT.replace("0.0625", "-1"), "octaves[0].frequency: got -1; expected a number in (0, 64]"),
     (OCT.replace("0.0625", '"high"'), 'octaves[0].frequency: got "high"; expected a number in (0, 64]'),

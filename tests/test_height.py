@@ -63,6 +63,41 @@ def test_basis_is_linear_in_amplitudes():
     )
 
 
+def _fold_oracle(amplitude, basis, blends):
+    """float64 NumPy fold of the blends, from their definitions (height.combine's docstring)."""
+    h = np.zeros(basis.shape[1:])
+    for a, b, mode in zip(amplitude, basis, blends, strict=True):
+        t = a * b
+        h = {"add": h + t, "max": np.maximum(h, t), "min": np.minimum(h, t)}[mode]
+    return h
+
+
+@pytest.mark.parametrize("blends", [("add", "max", "add"), ("max", "add", "min"), ("add", "min", "max")])
+def test_blends_match_a_float64_fold_and_keep_gradients_finite(blends):
+    rng = np.random.default_rng(7)
+    basis = rng.uniform(-1, 1, (3, 16, 16))
+    basis[2, :4] = basis[1, :4] * 0.5  # exact ties where a_2 b_2 = a_1 b_1 (amplitudes 0.6 and 0.3 below)
+    amps = np.asarray([1.0, 0.3, 0.6])
+    with jax.enable_x64():
+        got = np.asarray(af.combine(jnp.asarray(amps), jnp.asarray(basis), blends))
+        np.testing.assert_allclose(got, _fold_oracle(amps, basis, blends), atol=1e-12)
+        g = jax.grad(lambda a: jnp.sum(af.combine(a, jnp.asarray(basis), blends) ** 2))(jnp.asarray(amps))
+        assert np.all(np.isfinite(np.asarray(g)))
+    got32 = np.asarray(af.combine(jnp.asarray(amps, jnp.float32), jnp.asarray(basis, jnp.float32), blends))
+    np.testing.assert_allclose(got32, _fold_oracle(amps, basis, blends), atol=2e-6)
+    if "max" in blends:  # a max blend is not a sum: the fold differs from the tensordot somewhere
+        assert np.abs(got - np.tensordot(amps, basis, axes=1)).max() > 1e-3
+
+
+def test_all_add_blends_are_the_sum_and_one_spec():
+    octs = [Octave("2d", 1 / 8, 1.0), Octave("2d", 1 / 4, 0.5, blend="add")]
+    assert af.height_spec(octs, base_size=32) == af.height_spec(octs[:1] + [Octave("2d", 1 / 4, 0.5)], base_size=32)
+    with pytest.raises(ValueError, match="blend must be one of"):
+        af.height_spec([Octave("2d", 1 / 8, 1.0, blend="sum")], base_size=32)
+    with pytest.raises(ValueError, match="supersample = 1"):
+        af.height_spec([Octave("2d", 1 / 8, 1.0, blend="max")], base_size=32, supersample=2)
+
+
 def test_rendering_at_twice_the_size_refines_the_same_texture():
     spec = af.height_spec(OCTS, base_size=64)
     p = af.height_params(OCTS)

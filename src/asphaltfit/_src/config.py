@@ -72,7 +72,7 @@ import tomli_w
 from asphaltfit._src import validate
 from asphaltfit._src.bases import BASES
 from asphaltfit._src.errors import ConfigErrors, Problem, UserError
-from asphaltfit._src.height import HeightSpec, Octave, height_spec
+from asphaltfit._src.height import BLENDS, HeightSpec, Octave, height_spec
 from asphaltfit._src.normals import STENCILS
 from asphaltfit._src.scene import Scene, default_scene, read_scene, scene_table
 from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
@@ -103,6 +103,7 @@ OCTAVE_KEYS = (
     "width",
     "sharpness",
     "warp",
+    "blend",
 )
 TONE_KEYS = ("curve",)
 NORMAL_KEYS = ("depth", "stencil", "wrap")
@@ -333,6 +334,16 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>", checker: va
     supersample = c.value(texture, "supersample", "texture", validate.integer(lo=1, hi=8), default=1)
 
     octaves, octave_names = _read_octaves(c, doc, size if size_ok else None)
+    blended = [k for k, o in enumerate(octaves) if o.blend != "add"]
+    if supersample > 1 and blended:
+        c.got(
+            "texture.supersample",
+            supersample,
+            "1 when an octave blends by max or min",
+            why=f"octave {blended[0]} has blend = {validate.toml_value(octaves[blended[0]].blend)}: the box average"
+            " of a max is not the max of box averages",
+            hint="supersample = 1",
+        )
     tone = _read_tone(c, doc)
 
     normal = c.table(doc, "normal", "") or {}
@@ -417,6 +428,7 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> tuple[lis
                 o, "sharpness", where, validate.number(lo=0, hi=64, lo_open=True), default=d.sharpness
             ),
             "warp": c.value(o, "warp", where, validate.number(lo=0, hi=4), default=d.warp),
+            "blend": c.value(o, "blend", where, validate.one_of(BLENDS), default=d.blend),
         }
         if periodic and frequency_ok and size is not None and kind in BASES:
             _check_period(c, where, kind, frequency, size)
@@ -572,6 +584,7 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
             "offset": [float(v) for v in o.offset],
             "periodic": bool(o.periodic),
             **{k: float(getattr(o, k)) for k in ("jitter", "width", "sharpness", "warp")},
+            "blend": o.blend,
         }
         for o, name in zip(cfg.octaves, names, strict=True)
     ]

@@ -46,6 +46,7 @@ MEANINGS: dict[str, str] = {
     "octaves[].width": "cracks: crack half-width in cells",
     "octaves[].sharpness": "ridged: ridge exponent",
     "octaves[].warp": "domain warp in cells (any kind)",
+    "octaves[].blend": "how it joins the height so far: add its field, or the max / min of the two",
     "tone.curve": "outputs at evenly spaced inputs, monotone cubic between (none: identity)",
     "normal.depth": "height of 1.0 in pixel spacings",
     "normal.stencil": "finite-difference stencil of the normal map",

@@ -45,7 +45,7 @@ import optax
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.height import HeightParams, check_aliasing, height_params, noise_basis
+from asphaltfit._src.height import HeightParams, check_aliasing, combine, height_params, noise_basis
 from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
 from asphaltfit._src.texture import TextureParams, target_images, texture_spec
@@ -326,7 +326,7 @@ def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: i
     for t, ref in zip(targets, ref_stats, strict=True):
         if t.kind == "height" and "quantiles" in ref:
             amps = np.asarray(par.amplitudes0)
-            raw = np.tensordot(amps / amps.sum(), np.asarray(bases[0], np.float64), axes=1)
+            raw = np.asarray(combine(jnp.asarray(amps / amps.sum()), bases[0], cfg.spec.blends), np.float64)
             h = np.sort(((raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)).ravel())
             knots = np.linspace(0, 1, TONE_KNOTS)
             cdf = np.searchsorted(h, knots, side="right") / h.size

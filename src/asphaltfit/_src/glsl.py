@@ -171,11 +171,13 @@ def glsl_source(
     for k, (o, period) in enumerate(zip(cfg.octaves, spec.periods, strict=True)):
         decl, expr = _octave_call(o, k, size, spec.base_size, spec.variant, period)
         decls.append(decl)
-        terms.append(f"    raw += {glsl_float(o.amplitude)} * {expr};")
+        term = f"{glsl_float(o.amplitude)} * {expr}"
+        terms.append(f"    raw += {term};" if o.blend == "add" else f"    raw = {o.blend}(raw, {term});")
         octave_lines.append(
             f"//   {k}: {o.kind} "
             f"{f'periodic ({period} cells)' if period else 'GLM ' + spec.variant:<20s}"
             f" frequency {o.frequency:.6g}, amplitude {o.amplitude:.6g}" + (f", z {o.z:.6g}" if o.kind == "3d" else "")
+            + (f", blend {o.blend}" if o.blend != "add" else "")
         )
     s = spec.supersample
     if s == 1:
@@ -249,7 +251,7 @@ def glsl_source(
             f"// asphalt_normal evaluates asphalt_height {calls} times. For speed, bake them into",
             "// textures (asphaltfit export) and sample those instead.",
             "//",
-            "// Octaves (noise in [-1, 1], summed with these amplitudes):",
+            "// Octaves (noise in [-1, 1], weighted by these amplitudes and summed, or max/min-blended where marked):",
             *octave_lines,
             f"// Normalization: h = (raw - {lo:.9g}) / ({hi:.9g} - {lo:.9g}),",
             f"// the raw sum's min and max {measured}; then the tone curve{tone_note}.",

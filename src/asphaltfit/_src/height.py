@@ -46,12 +46,16 @@ __all__ = [
     "height_field",
     "noise_basis",
     "combine",
+    "BLENDS",
     "normalize_minmax",
     "standardize",
     "quantize",
     "check_aliasing",
     "ALIAS_FREQUENCY",
 ]
+
+#: How an octave joins the height so far (:func:`combine`).
+BLENDS = ("add", "max", "min")
 
 #: lattice frequency (cycles per pixel) above which more than 1% of an octave's power aliases.
 ALIAS_FREQUENCY = 0.27
@@ -72,6 +76,8 @@ class Octave:
       width: ``"cracks"``: crack half-width in cells.
       sharpness: ``"ridged"``: the ridge exponent.
       warp: domain warp of the octave's coordinates, in lattice cells (0: none; ``bases.py``).
+      blend: how the octave joins the height so far (:data:`BLENDS`): ``"add"`` its weighted field,
+        ``"max"`` / ``"min"`` the pointwise max / min of the height so far and the weighted field.
     """
 
     kind: str
@@ -84,6 +90,7 @@ class Octave:
     width: float = 0.08
     sharpness: float = 2.0
     warp: float = 0.0
+    blend: str = "add"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,10 +111,13 @@ class HeightSpec:
     variant: str = "glm"
     supersample: int = 1
     warped: tuple[bool, ...] = ()  # per octave, whether it has a domain warp (empty: none has)
+    blends: tuple[str, ...] = ()  # per octave, its :data:`BLENDS` entry (empty: every octave adds)
 
     def __post_init__(self):
         if not self.warped:
             object.__setattr__(self, "warped", (False,) * len(self.kinds))
+        if all(b == "add" for b in self.blends):
+            object.__setattr__(self, "blends", ())  # one canonical form: all-add specs compare and hash alike
 
     @property
     def groups(self) -> tuple[tuple[str, bool, tuple[int, ...]], ...]:
@@ -176,8 +186,14 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
                 )
         kinds.append(o.kind)
         periods.append(period)
+    blends = tuple(o.blend for o in octaves)
+    for k, b in enumerate(blends):
+        if b not in BLENDS:
+            raise ValueError(f"octave {k}: blend must be one of {', '.join(BLENDS)}, got {b!r}")
+    if supersample > 1 and any(b != "add" for b in blends):
+        raise ValueError("a max or min blend needs supersample = 1 (the box average of a max is not the max of box averages)")
     warped = tuple(bool(o.warp != 0) for o in octaves)
-    return HeightSpec(tuple(kinds), tuple(periods), int(base_size), variant, int(supersample), warped)
+    return HeightSpec(tuple(kinds), tuple(periods), int(base_size), variant, int(supersample), warped, blends)
 
 
 def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightParams:
@@ -309,12 +325,30 @@ def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int,
       >>> octs = [Octave("3d", 1 / 64, 1.0, z=0.5), Octave("2d", 1 / 8, 0.3)]
       >>> h = height_field(height_params(octs), height_spec(octs, base_size=256), 256)
     """
-    return combine(params.amplitude, noise_basis(params, spec, shape, **window))
+    return combine(params.amplitude, noise_basis(params, spec, shape, **window), spec.blends)
 
 
-def combine(amplitude: jax.Array, basis: jax.Array) -> jax.Array:
-    """``sum_k amplitude[k] * basis[k]``: the height field from a precomputed noise basis."""
-    return jnp.tensordot(amplitude.astype(basis.dtype), basis, axes=1)
+def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()) -> jax.Array:
+    """The height field from a precomputed noise basis ``(K, ...)``.
+
+    With every octave adding (``blends`` empty or all ``"add"``) this is ``sum_k amplitude[k] * basis[k]``
+    (one tensordot). Otherwise a fold in octave order, from ``h_0 = 0``::
+
+        h_{k+1} = h_k + a_k b_k          "add"
+        h_{k+1} = max(h_k, a_k b_k)      "max"   (plates: raise the surface to a plate's level)
+        h_{k+1} = min(h_k, a_k b_k)      "min"   (cut down to a field: carve flat-bottomed pits)
+
+    ``max``/``min`` are exact (the GLSL export computes the same); their gradient at a tie is split
+    between the two sides, so it stays finite. ``blends`` is static.
+    """
+    amplitude = amplitude.astype(basis.dtype)
+    if all(b == "add" for b in blends):
+        return jnp.tensordot(amplitude, basis, axes=1)
+    h = jnp.zeros(basis.shape[1:], basis.dtype)
+    for k, b in enumerate(blends):
+        term = amplitude[k] * basis[k]
+        h = h + term if b == "add" else jnp.maximum(h, term) if b == "max" else jnp.minimum(h, term)
+    return h
 
 
 def normalize_minmax(h: jax.Array) -> jax.Array:

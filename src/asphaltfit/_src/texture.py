@@ -158,7 +158,7 @@ def target_images(
         raise ValueError(f"target_images: unknown kinds {unknown}; known: {sorted(TARGET_KINDS)}")
     if basis is None:
         basis = noise_basis(params.height, spec.height, size)
-    height = finish_height(spec, params, combine(params.height.amplitude, basis))
+    height = finish_height(spec, params, combine(params.height.amplitude, basis, spec.height.blends))
     cache: dict = {}
     return {k: TARGET_KINDS[k](spec, params, height, cache) for k in kinds}
 
