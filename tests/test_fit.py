@@ -308,3 +308,45 @@ def test_fit_float64_degenerate_start_finite():
             state, m = fit.step(state)
             assert bool(m["finite"]) and finite(state.params)
         assert all(np.asarray(v).dtype == np.float64 for v in jax.tree_util.tree_leaves(state.params))
+
+
+SHAPE_DOC = {
+    "texture": {"size": 64},
+    "octaves": [
+        {"kind": "2d", "frequency": 1 / 16, "amplitude": 0.3, "periodic": True},
+        {"kind": "cracks", "frequency": 1 / 16, "amplitude": 1.0, "width": 0.15, "periodic": True},
+    ],
+    "fit": {"steps": 60, "size": 64, "learning_rate": 0.15, "free": ["shape"]},
+}
+
+
+def test_freed_shape_parameters_move_toward_the_truth_and_decode_into_a_valid_config():
+    truth = _cfg(SHAPE_DOC)
+    names = ("band_power_db", "quantiles")
+    ref = {k: np.asarray(v) for k, v in image_stats(texture_height(truth, 64), kind="height", which=names).items()}
+    start_doc = dict(SHAPE_DOC, octaves=[SHAPE_DOC["octaves"][0], dict(SHAPE_DOC["octaves"][1], width=0.05)])
+    target = config_lib.Target("<known>", "height", (("band_power_db", 1.0), ("quantiles", 20.0)))
+    start = _cfg(start_doc)
+    start = dataclasses.replace(start, fit=dataclasses.replace(start.fit, targets=(target,)))
+    fit = make_fit(start, ref_stats=[ref])
+    state = fit.init()
+    state, m0 = fit.step(state)
+    for _ in range(59):
+        state, m = fit.step(state)
+    assert bool(m["finite"]) and float(m["loss"]) < 0.3 * float(m0["loss"])
+    values = fit.decode(state.params)
+    assert abs(values["width"][1] - 0.15) < 0.4 * abs(0.05 - 0.15), values["width"]  # most of the gap closed
+    assert values["warp"] == [0.0, 0.0]  # unwarped octaves stay unwarped
+    from asphaltfit._src.fit_loop import fitted_document
+
+    doc = fitted_document(start, values, ROOT / "tests")
+    again = config_lib.parse_config(doc, path=ROOT / "tests" / "inline.toml")  # the fitted shape is in range
+    assert again.octaves[1].width == pytest.approx(values["width"][1], abs=1e-7)
+
+
+def test_shape_free_without_shape_parameters_is_refused():
+    from asphaltfit._src.errors import UserError
+
+    cfg = _with_target(_cfg(free=["amplitudes", "shape"]))
+    with pytest.raises(UserError, match="no octave has shape parameters"):
+        make_fit(cfg, ref_stats=[{}])  # refused before any statistic is needed

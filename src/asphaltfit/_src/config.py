@@ -35,7 +35,8 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     optimizer = "adam"            # "adam" | "adamw" | "sgd" | "lamb"
     learning_rate = 0.05
     schedule = "constant"         # "constant" | "cosine" | "warmup_cosine"
-    free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal targets)
+    free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal targets),
+                                  # "shape" (jitter, width, sharpness, warp of the structure layers)
     realization = "fixed"         # "fixed" | "several" (a few noise realizations, one drawn per step) | "random"
     realizations = 4              # how many, for "several": the fit matches their expected statistics
     seed = 0
@@ -84,7 +85,7 @@ OCTAVE_KINDS = tuple(BASES)
 _DEFAULT_OCTAVE = Octave(kind="2d", frequency=1.0, amplitude=1.0)  # the shape parameters' defaults
 OPTIMIZERS = ("adam", "adamw", "sgd", "lamb")
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
-FREE = ("amplitudes", "tone", "frequencies", "z", "depth")
+FREE = ("amplitudes", "tone", "frequencies", "z", "depth", "shape")
 KINDS = ("height", "normal", "photo")
 SUPPORTED_KINDS = ("height", "normal")  # photo targets are refused at parse time until the fit renders
 REALIZATIONS = ("fixed", "several", "random")

@@ -16,7 +16,16 @@ Parametrization (all unconstrained, so any optimizer step is valid):
   the one direction the min/max-normalized texture cannot see (a common scale), so amplitudes stay
   identifiable and bounded;
 * frequencies ``f = exp(phi)`` (non-periodic octaves only: a periodic octave's period is static);
-* z slices as they are; normal-map depth ``exp(psi)``; the tone curve by softmax logits (``tone.py``).
+* z slices as they are; normal-map depth ``exp(psi)``; the tone curve by softmax logits (``tone.py``);
+* shape parameters (``free = [.., "shape"]``), each a scaled sigmoid inside its config range
+  (:data:`SHAPE_BOUNDS`): ``jitter = sigmoid(u)``, ``width = sigmoid(u)`` cells,
+  ``sharpness = 64 sigmoid(u)``, ``warp = 4 sigmoid(u)`` cells (octaves with ``warp = 0`` stay unwarped:
+  whether an octave is warped is static). They move the noise, so it is evaluated every step. The
+  cellular fields are differentiated exactly as they are exported (no relaxation): F1 and F2 are minima
+  of smooth distances, so they are piecewise smooth and their gradient exists away from the cell
+  boundaries (measure zero; finite on them, ``tests/test_cellular.py``). Through the crack width, the
+  ridge sharpness and the warp the gradient is smooth; a plate's value is piecewise constant in its
+  jitter (no gradient there: only the crack edges move it).
 
 Only what the loss needs is computed: the images come from ``texture.target_images`` for the target
 kinds present (a fit with height targets never builds the normal map or the render); a fit whose free
@@ -55,6 +64,8 @@ __all__ = ["FitState", "Fit", "make_fit", "fit_targets", "TONE_KNOTS"]
 TONE_KNOTS = 17
 #: Weight of the tone curve's roughness (``tone.roughness``) in every loss that frees the tone.
 TONE_SMOOTHNESS = 1.0
+#: Freed shape parameters: name -> upper end of its range (the config's), the lower end 0 (open).
+SHAPE_BOUNDS = {"jitter": 1.0, "width": 1.0, "sharpness": 64.0, "warp": 4.0}
 _NONPERIODIC_OFFSET_RANGE = 256.0  # random offsets for GLM octaves: keeps float32 coordinates < 300
 
 
@@ -112,6 +123,11 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
         raise UserError(
             cfg.path, "fit.free: 'frequencies' but every octave is periodic (periods are whole cells, fixed)"
         )
+    shaped = [o for o in cfg.octaves if o.kind in ("cracks", "plates", "ridged") or o.warp > 0]
+    if "shape" in free and not shaped:
+        raise UserError(
+            cfg.path, "fit.free: 'shape', but no octave has shape parameters (a cracks, plates or ridged octave, or a warp)"
+        )
     if "depth" in free and not any(t.kind in ("normal", "photo") for t in targets):
         raise UserError(cfg.path, "fit.free: 'depth' only matters for normal or photo targets")
     if any(t.kind == "photo" for t in targets):
@@ -159,6 +175,10 @@ class _Parametrization:
             params["z"] = np.asarray([o.z for o in cfg.octaves], np.float64)
         if "depth" in free:
             params["log_depth"] = np.asarray(math.log(max(cfg.depth, 1e-6)))
+        if "shape" in free:
+            for name, top in SHAPE_BOUNDS.items():
+                v = np.clip([getattr(o, name) / top for o in cfg.octaves], 1e-3, 1 - 1e-3)
+                params[f"shape_{name}"] = np.log(v / (1 - v))
         return {k: jnp.asarray(v, self.dtype) for k, v in params.items()}
 
     @property
@@ -185,7 +205,13 @@ class _Parametrization:
             span = jnp.asarray(np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE), dtype)
             off = jax.random.uniform(key, off.shape, dtype) * span[:, None]
         amp = float(self.amplitudes0.sum()) * jax.nn.softmax(p["log_amp"])
-        shape = height_params(cfg.octaves, dtype=dtype)  # jitter, width, sharpness, warp: not fitted
+        shape = height_params(cfg.octaves, dtype=dtype)  # jitter, width, sharpness, warp: the config's
+        if "shape_jitter" in p:  # freed: scaled sigmoids inside the config's ranges (module docstring)
+            warped = jnp.asarray(cfg.spec.warped)
+            shape = shape._replace(
+                **{n: top * jax.nn.sigmoid(p[f"shape_{n}"]) for n, top in SHAPE_BOUNDS.items() if n != "warp"},
+                warp=jnp.where(warped, SHAPE_BOUNDS["warp"] * jax.nn.sigmoid(p["shape_warp"]), 0.0).astype(dtype),
+            )
         return shape._replace(amplitude=amp.astype(dtype), frequency=freq, z=z, offset=off)
 
     def realization_offsets(self, count: int, seed: int) -> list[np.ndarray | None]:
@@ -215,6 +241,9 @@ class _Parametrization:
             out["tone"] = [round(float(v), 6) for v in np.asarray(tone.curve_from_logits(p["tone"]))]
         if "log_depth" in p:
             out["depth"] = float(np.exp(np.asarray(p["log_depth"])))
+        if "shape_jitter" in p:
+            for name in SHAPE_BOUNDS:
+                out[name] = [float(v) for v in np.asarray(getattr(hp, name))]
         return out
 
 
@@ -252,7 +281,7 @@ def make_fit(
     par = _Parametrization(cfg, free, dtype, fc.realization == "random")
     spec = texture_spec(cfg, tone_knots=par.tone_knots)
     kinds = tuple(dict.fromkeys(t.kind for t in targets))
-    moves_noise = bool(free & {"frequencies", "z"})
+    moves_noise = bool(free & {"frequencies", "z", "shape"})
     count = fc.realizations if fc.realization == "several" else 1
     offsets = par.realization_offsets(count, fc.seed)
     key0 = jax.random.PRNGKey(0)
@@ -260,7 +289,10 @@ def make_fit(
     if not moves_noise and not par.random_realization:
         start = par.start()
         bases = jnp.stack([noise_basis(par.octaves(start, key0, o), spec.height, size) for o in offsets])
-    params0 = par.start(_matched_tone(cfg, par, targets, ref_stats, bases, size) if bases is not None else None)
+    start_bases = bases
+    if start_bases is None and "tone" in free and not cfg.tone:  # the start's noise, for the matched tone only
+        start_bases = noise_basis(par.octaves(par.start(), key0), spec.height, size)[None]
+    params0 = par.start(_matched_tone(cfg, par, targets, ref_stats, start_bases, size) if start_bases is not None else None)
     tx = _optimizer(fc, steps)
 
     def images(p, key, which=kinds):

@@ -55,6 +55,9 @@ def replacement_target(cfg: config_lib.Config, reference, kind: str) -> config_l
     )
 
 
+_SHAPE_LOW = {"jitter": 0.0, "width": 1e-8, "sharpness": 1e-8, "warp": 0.0}  # width, sharpness: > 0 in a config
+
+
 def fitted_config(cfg: config_lib.Config, values: dict, targets=None) -> config_lib.Config:
     """``cfg`` with the fitted ``values`` (``Fit.decode``) and, if given, ``targets`` in place of its own."""
     octaves = tuple(
@@ -63,6 +66,7 @@ def fitted_config(cfg: config_lib.Config, values: dict, targets=None) -> config_
             amplitude=round(values["amplitude"][k], 8),
             frequency=o.frequency if o.periodic else round(values["frequency"][k], 10),
             z=round(values["z"][k], 8),
+            **{n: max(round(values[n][k], 8), lo) for n, lo in _SHAPE_LOW.items() if n in values},
         )
         for k, o in enumerate(cfg.octaves)
     )
