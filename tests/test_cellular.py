@@ -520,3 +520,35 @@ def test_glsl_snippets_concatenate_with_the_noise_source(gl):
         "    frag = a.x + b.y + asphalt_ridged(0.3, 2.0) + asphalt_billow(0.3) + asphalt_height(t / 64.0);"
     )
     assert np.all(np.isfinite(_draw(gl, body, source, 64, 1)))
+
+
+# --- the registry's cellular kinds, through height_field, against the oracle ----------------------
+def _smoothstep_np(edge, t):
+    u = np.clip(t / edge, 0.0, 1.0)
+    return u * u * (3 - 2 * u)
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_cellular_kinds_match_their_definitions_on_the_oracle(periodic):
+    """``cracks``, ``plates`` and ``spots`` octaves (bases.py's table) = their formulas applied to the
+    float64 brute-force F1, F2 and cell value, at the pixel lattice coordinates height.py documents."""
+    from asphaltfit._src.height import Octave, height_field, height_params, height_spec
+
+    size, cells, jitter, width = 64, 8, 0.9, 0.12
+    formulas = {
+        "cracks": lambda f1, f2, cell: _smoothstep_np(width, f2 - f1) - 1.0,
+        "plates": lambda f1, f2, cell: cell,
+        "spots": lambda f1, f2, cell: 1.0 - _smoothstep_np(width, f1),
+    }
+    c = np.arange(size, dtype=np.float64) * cells / size
+    x, y = np.meshgrid(c, c)  # x[r, c] = column * f, y[r, c] = row * f
+    f1, f2, _, cell = _oracle((x, y), jitter, (cells, cells) if periodic else None)
+    near_tie = (f2 - f1 < 1e-4).reshape(size, size)
+    for kind, formula in formulas.items():
+        octs = [Octave(kind, cells / size, 1.0, periodic=periodic, jitter=jitter, width=width)]
+        with jax.enable_x64():
+            got = np.asarray(height_field(height_params(octs, dtype=jnp.float64), height_spec(octs, base_size=size), size))
+        want = formula(f1, f2, cell).reshape(size, size)
+        keep = ~near_tie if kind == "plates" else np.ones_like(near_tie)
+        np.testing.assert_allclose(got[keep], want[keep], atol=1e-9, err_msg=kind)
+        assert np.ptp(want) > 0.5, kind  # the field varies: the comparison means something

@@ -36,7 +36,7 @@ HEIGHT_STATS = (
 )
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
 FREE = '"amplitudes", "tone", "frequencies", "z", "depth"'
-KINDS_4D = 'octaves[0].kind: got "4d"; expected one of "2d", "3d", "ridged", "billow", "cracks", "plates"'
+KINDS_4D = 'octaves[0].kind: got "4d"; expected one of "2d", "3d", "ridged", "billow", "cracks", "plates", "spots"'
 WHOLE_2D = "an even whole number of cells across texture.size for a periodic 2d octave"
 
 # (config text, the one problem it has: "<dotted.key>: <what was wrong>; expected <what>[; try <TOML>]")

@@ -165,6 +165,73 @@ def test_max_and_min_blends_match_export(gl):
     assert np.abs(got.astype(np.float64) - want).max() <= 1e-6  # the periodic tolerance above
 
 
+_EVERY_KIND = """
+name = "every kind"
+[texture]
+size = 64
+[[octaves]]
+kind = "3d"
+frequency = 0.0625
+amplitude = 1.0
+z = 0.3
+periodic = true
+[[octaves]]
+kind = "cracks"
+frequency = 0.0625
+amplitude = 0.5
+width = 0.1
+warp = 0.3
+periodic = true
+[[octaves]]
+kind = "plates"
+frequency = 0.0625
+amplitude = 0.3
+jitter = 0.8
+periodic = true
+blend = "max"
+[[octaves]]
+kind = "spots"
+frequency = 0.125
+amplitude = 0.4
+width = 0.3
+periodic = true
+[[octaves]]
+kind = "ridged"
+frequency = 0.125
+amplitude = 0.2
+sharpness = 3.0
+periodic = true
+[[octaves]]
+kind = "billow"
+frequency = 0.25
+amplitude = 0.1
+periodic = true
+[[octaves]]
+kind = "2d"
+frequency = 0.25
+amplitude = 0.1
+periodic = true
+blend = "min"
+"""
+
+
+def test_every_octave_kind_and_blend_matches_export(gl):
+    """Each registry kind (cellular ones warped and blended too) through glsl_source, at 64 texels.
+    Measured max 2.3e-6 (Mesa llvmpipe): float32 ulps times 1 / range, no cell flipped at a near-tie."""
+    import tomllib
+
+    from asphaltfit._src.bases import BASES
+
+    size = 64
+    cfg = parse_config(tomllib.loads(_EVERY_KIND), path="every_kind.toml")
+    assert {o.kind for o in cfg.octaves} == set(BASES)
+    source = glsl_source(cfg, size=size, raw_range=_raw_range(cfg, size))
+    got = _draw(gl, _height_shader(source, size, "height"), size, size, components=1)[..., 0]
+    want = np.asarray(texture_height(cfg, size))
+    assert np.ptp(want) > 0.5
+    assert np.abs(got.astype(np.float64) - want).max() <= 1e-5
+
+
 def _raw_range(cfg, size):
     from asphaltfit._src.texture import raw_height_tiled, texture_params, texture_spec
 

@@ -27,6 +27,8 @@ kind        field                                                               
             (valleys of half-width ``width`` cells) on the edges of the cells
 ``plates``  the cell value of cellular noise's nearest point: flat plates at random    [-1, 1]
             heights, bounded by steps where cracks would run
+``spots``   ``1 - smoothstep(0, width, F1)``: round bumps of radius ``width`` cells at    [0, 1]
+            the feature points (pebbles, aggregate tops)
 ==========  =========================================================================  ===========
 
 ``|n|_e = sqrt(n^2 + 1e-6) - 1e-3`` and the cellular field are ``cellular.py``'s (F1, F2: distances to
@@ -133,6 +135,12 @@ def _cracks_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
     del z, variant
     w = cellular.worley_kernel((x, y), period, jitter=shape.jitter, periodic=periodic)
     return _smoothstep(shape.width, w.f2 - w.f1) - 1.0
+
+
+def _spots_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    del z, variant
+    w = cellular.worley_kernel((x, y), period, jitter=shape.jitter, periodic=periodic)
+    return 1.0 - _smoothstep(shape.width, w.f1)
 
 
 def _plates_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
@@ -352,6 +360,11 @@ def _cracks_glsl(xy: str, octave, period: int, variant: str) -> str:
     return f"asphalt_cracks({w}, {glsl_float(octave.width)})"
 
 
+def _spots_glsl(xy: str, octave, period: int, variant: str) -> str:
+    w = f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)})"
+    return f"asphalt_spots({w}, {glsl_float(octave.width)})"
+
+
 def _plates_glsl(xy: str, octave, period: int, variant: str) -> str:
     return f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)}).z"
 
@@ -363,6 +376,17 @@ _CRACKS_GLSL = """\
 float asphalt_cracks(vec3 w, float width) {
     float u = clamp((w.y - w.x) / width, 0.0, 1.0);
     return u * u * (3.0 - 2.0 * u) - 1.0;
+}
+#endif
+"""
+
+_SPOTS_GLSL = """\
+#ifndef ASPHALT_SPOTS
+#define ASPHALT_SPOTS
+// spots: 1 - smoothstep(0, width, F1), w = (f1, f2, cell) from asphalt_worley2
+float asphalt_spots(vec3 w, float width) {
+    float u = clamp(w.x / width, 0.0, 1.0);
+    return 1.0 - u * u * (3.0 - 2.0 * u);
 }
 #endif
 """
@@ -390,6 +414,7 @@ BASES: dict[str, NoiseBasis] = {
     "billow": NoiseBasis("billow", 2, _billow_kernel, True, _CELLULAR["billow"], _billow_glsl),
     "cracks": NoiseBasis("cracks", 2, _cracks_kernel, False, _CELLULAR["worley2"] + _CRACKS_GLSL, _cracks_glsl),
     "plates": NoiseBasis("plates", 2, _plates_kernel, False, _CELLULAR["worley2"], _plates_glsl),
+    "spots": NoiseBasis("spots", 2, _spots_kernel, False, _CELLULAR["worley2"] + _SPOTS_GLSL, _spots_glsl),
 }
 
 

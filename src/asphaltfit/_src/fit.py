@@ -123,10 +123,10 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
         raise UserError(
             cfg.path, "fit.free: 'frequencies' but every octave is periodic (periods are whole cells, fixed)"
         )
-    shaped = [o for o in cfg.octaves if o.kind in ("cracks", "plates", "ridged") or o.warp > 0]
+    shaped = [o for o in cfg.octaves if o.kind in ("cracks", "plates", "spots", "ridged") or o.warp > 0]
     if "shape" in free and not shaped:
         raise UserError(
-            cfg.path, "fit.free: 'shape', but no octave has shape parameters (a cracks, plates or ridged octave, or a warp)"
+            cfg.path, "fit.free: 'shape', but no octave has shape parameters (a cracks, plates, spots or ridged octave, or a warp)"
         )
     if "depth" in free and not any(t.kind in ("normal", "photo") for t in targets):
         raise UserError(cfg.path, "fit.free: 'depth' only matters for normal or photo targets")
