@@ -93,6 +93,7 @@ SIZE = 512  # the fit's and the comparison's image size
 CROP = SIZE // 2
 HB_SEED = 1995
 QUICK_STEPS = 60
+CONFIGS_COMPARED = ("asphalt.toml", "structured.toml")
 QUICK_ABLATIONS = ("level_histogram", "slope_quantiles")
 
 SCORES = ("pyramid", "spectrum", "mode", "kurt", "glcm")
@@ -103,14 +104,21 @@ SCORE_LABELS = {
     "kurt": "Δ kurtosis",
     "glcm": "GLCM (spreads)",
 }
-# asphaltfit statistics that are close relatives of each held-out score (a fit optimizing one is marked)
+# asphaltfit statistics that are close relatives of each held-out score or family (a fit optimizing one
+# is marked, and that score does not count as held out for it)
 RELATED = {
-    "pyramid": ("pyramid_var_db", "pyramid_skew", "pyramid_kurt"),
-    "spectrum": ("hann_band_power_db", "band_power_db", "pyramid_var_db"),
+    "pyramid": ("pyramid_var_db", "pyramid_skew", "pyramid_kurt", "ps_magnitude_autocorr", "ps_cross_orientation"),
+    "spectrum": ("hann_band_power_db", "band_power_db", "pyramid_var_db", "ps_band_energy_db"),
     "mode": ("level_histogram",),
     "kurt": ("quantiles", "level_histogram"),
-    "glcm": ("slope_quantiles",),
+    "glcm": ("slope_quantiles", "ps_lowpass_autocorr"),
+    "pyramid.var_db": ("pyramid_var_db", "hann_band_power_db", "band_power_db", "ps_band_energy_db"),
+    "pyramid.skew_kurt": ("pyramid_skew", "pyramid_kurt"),
+    "pyramid.mag_autocorr": ("ps_magnitude_autocorr",),
+    "pyramid.cross_orient": ("ps_cross_orientation",),
 }
+# the texture families a headline "held out" score is made of (each floor-normalized, RMS over those held out)
+HELD_FAMILIES = ("pyramid.var_db", "pyramid.skew_kurt", "pyramid.mag_autocorr", "pyramid.cross_orient", "glcm")
 PYRAMID_FAMILIES = ("var_db", "skew_kurt", "mag_autocorr", "cross_orient")
 _LAGS = ((0, 1), (1, 0), (0, 2), (2, 0))
 _GLCM_DISTANCES = (1, 2, 4)
@@ -260,8 +268,9 @@ def _block(x):
     return jax.block_until_ready(x)
 
 
-def run_one_fit(cfg, *, steps: int, reference: str | None) -> dict:
-    """Fits ``cfg`` for ``steps`` steps; returns the fitted 512² height, timings and the last loss."""
+def run_one_fit(cfg, *, steps: int, reference: str | None, size: int | None = SIZE) -> dict:
+    """Fits ``cfg`` for ``steps`` steps at ``size`` (None: the config's fit.size); returns the fitted
+    texture's 512² height (the same texture, whatever size it was fitted at), timings and the last loss."""
     from asphaltfit._src.fit import make_fit
     from asphaltfit._src.fit_loop import fitted_config
     from asphaltfit._src.texture import texture_height
@@ -269,7 +278,7 @@ def run_one_fit(cfg, *, steps: int, reference: str | None) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         t0 = time.perf_counter()
-        fit = make_fit(cfg, size=SIZE, steps=steps, reference=reference)
+        fit = make_fit(cfg, size=size, steps=steps, reference=reference)
         t_setup = time.perf_counter() - t0
         state = fit.init()
         t = time.perf_counter()
@@ -297,6 +306,7 @@ def run_one_fit(cfg, *, steps: int, reference: str | None) -> dict:
         "first_step_s": t_first,
         "step_ms": step_s * 1e3,
         "steps": steps,
+        "fit_size": fit.size,
         "loss": float(m["loss"]),
         "finite": bool(m["finite"]),
     }
@@ -335,7 +345,15 @@ def _table(header: list[str], rows: list[list]) -> str:
 
 def _marks(weights) -> dict[str, str]:
     names = {n for n, w in weights if w > 0}
-    return {s: "†" if names & set(RELATED[s]) else "" for s in SCORES}
+    return {s: "†" if names & set(RELATED[s]) else "" for s in RELATED}
+
+
+def held_out(scores: dict, weights) -> float | None:
+    """RMS over the texture families (:data:`HELD_FAMILIES`) that no statistic in ``weights`` is related to:
+    the score a fit with those weights was not optimized for. None when every family is related."""
+    marks = _marks(weights)
+    fams = [f for f in HELD_FAMILIES if not marks[f]]
+    return _rms([scores[f] for f in fams]) if fams else None
 
 
 def sheet(path: Path, title: str, panels: list[tuple[str, np.ndarray]]) -> None:
@@ -356,8 +374,18 @@ def sheet(path: Path, title: str, panels: list[tuple[str, np.ndarray]]) -> None:
 
 
 # --------------------------------------------------------------------------------------------- main
-def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("asphalt_02",), number: str = ""):
+def run(
+    out: Path,
+    *,
+    quick: bool = False,
+    ablation_scans: tuple[str, ...] = ("asphalt_02",),
+    number: str = "",
+    configs: tuple[str, ...] = CONFIGS_COMPARED,
+):
     """Runs the fidelity benchmark, writes fidelity.md/.json/_NN.png into ``out``; returns the Markdown.
+
+    ``configs`` (files in configs/) are each fitted to every scan at their own fit.size; the first one's
+    weights are the ones ablated.
 
     ``number`` prefixes the section titles (``"5. "`` inside ``benchmarks.run``).
     """
@@ -377,8 +405,11 @@ def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("a
         return text
 
     seed_cfg = load_config(CONFIGS / "seed.toml")
-    cfg = load_config(CONFIGS / "asphalt.toml")
-    steps = QUICK_STEPS if quick else cfg.fit.steps
+    cfgs = {name: load_config(CONFIGS / name) for name in configs}
+    first = configs[0]
+    cfg = cfgs[first]
+    steps_of = {n: QUICK_STEPS if quick else c.fit.steps for n, c in cfgs.items()}
+    steps = steps_of[first]
     weights = tuple(cfg.fit.targets[0].weights)
     groups = [n for n, _ in weights]
     ablate = [g for g in groups if not quick or g in QUICK_ABLATIONS]
@@ -387,28 +418,28 @@ def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("a
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        fixed = {
-            "seed.toml": np.asarray(texture_height(seed_cfg, SIZE), np.float64),
-            "asphalt.toml unfitted": np.asarray(texture_height(cfg, SIZE), np.float64),
-        }
+        fixed = {"seed.toml": np.asarray(texture_height(seed_cfg, SIZE), np.float64)}
+        for n, c in cfgs.items():
+            fixed[f"{n} unfitted"] = np.asarray(texture_height(c, SIZE), np.float64)
 
     # a 2-step warm-up fit absorbs the process's one-time costs (backend start, eager-op compiles), so the
     # first timed fit is not charged for them and every timed fit compiles its own step alike
     print("[fidelity] warm-up fit (2 steps, untimed)", file=sys.stderr)
-    run_one_fit(cfg, steps=2, reference=None)
+    run_one_fit(cfg, steps=2, reference=None, size=None)
     scans, fits, ablations = {}, {}, {}
     for i, (name, (rel, fingerprint)) in enumerate(SCANS.items()):
         scan = resample(read_image(SCANS_DIR / rel, kind="height"), SIZE).astype(np.float64)
         reference = None if fingerprint is None else str(fingerprint)
         scans[name] = {"scan": scan, "hb": heeger_bergen(scan, seed=HB_SEED + i)}
-        print(f"[fidelity] fitting {name} ({steps} steps)", file=sys.stderr)
-        fits[name] = run_one_fit(cfg, steps=steps, reference=reference)
-        print(f"[fidelity]   {fits[name]['fit_s']:.0f}s", file=sys.stderr)
+        for n, c in cfgs.items():
+            print(f"[fidelity] fitting {n} to {name} ({steps_of[n]} steps at {c.fit.size}²)", file=sys.stderr)
+            fits[(n, name)] = run_one_fit(c, steps=steps_of[n], reference=reference, size=None)
+            print(f"[fidelity]   {fits[(n, name)]['fit_s']:.0f}s", file=sys.stderr)
         if name in ablation_scans:
             for g in ablate:
-                print(f"[fidelity] fitting {name} without {g}", file=sys.stderr)
+                print(f"[fidelity] fitting {first} to {name} without {g}", file=sys.stderr)
                 w = tuple((n, v) for n, v in weights if n != g)
-                ablations[(name, g)] = run_one_fit(with_weights(cfg, w), steps=steps, reference=reference)
+                ablations[(name, g)] = run_one_fit(with_weights(cfg, w), steps=steps, reference=reference, size=None)
 
     built = list(fits.values()) + list(ablations.values())
     print(f"[fidelity] interleaved step timing of {len(built)} fits", file=sys.stderr)
@@ -432,12 +463,11 @@ def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("a
 
     results = {}
     for name in SCANS:
-        cands = {
-            "seed.toml": (fixed["seed.toml"], None),
-            "asphalt.toml unfitted": (fixed["asphalt.toml unfitted"], None),
-            "asphalt.toml fitted": (fits[name]["height"], fits[name]),
-            "Heeger-Bergen": (scans[name]["hb"], None),
-        }
+        cands = {"seed.toml": (fixed["seed.toml"], None)}
+        for n in cfgs:
+            cands[f"{n} unfitted"] = (fixed[f"{n} unfitted"], None)
+            cands[f"{n} fitted"] = (fits[(n, name)]["height"], fits[(n, name)])
+        cands["Heeger-Bergen"] = (scans[name]["hb"], None)
         key = {c: c if c in fixed else f"{name}/{c}" for c in cands}  # seed and unfitted: one image for all scans
         rows = {c: {"scores": score(key[c], img, name), "fit": _fit_json(fr)} for c, (img, fr) in cands.items()}
         others = [o for o in SCANS if o != name]
@@ -458,10 +488,10 @@ def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("a
             out / f"fidelity_{name.split('_')[-1]}.png",
             f"{name} at {SIZE}² (one [0, 1] grey scale); pyramid distance, floor "
             f"{sc['floor (scan quadrant vs quadrant)']['scores']['pyramid']:.2f}",
-            [
-                (f"scan ({name}, area-resampled)", s["scan"]),
+            [(f"scan ({name}, area-resampled)", s["scan"])]
+            + [(f"{n} fitted ({sc[f'{n} fitted']['scores']['pyramid']:.2f})", fits[(n, name)]["height"]) for n in cfgs]
+            + [
                 (f"Heeger-Bergen ({sc['Heeger-Bergen']['scores']['pyramid']:.2f})", s["hb"]),
-                (f"asphalt.toml fitted ({sc['asphalt.toml fitted']['scores']['pyramid']:.2f})", fits[name]["height"]),
                 (f"seed.toml ({sc['seed.toml']['scores']['pyramid']:.2f})", fixed["seed.toml"]),
             ],
         )
@@ -473,6 +503,7 @@ def run(out: Path, *, quick: bool = False, ablation_scans: tuple[str, ...] = ("a
         "size": SIZE,
         "crop": CROP,
         "weights": dict(weights),
+        "configs": {n: {"steps": steps_of[n], "fit_size": c.fit.size, "weights": dict(c.fit.targets[0].weights)} for n, c in cfgs.items()},
         "ablated": ablate,
         "ablation_scans": list(ablation_scans),
         "jax": jax.__version__,
@@ -501,37 +532,61 @@ def _whole_values(img: np.ndarray) -> dict[str, float]:
 
 
 def _markdown(meta, results, abl, weights, number) -> str:
-    marks = _marks(weights)
     floor_key = "floor (scan quadrant vs quadrant)"
-    opt = ", ".join(f"{n} {w:g}" for n, w in weights)
-    header = ["scan", "candidate"] + [SCORE_LABELS[s] + marks[s] for s in SCORES]
+    cfg_meta = meta["configs"]
+    header = ["scan", "candidate"] + [SCORE_LABELS[s] for s in SCORES]
     header += ["pyramid × floor", "fit s (all)", "steps s (excl. compile)", "ms/step (interleaved)"]
     rows = []
     for name, res in results.items():
         fl = res["rows"][floor_key]["scores"]["pyramid"]
         for cand, r in res["rows"].items():
             sc, fit = r["scores"], r["fit"]
+            cn = cand.removesuffix(" fitted")
+            marks = _marks(tuple(cfg_meta[cn]["weights"].items())) if cn in cfg_meta and cand.endswith("fitted") else {}
             rows.append(
                 [name, cand]
-                + [sc[s] for s in SCORES]
+                + [f"{fmt(sc[s])}{marks.get(s, '')}" for s in SCORES]
                 + [sc["pyramid"] / fl]
                 + ([None] * 3 if fit is None else [fit["fit_s"], fit["steps_s"], fit["step_ms_interleaved"]])
             )
-    held = [SCORE_LABELS[s] for s in SCORES if not marks[s]]
-    near = [f"{SCORE_LABELS[s]} ≈ {'/'.join(n for n in RELATED[s] if n in dict(weights))}" for s in SCORES if marks[s]]
+    opts = "; ".join(
+        f"**{n}** ({c['steps']} steps at {c['fit_size']}²): " + ", ".join(f"{k} {w:g}" for k, w in c["weights"].items())
+        for n, c in cfg_meta.items()
+    )
     parts = [
         f"### {number}Fidelity to the scans: held-out scores{' (--quick)' if meta['quick'] else ''}",
         "",
         f"_{meta['load_start']} at start; {meta['load_end']} at end; jax {meta['jax']} on {meta['platform']};"
         f" {meta['seconds']:.0f} s in all_",
         "",
-        f"The fit (configs/asphalt.toml, {meta['steps']} steps at {meta['size']}², adam) optimized: **{opt}**."
-        f" Held out from it entirely: {', '.join(held) or 'none'}. Marked †, a close relative of an optimized"
-        f" statistic: {'; '.join(near) or 'none'}. asphalt_02 is fitted to the config's own fingerprint,"
-        " asphalt_04 to references/asphalt_04_height.json; seed.toml and the unfitted config are the same"
-        " images in both. Scores: mean over the 16 pairs of 256² quadrants (candidate × scan); floor: the 6"
-        " pairs of distinct scan quadrants. Lower is closer; at the floor is as close as another piece of the"
-        " same road. × floor is the ratio to the floor row of the same scan, in this run.",
+        f"The fits optimized (adam): {opts}. asphalt_02 is fitted to each config's own fingerprint,"
+        " asphalt_04 to references/asphalt_04_height.json; seed.toml and the unfitted configs are the same"
+        " images for both scans; every texture is scored at 512², whatever size it was fitted at. Scores: mean"
+        " over the 16 pairs of 256² quadrants (candidate × scan); floor: the 6 pairs of distinct scan quadrants."
+        " Lower is closer; at the floor is as close as another piece of the same road. † on a fitted row: that"
+        " score is a close relative of a statistic its fit optimized (not held out).",
+        "",
+    ]
+    held_rows = []
+    for cn, c in cfg_meta.items():
+        w = tuple(c["weights"].items())
+        marks = _marks(w)
+        fams = [f for f in HELD_FAMILIES if not marks[f]]
+        for name, res in results.items():
+            r = res["rows"]
+            held_rows.append(
+                [cn, ", ".join(f.removeprefix("pyramid.") for f in fams) or "none", name]
+                + [held_out(r[k]["scores"], w) for k in (f"{cn} fitted", "Heeger-Bergen", "seed.toml", floor_key)]
+            )
+    parts += [
+        "#### Held out: the texture families each fit did not optimize",
+        "",
+        "RMS of the floor-normalized families (pyrtools steerable-pyramid families and GLCM) that no statistic"
+        " in that config's loss is related to (`RELATED`); Heeger-Bergen, seed and the floor scored on the same"
+        " families. Lower is closer; the fit beats Heeger-Bergen where its number is the smaller.",
+        "",
+        _table(["config", "held-out families", "scan", "fitted", "Heeger-Bergen", "seed.toml", "floor"], held_rows),
+        "#### All scores",
         "",
         _table(header, rows),
     ]
@@ -542,7 +597,8 @@ def _markdown(meta, results, abl, weights, number) -> str:
     parts += [
         "#### Steerable-pyramid families (RMS of floor-normalized differences; compare the floor row)",
         "",
-        "var_db overlaps the band spectrum; skew_kurt, mag_autocorr and cross_orient are in no asphaltfit statistic.",
+        "var_db overlaps the band spectrum; skew_kurt is near pyramid_skew/pyramid_kurt, mag_autocorr near"
+        " ps_magnitude_autocorr, cross_orient near ps_cross_orientation (asphaltfit statistics a config may weight).",
         "",
         _table(["scan", "candidate", *PYRAMID_FAMILIES], fam_rows),
     ]
@@ -555,8 +611,10 @@ def _markdown(meta, results, abl, weights, number) -> str:
         "",
         _table(["scan", "image", "mode share", "kurtosis", "min", "max"], val_rows),
     ]
+    first = next(iter(cfg_meta))
+    marks = _marks(weights)
     for name, groups in abl.items():
-        default = results[name]["rows"]["asphalt.toml fitted"]
+        default = results[name]["rows"][f"{first} fitted"]
         fl = results[name]["rows"][floor_key]["scores"]
         arows = []
         for label, res in [("all (default)", default)] + [(f"without {g}", v) for g, v in groups.items()]:
@@ -565,14 +623,13 @@ def _markdown(meta, results, abl, weights, number) -> str:
             arows[-1] += [res["scores"][s] for s in SCORES]
         arows.append(["floor", None, None, None, None] + [fl[s] for s in SCORES])
         parts += [
-            f"#### What each statistic group costs and buys ({name}, {meta['steps']} steps)",
+            f"#### What each statistic group costs and buys ({first}, {name}, {meta['steps']} steps)",
             "",
             "The default weights minus one group at a time; fit s includes setup and compile, steps s is the"
             " median step × steps, both measured one fit after another; ms/step (interleaved) times every fit's"
             " step round-robin after all fits, so load changes fall on all alike: compare costs with it. The"
-            " final loss sums only that fit's own terms (not comparable across rows). Held-out scores as above"
-            " († marks a score near an optimized statistic in the default fit; without that group it is held out"
-            " too).",
+            " final loss sums only that fit's own terms (not comparable across rows). † marks a score near an"
+            " optimized statistic in the default fit; without that group it is held out too.",
             "",
             _table(
                 ["fit", "fit s (all)", "steps s", "ms/step (interleaved)", "final loss (its own terms)"]
@@ -581,7 +638,8 @@ def _markdown(meta, results, abl, weights, number) -> str:
             ),
         ]
     parts.append(
-        "Images: fidelity_02.png, fidelity_04.png (scan | Heeger-Bergen | fitted | seed, one [0, 1] grey scale)."
+        "Images: fidelity_02.png, fidelity_04.png (scan | each config fitted | Heeger-Bergen | seed, one [0, 1]"
+        " grey scale)."
     )
     return "\n".join(parts) + "\n"
 
@@ -595,12 +653,21 @@ def main(argv=None) -> int:
         default="asphalt_02",
         help="comma-separated scans to run the one-group-out ablations on (default asphalt_02; '' for none)",
     )
+    p.add_argument(
+        "--configs",
+        default=",".join(CONFIGS_COMPARED),
+        help="comma-separated configs in configs/ to fit and score (the first is ablated)",
+    )
     a = p.parse_args(argv)
+    configs = tuple(c for c in a.configs.split(",") if c)
+    missing = [c for c in configs if not (CONFIGS / c).exists()]
+    if missing or not configs:
+        p.error(f"--configs: not in {CONFIGS}: {missing or 'none given'}")
     scans = tuple(s for s in a.ablate.split(",") if s)
     unknown = [s for s in scans if s not in SCANS]
     if unknown:
         p.error(f"--ablate: unknown scans {unknown}; choose from {list(SCANS)}")
-    text = run(Path(a.out), quick=a.quick, ablation_scans=scans)
+    text = run(Path(a.out), quick=a.quick, ablation_scans=scans, configs=configs)
     print(text)
     print(f"wrote {Path(a.out) / 'fidelity.md'}, fidelity.json, fidelity_02.png, fidelity_04.png", file=sys.stderr)
     return 0
