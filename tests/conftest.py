@@ -1,12 +1,35 @@
-"""Strict numerics for every test: rank promotion raises, so shape bugs cannot hide behind broadcasting."""
+"""Strict numerics for every test: rank promotion raises, so shape bugs cannot hide behind broadcasting.
+
+One persistent compilation cache for the whole run, in a temporary folder: the xdist workers and the
+command-line subprocesses inherit it through ``ASPHALTFIT_CACHE_DIR``, so a program one of them compiled
+is loaded by the others instead of compiled again (never the user's ``~/.cache``). Set
+``ASPHALTFIT_TEST_CACHE_DIR`` to keep the cache between runs.
+"""
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import jax
 import pytest
 
+from asphaltfit._src.compile_cache import enable_compilation_cache
+
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+_OWN_CACHE = None  # the temporary cache folder this process made (removed when the run ends)
+if "PYTEST_XDIST_WORKER" not in os.environ:  # the controller (or a run without xdist) picks the folder
+    _kept = os.environ.get("ASPHALTFIT_TEST_CACHE_DIR")
+    _OWN_CACHE = None if _kept else tempfile.mkdtemp(prefix="asphaltfit-test-jax-cache-")
+    os.environ["ASPHALTFIT_CACHE_DIR"] = _kept or _OWN_CACHE
+os.environ.pop("ASPHALTFIT_NO_CACHE", None)
+enable_compilation_cache(os.environ["ASPHALTFIT_CACHE_DIR"])
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE is not None:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 REFERENCES = Path(
     os.environ.get("ASPHALTFIT_REFERENCES", Path(__file__).resolve().parents[2] / "shared" / "references")

@@ -46,6 +46,12 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"asphaltfit {__version__}")
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not read or write compiled programs in the cache folder (also ASPHALTFIT_NO_CACHE=1;"
+        " the folder is ASPHALTFIT_CACHE_DIR, else ~/.cache/asphaltfit/jax)",
+    )
     sub = p.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True
 
@@ -298,6 +304,10 @@ COMMANDS = {
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     warnings.simplefilter("default")
+    if not args.no_cache and args.verb != "config-reference":
+        from asphaltfit._src.compile_cache import enable_compilation_cache
+
+        enable_compilation_cache()  # a second run of the same command loads what the first compiled
     with _own_warnings():
         return _run(args)
 
