@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import os
 import shutil
 import statistics
@@ -392,6 +393,8 @@ def bench_fit(cfg, quick):
         )
         if (size, steps) == (default_size, default_steps):
             notes["step_s"] = per
+            forward = jax.jit(fit.loss)  # the loss value alone: the baseline of the step's value and gradient
+            notes["forward_s"], _ = timeit(lambda: forward(state.params, state.key))
             notes["fit_run_s"] = run
             notes["fit_total_s"] = comp + run
     # fit at 256 evaluated at 1024 (vs the 512 default fit and the unfitted config, same yardstick)
@@ -464,6 +467,8 @@ def bench_peers(quick, tmp: Path):
     results = []  # (size, dims, name, seconds_per_field, extrapolated)
     f2 = jax.jit(lambda x, y: simplex2(x, y))
     f3 = jax.jit(lambda x, y, z: simplex3(x, y, z))
+    period3 = 64  # lattice units: 1024 px at 1/16 cells per px tile once
+    f3p = jax.jit(lambda x, y, z: simplex3(x, y, z, period=(period3, period3, 0)))
     for n in sizes:
         xs = np.arange(n, dtype=np.float64) * freq
         yy, xx = np.meshgrid(xs, xs, indexing="ij")
@@ -480,6 +485,7 @@ def bench_peers(quick, tmp: Path):
         contenders = {}
         contenders[(2, "asphaltfit (jit)")] = (lambda: _block(f2(jx, jy)), 1.0)
         contenders[(3, "asphaltfit (jit)")] = (lambda: _block(f3(jx, jy, jz)), 1.0)
+        contenders[(3, "asphaltfit periodic (jit)")] = (lambda: _block(f3p(jx, jy, jz)), 1.0)
         if FastNoiseLite is not None:
             fnl = FastNoiseLite(seed=1)
             fnl.noise_type = NoiseType.NoiseType_OpenSimplex2
@@ -565,11 +571,137 @@ def pareto_plot(rows: list[Row], path: Path) -> None:
     plt.close(fig)
 
 
+# ------------------------------------------------------------------------------------ bench.json, compare
+SLOWER = 1.2  # --compare flags a row whose time grew by more than this factor
+
+
+def _row_record(r: Row) -> dict:
+    return {
+        "group": r.group,
+        "setting": r.setting,
+        "seconds": r.seconds,
+        "baseline": r.baseline,
+        "ratio": r.ratio,
+        "error": r.error,
+        "metric": r.metric,
+    }
+
+
+def _peer_record(p) -> dict:
+    n, d, name, sec, extrapolated = p
+    return {"group": f"peers {d}D {n}²", "setting": name, "seconds": sec, "extrapolated": bool(extrapolated)}
+
+
+def _command_record(c) -> dict:
+    return {"group": "commands", "setting": f"{c.command} | {c.state}", "seconds": c.wall, "cpu_seconds": c.cpu}
+
+
+def compare_markdown(old: dict, new: dict, name: str) -> str:
+    """Rows present in both runs whose time grew by more than ``SLOWER`` (and the count compared)."""
+    before = {(r["group"], r["setting"]): r for r in old.get("rows", [])}
+    flagged, compared = [], 0
+    for r in new["rows"]:
+        o = before.get((r["group"], r["setting"]))
+        if o is None or not o.get("seconds") or r.get("seconds") is None:
+            continue
+        compared += 1
+        if r["seconds"] > SLOWER * o["seconds"]:
+            flagged.append(
+                [r["group"], r["setting"], o["seconds"] * 1e3, r["seconds"] * 1e3, r["seconds"] / o["seconds"]]
+            )
+    loads = f"load at the end: {fmt(old.get('load_end', [None])[0])} then, {fmt(new['load_end'][0])} now"
+    head = f"{len(flagged)} of {compared} rows more than {SLOWER - 1:.0%} slower than {name} ({loads})"
+    if not flagged:
+        return f"### Compared with {name}\n\n{head}.\n"
+    return table(f"Compared with {name}: {head}", ["group", "setting", "then (ms)", "now (ms)", "× then"], flagged)
+
+
+def issue_table(rows, peers, fit_notes, command_times, export_sizes) -> list[dict]:
+    """Every row of issue 15's table, each against a baseline measured in this run."""
+    out = []
+
+    def add(what, measured, baseline, ratio, target):
+        out.append({"what": what, "measured": measured, "baseline": baseline, "ratio": ratio, "target": target})
+
+    def cmd(prefix, state):
+        return next((c for c in command_times if c.command.startswith(prefix) and c.state == state), None)
+
+    targets = {"fit": "≤ 6 s first, ≤ 3 s again", "export": "≤ 1.5 s again", "preview": "≤ 2 s again"}
+    for verb, target in targets.items():
+        base = cmd(verb, "--no-cache")
+        for state in ("first run (empty cache)", "second run (cache warm)"):
+            c = cmd(verb, state)
+            if c is not None and base is not None:
+                add(
+                    f"`{c.command}` {state}",
+                    f"{c.wall:.1f} s (CPU {c.cpu:.1f} s)",
+                    f"--no-cache {base.wall:.1f} s",
+                    c.wall / base.wall,
+                    target,
+                )
+    if "step_s" in fit_notes:
+        add(
+            "fit step at 512², value and gradient",
+            f"{fit_notes['step_s'] * 1e3:.1f} ms",
+            "its forward (value only)" if "forward_s" in fit_notes else "—",
+            fit_notes["step_s"] / fit_notes["forward_s"] if "forward_s" in fit_notes else None,
+            "≤ 6 ms",
+        )
+
+    def peer(d, name, n=1024):
+        return next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith(name)), None)
+
+    glm2, glm3 = peer(2, "GLM C++"), peer(3, "GLM C++")
+    ours2, per3 = peer(2, "asphaltfit (jit)"), peer(3, "asphaltfit periodic")
+    if ours2 and glm2:
+        add(
+            "2D simplex 1024², one call",
+            f"{ours2 * 1e3:.2f} ms",
+            f"GLM C++ {glm2 * 1e3:.2f} ms",
+            glm2 / ours2,
+            "≥ 12× (× = GLM time / ours)",
+        )
+    if per3 and glm3:
+        add(
+            "periodic 3D noise 1024²",
+            f"{per3 * 1e3:.2f} ms",
+            f"GLM C++ 3D {glm3 * 1e3:.2f} ms",
+            per3 / glm3,
+            "≤ 1.5× the time",
+        )
+    scene = {r.setting: r for r in rows if r.group == "scene effects"}
+    if "+diffuse" in scene and "+normal_map" in scene:
+        d, n = scene["+diffuse"].seconds, scene["+normal_map"].seconds
+        add("road scene 320×240 +diffuse", f"{d * 1e3:.2f} ms", f"+normal_map {n * 1e3:.2f} ms", d / n, "≤ 2 ms")
+    big = next((e for e in export_sizes if e["size"] == 16384), None)
+    small = next((e for e in export_sizes if e["size"] == 2048), None)
+    if big is not None and small is not None:
+        add(
+            "export 16384²",
+            f"{big['seconds']:.0f} s, {big['peak_gib']:.1f} GiB peak",
+            f"2048² {small['seconds']:.1f} s",
+            big["seconds"] / small["seconds"],
+            "≤ 40 s, ≤ 3 GiB (64× the pixels)",
+        )
+    else:
+        add("export 16384²", "not run (--quick)", "—", None, "≤ 40 s, ≤ 3 GiB")
+    add("`make test` on 2 cores", "not run by the benchmark (pytest --durations)", "—", None, "≤ 2.5 min")
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="out/bench")
     p.add_argument("--quick", action="store_true", help="fewer sizes and fit steps (under 2 minutes)")
+    p.add_argument("--compare", metavar="OLD.json", help="flag every row more than 20%% slower than in OLD.json")
     a = p.parse_args(argv)
+    old = None
+    if a.compare:
+        try:
+            old = json.loads(Path(a.compare).read_text())
+        except (OSError, ValueError) as e:
+            print(f"asphaltfit: error: {a.compare}: cannot read a previous bench.json ({e})", file=sys.stderr)
+            return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     from asphaltfit._src.config import load_config
@@ -630,10 +762,24 @@ def main(argv=None) -> int:
     )
     md += [f"- {x}" for x in notes] + [""]
 
+    from benchmarks import commands as commands_bench
+
+    command_times = commands_bench.measure(steps=20 if a.quick else None)
+    print(f"[bench] commands done at {time.perf_counter() - t_start:.0f}s", file=sys.stderr)
+    md += [
+        "### 3. Commands, first and second run (each in a fresh process)",
+        "",
+        f"_{load()}_",
+        "",
+        commands_bench.markdown(command_times),
+        "",
+    ]
+
+    export_sizes = []
     if not a.quick:  # batch fits over 1, 2 and 4 forced CPU devices, each in its own process
         from benchmarks import batch as batch_bench
 
-        md += ["### 3. Batch fits over devices", "", batch_bench.run(), ""]
+        md += ["### 3b. Batch fits over devices", "", batch_bench.run(), ""]
         md.append(
             "Forced CPU devices share the same 2 cores and sort through XLA instead of NumPy, so they test"
             " the sharded layout, not a speed-up; on several GPUs each device steps its own references."
@@ -641,7 +787,8 @@ def main(argv=None) -> int:
         md.append("")
         from benchmarks import export as export_bench
 
-        md += ["### 4. Large exports (tiled)", "", export_bench.run((2048, 4096, 8192, 16384)), ""]
+        export_sizes = export_bench.measure((2048, 4096, 8192, 16384))
+        md += ["### 4. Large exports (tiled)", "", export_bench.markdown(export_sizes), ""]
         from benchmarks import fidelity  # also writes fidelity.md/.json/_02.png/_04.png beside bench.md
 
         md += [fidelity.run(out, number="5. "), ""]
@@ -682,13 +829,40 @@ def main(argv=None) -> int:
             ]
         )
     md.append(table("Targets (reported, not asserted)", ["target", "measured", "status"], tg))
+    summary = issue_table(rows, peers, fit_notes, command_times, export_sizes)
+    md.append(
+        table(
+            "Issue 15: the totals a user feels (× = time / the named baseline, same run)",
+            ["what", "measured", "baseline", "×", "target"],
+            [[r["what"], r["measured"], r["baseline"], r["ratio"], r["target"]] for r in summary],
+        )
+    )
     md.append(f"total benchmark time {time.perf_counter() - t_start:.0f} s; {load()} at end.\n")
+    record = {
+        "format": "asphaltfit-bench",
+        "version": 1,
+        "quick": a.quick,
+        "jax": jax.__version__,
+        "platform": jax.devices()[0].platform,
+        "load_end": os.getloadavg(),
+        "rows": [_row_record(r) for r in rows]
+        + [_peer_record(p) for p in peers]
+        + [_command_record(c) for c in command_times]
+        + [
+            {"group": "export", "setting": f"{e['size']}²", "seconds": e["seconds"], "peak_gib": e["peak_gib"]}
+            for e in export_sizes
+        ],
+        "issue15": summary,
+    }
+    if old is not None:
+        md.append(compare_markdown(old, record, a.compare))
+    (out / "bench.json").write_text(json.dumps(record, indent=1) + "\n")
 
     text = "\n".join(md)
     print(text)
     (out / "bench.md").write_text(text)
     pareto_plot([r for r in rows], out / "pareto.png")
-    print(f"wrote {out / 'bench.md'} and {out / 'pareto.png'}", file=sys.stderr)
+    print(f"wrote {out / 'bench.md'}, {out / 'bench.json'} and {out / 'pareto.png'}", file=sys.stderr)
     return 0
 
 

@@ -31,6 +31,7 @@ def pytest_unconfigure(config):
     if _OWN_CACHE is not None:
         shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
+
 REFERENCES = Path(
     os.environ.get("ASPHALTFIT_REFERENCES", Path(__file__).resolve().parents[2] / "shared" / "references")
 )

@@ -263,10 +263,10 @@ def make_fit(
     params0 = par.start(_matched_tone(cfg, par, targets, ref_stats, bases, size) if bases is not None else None)
     tx = _optimizer(fc, steps)
 
-    def images(p, key, which=kinds):
+    def images(p, key, fixed_bases, which=kinds):
         tp = par.texture(p, key)
-        if bases is not None:
-            basis = bases[jax.random.randint(key, (), 0, count)] if count > 1 else bases[0]
+        if fixed_bases is not None:
+            basis = fixed_bases[jax.random.randint(key, (), 0, count)] if count > 1 else fixed_bases[0]
         elif moves_noise:
             r = jax.random.randint(key, (), 0, count)
             off = jnp.stack([jnp.asarray(par.octaves(p, key, o).offset) for o in offsets])[r]
@@ -275,8 +275,8 @@ def make_fit(
             basis = jax.lax.stop_gradient(noise_basis(tp.height, spec.height, size))
         return target_images(spec, tp, which, size, basis=basis)
 
-    def loss_refs(p, key, refs):
-        imgs = images(p, key)
+    def loss_refs(p, key, refs, fixed_bases=None):
+        imgs = images(p, key, bases if fixed_bases is None else fixed_bases)
         dists, total = {}, jnp.zeros((), dtype)
         if "tone" in p:  # a smooth curve: no staircase of steep and flat segments (plateaus, speckled edges)
             total = total + TONE_SMOOTHNESS * tone.roughness(tone.curve_from_logits(p["tone"]))
@@ -288,9 +288,9 @@ def make_fit(
                 total = total + w * d
         return total, dists
 
-    def step_refs(state: FitState, refs):
+    def step_refs(state: FitState, refs, fixed_bases=None):
         key, sub = jax.random.split(state.key)
-        (value, dists), grads = jax.value_and_grad(loss_refs, has_aux=True)(state.params, sub, refs)
+        (value, dists), grads = jax.value_and_grad(loss_refs, has_aux=True)(state.params, sub, refs, fixed_bases)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         new_params = optax.apply_updates(state.params, updates)
         leaves = [value] + jax.tree_util.tree_leaves(grads) + jax.tree_util.tree_leaves(new_params)
@@ -306,7 +306,7 @@ def make_fit(
 
     return Fit(
         init=init,
-        step=jax.jit(lambda state: step_refs(state, refs)),
+        step=_BoundStep(jax.jit(step_refs), refs, bases),
         decode=par.decode,
         loss=lambda p, key: loss_refs(p, key, refs),
         texture=lambda p, key: target_images(spec, par.texture(p, key), ("height",), size)["height"],
@@ -316,6 +316,25 @@ def make_fit(
         refs=refs,
         targets=tuple(targets),
     )
+
+
+class _BoundStep:
+    """``step(state)``: the jitted ``step_refs(state, refs, bases)`` with this fit's references and noise
+    bases passed as arguments rather than closed over. Closed over, they were baked into the program as
+    constants (the (R, K, 512, 512) bases made a 66 MB HLO module); as arguments the program is small,
+    compiles faster, and the persistent compilation cache can match it across fits of one structure."""
+
+    def __init__(self, jitted, refs, bases):
+        self._jitted, self._refs, self._bases = jitted, refs, bases
+
+    def __call__(self, state: FitState) -> tuple[FitState, dict]:
+        return self._jitted(state, self._refs, self._bases)
+
+    def lower(self, state: FitState):
+        return self._jitted.lower(state, self._refs, self._bases)
+
+    def _cache_size(self) -> int:
+        return self._jitted._cache_size()
 
 
 def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: int) -> np.ndarray | None:
