@@ -158,7 +158,8 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
     only)."""
     if is_fingerprint(path):
         kind = fingerprint_kind(path, "height")
-        ref = read_reference(path, kind)
+        # only the statistics the panels plot are checked (each check traces the statistic's shape)
+        ref = read_reference(path, kind, _which(kind))
         row: dict = {"stats": stats_at(ref.fingerprint, size, where=str(path)), "source": ref.source}
         thumb = fingerprint_thumbnail(ref.fingerprint)
         if thumb is not None:  # coded 8-bit values: grey heights, normal-map RGB, sRGB photo
