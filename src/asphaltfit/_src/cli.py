@@ -110,6 +110,7 @@ def _parser() -> argparse.ArgumentParser:
     b = verb("bench", "run the benchmarks: accuracy/time and peer throughput tables")
     b.add_argument("--out", default="out/bench")
     b.add_argument("--quick", action="store_true", help="fewer repeats and sizes (a smoke run)")
+    b.add_argument("--compare", metavar="OLD.json", help="list rows more than 20%% slower than an earlier bench.json")
 
     r = verb("config-reference", "print the config reference (every table and key) generated from the validator")
     r.add_argument("--write", metavar="README", help="replace the reference section of this Markdown file instead")
@@ -277,7 +278,10 @@ def _cmd_bench(a) -> int:
             from benchmarks.run import main as bench_main
         except ImportError:
             raise UserError("bench", f"benchmarks/ not found beside the package (looked in {root})") from None
-    return bench_main(["--out", a.out] + (["--quick"] if a.quick else []))
+    if a.compare is not None and not Path(a.compare).is_file():
+        raise UserError(a.compare, "no such bench.json to compare with")
+    extra = (["--quick"] if a.quick else []) + (["--compare", a.compare] if a.compare else [])
+    return bench_main(["--out", a.out, *extra])
 
 
 def _cmd_config_reference(a) -> int:
