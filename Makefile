@@ -18,8 +18,11 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed
 	$(BIN)/asphaltfit fit configs/asphalt.toml --out out/demo
 
+# --dist loadfile: each test file runs in one worker, so the programs its tests share (one size per file)
+# and its module fixtures are compiled once, not once per worker; tests/conftest.py shares one temporary
+# compilation cache between the workers for the rest.
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest -q -n auto
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 # Blender as a Python module (~375 MB, CPython 3.11): runs the Cycles check of export --blender
 test-blender: $(VENV)/.installed
