@@ -1,31 +1,89 @@
 """Atomic output: every file asphaltfit writes goes to a temporary file in the same folder, then is renamed.
 
 A crash or Ctrl-C mid-write leaves either the old file or the new one, never a partial file.
+
+Temporaries are named ``.<name>.<pid>-<random>.tmp`` (``TEMP_PATTERN``): hidden, beside their target,
+and carrying the id of the process writing them. A process killed with SIGKILL cannot remove its
+temporaries; the next write to that folder does (``sweep_stale``: ours, whose process is gone).
+
+``output_folder(path)`` holds an exclusive lock on an output folder (``fcntl.flock`` on
+``.asphaltfit.lock`` inside it, released by the kernel when the process dies, however it dies), so two
+commands writing into one folder cannot interleave: the second gets a ``UserError`` naming the first.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import os
-import tempfile
+import re
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "sync", "write_bytes", "write_text", "save_image"]
+from asphaltfit._src.errors import UserError
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no folder lock
+    fcntl = None
+
+__all__ = ["atomic_path", "output_folder", "save_image", "sweep_stale", "sync", "write_bytes", "write_text"]
+
+#: Our temporaries: ``.<target name>.<pid>-<8 hex digits>.tmp``.
+TEMP_PATTERN = re.compile(r"^\..+\.(?P<pid>[0-9]+)-[0-9a-f]{8}\.tmp$")
+LOCK_NAME = ".asphaltfit.lock"
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def sweep_stale(folder: str | os.PathLike) -> list[Path]:
+    """Removes the temporaries of ours (``TEMP_PATTERN``) in ``folder`` whose writing process is gone.
+
+    Returns:
+      The paths removed. Files of other names, and temporaries of live processes, are left alone.
+    """
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = TEMP_PATTERN.match(entry.name)
+        if m is None or _alive(int(m["pid"])):
+            continue
+        with contextlib.suppress(FileNotFoundError, IsADirectoryError, PermissionError):
+            os.unlink(entry.path)
+            removed.append(Path(entry.path))
+    return removed
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yields a temporary path beside ``path``; on success renames it onto ``path``, else removes it."""
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs get ordinary permissions
+    sweep_stale(path.parent)
+    while True:
+        tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the umask applies
+            break
+        except FileExistsError:  # 1 in 4e9: draw again
+            continue
     try:
         yield tmp
         os.replace(tmp, path)
@@ -60,3 +118,58 @@ def save_image(path: str | os.PathLike, image, **pil_kwargs) -> None:
     fmt = {"JPG": "JPEG", "TIF": "TIFF"}.get(fmt, fmt)
     image.save(buf, format=fmt, **pil_kwargs)
     write_bytes(path, buf.getvalue())
+
+
+@contextlib.contextmanager
+def output_folder(path: str | os.PathLike, *, flag: str = "--out") -> Iterator[Path]:
+    """Creates the folder ``path`` if needed and holds an exclusive lock on it while the block runs.
+
+    Stale temporaries in it are swept first (``sweep_stale``). The lock file ``.asphaltfit.lock`` is
+    removed on the way out.
+
+    Raises:
+      UserError: ``path`` is a file, cannot be created, or another process holds its lock (the message
+        names ``flag`` and that process).
+    """
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise UserError(str(folder), f"is a file; {flag} names the output folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(str(folder), f"cannot create the output folder ({e.strerror or e})") from None
+    sweep_stale(folder)
+    if fcntl is None:
+        yield folder
+        return
+    lock = folder / LOCK_NAME
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise UserError(str(folder), f"cannot write in the output folder ({e.strerror or e})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            os.close(fd)
+            raise UserError(
+                str(folder), f"another asphaltfit (pid {holder}) is writing here; wait for it or choose another {flag}"
+            ) from None
+        # the holder before us may have removed the file between our open and our lock: lock the file
+        # that is there now
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield folder
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(lock)
+        os.close(fd)
