@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from asphaltfit._src import checkpoint, files, interrupts
 from asphaltfit._src import config as config_lib
-from asphaltfit._src import files
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import make_fit
 from asphaltfit._src.fit_loop import fitted_document, replacement_target, write_history
@@ -73,15 +73,48 @@ def run_batch_fit(
     *,
     steps: int | None = None,
     size: int | None = None,
+    resume: bool = False,
+    force: bool = False,
     progress: bool = True,
     devices=None,
+    interrupt: interrupts.Interrupt | None = None,
 ) -> dict:
-    """Fits ``cfg`` to each reference at once; writes ``out_dir/<name>/fitted.toml`` and ``history.csv``.
+    """Fits ``cfg`` to each reference at once; writes ``out_dir/<name>/fitted.toml``, ``history.csv`` and
+    ``checkpoint.npz``.
+
+    Each reference's fit is checkpointed in its folder every ``fit.checkpoint_seconds`` like a single
+    fit's (``checkpoint.py``), so ``resume=True`` continues each from its own checkpoint (a reference
+    without one starts from scratch; one already at ``steps`` waits for the others). A signal
+    (``interrupt``; by default SIGINT/SIGTERM are taken for the fit's duration) stops after the
+    current step and writes every reference's outputs; a failed write stops it likewise, the last good
+    checkpoints kept.
 
     Returns:
       ``{"names": [...], "states": the final batched FitState (sharded), "history": {name: rows},
-      "mesh": the Mesh, "seconds": float}``.
+      "mesh": the Mesh, "seconds": float, "interrupted": bool, "write_error": "PATH: reason" or None}``.
+
+    Raises:
+      UserError: no ``[fit]``, several targets, or (without ``resume`` or ``force``) a reference folder
+        holding another fit's checkpoint.
     """
+    with contextlib.ExitStack() as stack:
+        if interrupt is None:
+            interrupt = stack.enter_context(interrupts.deferred())
+        return _run_batch_fit(cfg, references, Path(out_dir), steps, size, resume, force, progress, devices, interrupt)
+
+
+@jax.jit
+def _keep_finished(old, new, total):
+    """``new`` where a reference had steps left before this step, ``old`` where it had reached ``total``."""
+    live = old.step < total  # [B]
+
+    def pick(a, b):
+        return jnp.where(live.reshape(live.shape + (1,) * (a.ndim - 1)), b, a)
+
+    return jax.tree_util.tree_map(pick, old, new)
+
+
+def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, devices, interrupt) -> dict:
     fc = cfg.fit
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
@@ -92,56 +125,105 @@ def run_batch_fit(
     kind = fc.targets[0].kind if fc.targets else "height"
     size = int(size or fc.size)
     steps = int(steps or fc.steps)
-    out = Path(out_dir)
     names = [r.stem for r in references]
+    folders = [out / name for name in names]
+    bar = Progress(steps, "batch fit", enabled=progress)  # the loop stops on a signal, rather than raising
+    bar.phase("measuring the references")
     first = make_fit(cfg, size=size, steps=steps, reference=str(references[0]))
     weights_names = tuple(n.split(".", 1)[1] for n in first.names)
-    stats = [reference_stats(str(r), kind, size, weights_names) for r in references]
+    stats = []
+    for r in references:
+        stats.append(reference_stats(str(r), kind, size, weights_names))
+        interrupt.check()  # before the first step: nothing to keep yet
+    digests = [checkpoint.fit_digest(cfg, first.size, str(Path(r).resolve())) for r in references]
+    for folder, digest in zip(folders, digests, strict=True):
+        checkpoint.check_overwrite(folder / "checkpoint.npz", digest, resume=resume, force=force)
+
+    state0 = first.init()
+    starts, history = [], {}
+    for name, folder, digest in zip(names, folders, digests, strict=True):
+        ckpt = folder / "checkpoint.npz"
+        if resume and ckpt.exists():
+            state, rows = checkpoint.load_checkpoint(ckpt, state0, digest)
+        else:
+            state, rows = state0, []
+        starts.append(state)
+        history[name] = rows
 
     mesh = batch_mesh(devices)
     n_dev = mesh.devices.size
     b = len(stats)
     padded = b + (-b) % n_dev
     stats = stats + [stats[-1]] * (padded - b)
+    starts = starts + [starts[-1]] * (padded - b)
     sharding = NamedSharding(mesh, PartitionSpec("batch"))
     dtype = first.refs[0][weights_names[0]].dtype
     refs = ({n: jnp.stack([jnp.asarray(s[n], dtype) for s in stats]) for n in weights_names},)
-    state0 = first.init()
-    states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (padded,) + jnp.shape(x)), state0)
+    states = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *starts)
     states, refs = jax.device_put((states, refs), sharding)
     # shard_map: each device steps its own slice of references (vmapped); no cross-device collectives.
     # (A plain jit over the sharded batch let XLA gather the statistics' host sort callback across devices.)
     spec = PartitionSpec("batch")
     local = jax.shard_map(jax.vmap(first.step_refs), mesh=mesh, in_specs=(spec, spec), out_specs=spec)
     step = jax.jit(local, in_shardings=(sharding, sharding), out_shardings=sharding)
+    total = jnp.int32(steps)
 
-    bar = Progress(steps, "batch fit", enabled=progress)
+    def write_all(states) -> None:
+        host = jax.device_get(states)
+        for i, (name, folder, digest) in enumerate(zip(names, folders, digests, strict=True)):
+            one = jax.tree_util.tree_map(lambda x, i=i: x[i], host)
+            checkpoint.save_checkpoint(folder / "checkpoint.npz", one, history[name], digest)
+            write_history(folder / "history.csv", history[name], first.names)
+
     bar.phase("compiling")
-    history = {n: [] for n in names}
     t0 = time.perf_counter()
-    for _ in range(steps):
-        # the first call traces: with several devices the statistics then sort on them, not on the host
-        with device_sort() if n_dev > 1 else contextlib.nullcontext():
-            states, m = step(states, refs)
-        m = jax.device_get(m)
-        secs = time.perf_counter() - t0
-        for i, name in enumerate(names):
-            if not bool(m["finite"][i]):
-                continue
-            row = {"step": len(history[name]) + 1, "loss": float(m["loss"][i]), "seconds": secs}
-            row.update({k: float(m[k][i]) for k in first.names})
-            history[name].append(row)
-        bar.update(len(history[names[0]]), mean_loss=f"{float(np.mean(m['loss'][:b])):.4g}")
-    bar.close()
+    offsets = {name: (rows[-1]["seconds"] if rows else 0.0) for name, rows in history.items()}
+    last_ckpt = time.monotonic()
+    write_error = None
+    try:
+        while int(np.min(np.asarray(jax.device_get(states.step))[:b])) < steps and not interrupt.requested:
+            # the first call traces: with several devices the statistics then sort on them, not on the host
+            with device_sort() if n_dev > 1 else contextlib.nullcontext():
+                new, m = step(states, refs)
+            live = np.asarray(jax.device_get(states.step)) < steps
+            states = _keep_finished(states, new, total)
+            m = jax.device_get(m)
+            secs = time.perf_counter() - t0
+            for i, name in enumerate(names):
+                if not live[i] or not bool(m["finite"][i]):
+                    continue
+                row = {"step": len(history[name]) + 1, "loss": float(m["loss"][i]), "seconds": offsets[name] + secs}
+                row.update({k: float(m[k][i]) for k in first.names})
+                history[name].append(row)
+            bar.update(min(len(history[n]) for n in names), mean_loss=f"{float(np.mean(m['loss'][:b])):.4g}")
+            if time.monotonic() - last_ckpt >= fc.checkpoint_seconds:
+                try:
+                    write_all(states)
+                except OSError as e:  # the state stays in memory; stop with the last good checkpoints
+                    write_error = f"{e.filename}: {e.strerror or e}"
+                    break
+                last_ckpt = time.monotonic()
+    finally:
+        bar.close()
     params = jax.device_get(states.params)
-    for i, (name, ref) in enumerate(zip(names, references, strict=True)):
-        folder = out / name
-        folder.mkdir(parents=True, exist_ok=True)
-        values = first.decode({k: jnp.asarray(v[i]) for k, v in params.items()})
-        doc = fitted_document(cfg, values, folder, [replacement_target(cfg, ref, kind)])
-        files.write_text(folder / "fitted.toml", config_lib.dump_config(doc))
-        write_history(folder / "history.csv", history[name], first.names)
+    if write_error is None:
+        try:
+            write_all(states)
+            for i, (folder, ref) in enumerate(zip(folders, references, strict=True)):
+                values = first.decode({k: jnp.asarray(v[i]) for k, v in params.items()})
+                doc = fitted_document(cfg, values, folder, [replacement_target(cfg, ref, kind)])
+                files.write_text(folder / "fitted.toml", config_lib.dump_config(doc))
+        except OSError as e:
+            write_error = f"{e.filename}: {e.strerror or e}"
     if progress:
         secs = time.perf_counter() - t0
         print(f"batch: {b} references on {n_dev} device(s), {steps} steps in {secs:.1f} s", file=sys.stderr)
-    return {"names": names, "states": states, "history": history, "mesh": mesh, "seconds": time.perf_counter() - t0}
+    return {
+        "names": names,
+        "states": states,
+        "history": history,
+        "mesh": mesh,
+        "seconds": time.perf_counter() - t0,
+        "interrupted": interrupt.requested,
+        "write_error": write_error,
+    }

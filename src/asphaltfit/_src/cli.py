@@ -1,19 +1,28 @@
 """The ``asphaltfit`` command line: a thin layer over the Python API.
 
-User errors (a bad config key, a missing or corrupt image, NaN in a reference) print one line
-``asphaltfit: error: WHERE: WHAT`` and exit with status 2, without a traceback.
+User errors (a bad config key, a missing or corrupt image, NaN in a reference, a bad option value) and
+the operating system's refusals (a full disk, a read-only folder, a file where a folder is expected)
+print one line ``asphaltfit: error: WHERE: WHAT`` and exit with status 2, without a traceback. Ctrl-C
+and SIGTERM are taken at safe points (``interrupts.py``), leave the old outputs and exit with 130.
+Anything else is a bug in asphaltfit: its traceback is printed with how to report it, exit status 1.
+
+Every verb that writes into an output folder (``fit``, ``export``) holds its lock
+(``files.output_folder``) while it runs: a second command writing into the same folder is refused.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import os
 import sys
+import traceback
 import warnings
 from pathlib import Path
 
 from asphaltfit import __version__
+from asphaltfit._src import files, interrupts
 from asphaltfit._src.errors import ConfigErrors, UserError
 from asphaltfit._src.summary import describe_outputs, next_step
 
@@ -65,6 +74,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--size", type=int, help="fitting resolution in pixels (default: fit.size)")
     f.add_argument("--out", default="out/fit", help="output folder (default: out/fit)")
     f.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    f.add_argument("--force", action="store_true", help="start over even where --out holds another fit's checkpoint")
     f.add_argument("--no-export", action="store_true", help="skip height/normal/render/preview images")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -110,7 +120,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _cmd_fit(a) -> int:
+def _cmd_fit(a, interrupt) -> int:
     from asphaltfit._src.config import load_config
     from asphaltfit._src.fit_loop import run_fit
 
@@ -120,33 +130,77 @@ def _cmd_fit(a) -> int:
     if a.size is not None and not 16 <= a.size <= 8192:
         raise UserError("--size", f"expected 16..8192 pixels, got {a.size}")
     if a.reference is not None and (Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")):
-        return _batch_fit(cfg, a)
+        return _batch_fit(cfg, a, interrupt)
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
-    result = run_fit(
-        cfg, a.out, steps=a.steps, size=a.size, reference=a.reference, resume=a.resume, progress=not a.quiet
-    )
-    out = Path(a.out)
-    h = result.history
-    if h:
-        first, last = h[0], h[-1]
-        names = [k for k in last if k not in ("step", "loss", "seconds")]
-        print(f"fit: {result.steps} steps in {result.seconds:.1f} s; loss {first['loss']:.4g} -> {last['loss']:.4g}")
-        for n in names:
-            print(f"  {n:32s} {first[n]:10.4g} -> {last[n]:10.4g}")
-    if result.stopped:
-        print(f"asphaltfit: {result.stopped}", file=sys.stderr)
-    written = [out / "fitted.toml", out / "history.csv", out / "checkpoint.npz"]
-    if not a.no_export and not result.interrupted:
-        written += _export_after_fit(out, a)
+    with files.output_folder(a.out):
+        result = run_fit(
+            cfg,
+            a.out,
+            steps=a.steps,
+            size=a.size,
+            reference=a.reference,
+            resume=a.resume,
+            force=a.force,
+            progress=not a.quiet,
+            interrupt=interrupt,
+        )
+        out = Path(a.out)
+        _print_fit_summary(result.history, result.steps, result.seconds)
+        if result.stopped:
+            print(f"asphaltfit: {result.stopped}", file=sys.stderr)
+        if result.write_error:
+            return _report_failed_write(result, out)
+        written = [out / "fitted.toml", out / "history.csv", out / "checkpoint.npz"]
+        if not a.no_export and not result.interrupted:
+            try:
+                written += _export_after_fit(out, a.config, a.reference, a.quiet, interrupt)
+            except (UserError, OSError) as e:
+                print(f"asphaltfit: error: {_one_line(e)}", file=sys.stderr)
+                print(
+                    f"asphaltfit: the fit is kept in {out / 'fitted.toml'}; write its textures with:"
+                    f" asphaltfit export {out / 'fitted.toml'} --out {out}",
+                    file=sys.stderr,
+                )
+                return 2
     _print_written(written, next_line=next_step(out / "fitted.toml") if not result.interrupted else "")
     if result.interrupted:
         print("asphaltfit: interrupted; kept what was reached (continue with --resume)", file=sys.stderr)
-        return 130
+        return 128 + (interrupt.signum or 2)
     return 1 if result.stopped else 0
 
 
-def _batch_fit(cfg, a) -> int:
+def _print_fit_summary(history: list[dict], steps: int, seconds: float) -> None:
+    if history:
+        first, last = history[0], history[-1]
+        names = [k for k in last if k not in ("step", "loss", "seconds")]
+        print(f"fit: {steps} steps in {seconds:.1f} s; loss {first['loss']:.4g} -> {last['loss']:.4g}")
+        for n in names:
+            print(f"  {n:32s} {first[n]:10.4g} -> {last[n]:10.4g}")
+
+
+def _report_failed_write(result, out: Path) -> int:
+    """A write failed mid-fit: say what, where the last good checkpoint is, and print the parameters."""
+    from asphaltfit._src.config import dump_config
+
+    print(f"asphaltfit: error: {result.write_error}", file=sys.stderr)
+    kept = (
+        f"the last good checkpoint on disk is step {result.checkpoint_step} (continue with --resume once it can be"
+        " written)"
+        if result.checkpoint_step
+        else "no checkpoint could be written"
+    )
+    print(
+        f"asphaltfit: the fit stopped at step {result.steps}; {kept}; the parameters reached follow on stdout"
+        " (a complete config: save it as fitted.toml)",
+        file=sys.stderr,
+    )
+    print(f"# asphaltfit fit: parameters at step {result.steps} (could not be written to {out / 'fitted.toml'})")
+    print(dump_config(result.fitted), end="")
+    return 2
+
+
+def _batch_fit(cfg, a, interrupt) -> int:
     import jax
 
     from asphaltfit._src.batch import expand_references, run_batch_fit
@@ -154,12 +208,45 @@ def _batch_fit(cfg, a) -> int:
     if os.environ.get("ASPHALTFIT_DISTRIBUTED") == "1":
         jax.distributed.initialize()  # coordinator, process count and id from the environment
     refs = expand_references(a.reference)
-    res = run_batch_fit(cfg, refs, a.out, steps=a.steps, size=a.size, progress=not a.quiet)
-    for name in res["names"]:
-        h = res["history"][name]
-        if h:
-            print(f"{name}: loss {h[0]['loss']:.4g} -> {h[-1]['loss']:.4g} ({len(h)} steps)")
-        print(f"wrote {Path(a.out) / name / 'fitted.toml'}")
+    with files.output_folder(a.out):
+        res = run_batch_fit(
+            cfg,
+            refs,
+            a.out,
+            steps=a.steps,
+            size=a.size,
+            resume=a.resume,
+            force=a.force,
+            progress=not a.quiet,
+            interrupt=interrupt,
+        )
+        for name in res["names"]:
+            h = res["history"][name]
+            if h:
+                print(f"{name}: loss {h[0]['loss']:.4g} -> {h[-1]['loss']:.4g} ({len(h)} steps)")
+        if res["write_error"]:
+            print(f"asphaltfit: error: {res['write_error']}", file=sys.stderr)
+            print(
+                "asphaltfit: the batch stopped; each reference's last good checkpoint is in its folder"
+                " (continue with --resume once it can be written)",
+                file=sys.stderr,
+            )
+            return 2
+        written = []
+        for name, ref in zip(res["names"], refs, strict=True):
+            folder = Path(a.out) / name
+            written += [folder / "fitted.toml", folder / "history.csv", folder / "checkpoint.npz"]
+            if not a.no_export and not res["interrupted"]:
+                try:
+                    written += _export_after_fit(folder, a.config, str(ref), a.quiet, interrupt)
+                except (UserError, OSError) as e:
+                    print(f"asphaltfit: error: {_one_line(e)}", file=sys.stderr)
+                    print(f"asphaltfit: the fits are kept in {Path(a.out)}/*/fitted.toml", file=sys.stderr)
+                    return 2
+    _print_written(written)
+    if res["interrupted"]:
+        print("asphaltfit: interrupted; kept what was reached (continue with --resume)", file=sys.stderr)
+        return 128 + (interrupt.signum or 2)
     return 0
 
 
@@ -172,32 +259,54 @@ def _print_written(paths, *, next_line: str = "") -> None:
         print(next_line)
 
 
-def _export_after_fit(out: Path, a) -> list[Path]:
+def _export_after_fit(out: Path, config: str, reference: str | None, quiet: bool, interrupt) -> list[Path]:
     """Textures and a preview beside fitted.toml: before = seed.toml beside the config, else the config."""
     from asphaltfit._src.config import load_config
     from asphaltfit._src.export import export_textures
     from asphaltfit._src.preview import write_preview
 
     fitted = load_config(out / "fitted.toml")
-    paths = export_textures(fitted, out, progress=not a.quiet)
-    seed_path = Path(a.config).resolve().parent / "seed.toml"
-    before = load_config(seed_path if seed_path.exists() else a.config)
-    ref = a.reference
+    paths = export_textures(fitted, out, progress=not quiet, interrupt=interrupt)
+    seed_path = Path(config).resolve().parent / "seed.toml"
+    before = load_config(seed_path if seed_path.exists() else config)
+    ref = reference
     if ref is None and fitted.fit and fitted.fit.targets:
         ref = fitted.fit.targets[0].reference
     preview = write_preview(
-        out / "preview.png", fitted, reference=ref, compare=before, history=out / "history.csv", progress=not a.quiet
+        out / "preview.png",
+        fitted,
+        reference=ref,
+        compare=before,
+        history=out / "history.csv",
+        progress=not quiet,
+        interrupt=interrupt,
     )
     return [*paths.values(), preview]
 
 
-def _cmd_stats(a) -> int:
+def _sizes(text: str) -> tuple[int, ...]:
+    """``"256,512"`` -> ``(256, 512)``: one or more pixel sizes, each at least 16."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if not parts or not all(p.isdigit() for p in parts):
+        raise UserError("--sizes", f"expected comma-separated pixel sizes such as 256,512, got {text!r}")
+    sizes = tuple(int(p) for p in parts)
+    small = [s for s in sizes if s < 16]
+    if small:
+        raise UserError("--sizes", f"each size must be at least 16 pixels, got {', '.join(map(str, small))}")
+    return sizes
+
+
+def _output_file(path: str, flag: str, what: str) -> None:
+    """Refuses a folder where a file is to be written."""
+    if Path(path).is_dir():
+        raise UserError(path, f"is a folder; {flag} names the {what} to write")
+
+
+def _cmd_stats(a, interrupt) -> int:
     from asphaltfit._src.fingerprint import fingerprint_from_image, write_fingerprint
 
-    try:
-        sizes = tuple(int(s) for s in a.sizes.split(",") if s.strip())
-    except ValueError:
-        raise UserError("--sizes", f"expected comma-separated integers, got {a.sizes!r}") from None
+    sizes = _sizes(a.sizes)
+    _output_file(a.out, "--out", "fingerprint JSON")
     prov = {
         "source": os.path.basename(a.image),
         "licence": a.licence,
@@ -206,32 +315,47 @@ def _cmd_stats(a) -> int:
         "tile_size_m": a.tile_size_m,
     }
     fp = fingerprint_from_image(
-        a.image, kind=a.kind, sizes=sizes, provenance=prov, convention=a.convention, progress=not a.quiet
+        a.image,
+        kind=a.kind,
+        sizes=sizes,
+        provenance=prov,
+        convention=a.convention,
+        progress=not a.quiet,
+        interrupt=interrupt,
     )
+    interrupt.check()
     write_fingerprint(a.out, fp)
     print(f"wrote {a.out} ({a.kind}, sizes {', '.join(map(str, sizes))})")
     return 0
 
 
-def _cmd_export(a) -> int:
+def _cmd_export(a, interrupt) -> int:
     from asphaltfit._src.config import load_config
     from asphaltfit._src.export import export_textures
 
     cfg = load_config(a.config)
     if a.size is not None and not 4 <= a.size <= 65536:
         raise UserError("--size", f"expected 4..65536 pixels, got {a.size}")
-    paths = export_textures(
-        cfg,
-        a.out,
-        size=a.size,
-        height_bits=a.height_bits,
-        normal_convention=a.normal_convention,
-        glsl=a.glsl,
-        gltf=a.gltf,
-        blender=a.blender,
-        render_size=None if a.render_size is None else _width_by_height(a.render_size, "--render-size"),
-        progress=not a.quiet,
-    )
+    render_size = None if a.render_size is None else _width_by_height(a.render_size, "--render-size")
+    if a.glsl is not None:
+        _output_file(a.glsl, "--glsl", "GLSL file")
+        parent = Path(a.glsl).parent
+        if not parent.exists():
+            print(f"asphaltfit: --glsl: creating the folder {parent}", file=sys.stderr)
+    with files.output_folder(a.out):
+        paths = export_textures(
+            cfg,
+            a.out,
+            size=a.size,
+            height_bits=a.height_bits,
+            normal_convention=a.normal_convention,
+            glsl=a.glsl,
+            gltf=a.gltf,
+            blender=a.blender,
+            render_size=render_size,
+            progress=not a.quiet,
+            interrupt=interrupt,
+        )
     _print_written(paths.values())
     return 0
 
@@ -244,7 +368,7 @@ def _width_by_height(text: str, flag: str) -> tuple[int, int]:
     return int(parts[0]), int(parts[1])
 
 
-def _cmd_preview(a) -> int:
+def _cmd_preview(a, interrupt) -> int:
     from asphaltfit._src.config import load_config
     from asphaltfit._src.preview import write_preview
 
@@ -254,14 +378,22 @@ def _cmd_preview(a) -> int:
         raise UserError(a.reference, "reference not found")
     if a.history is not None and not Path(a.history).exists():
         raise UserError(a.history, "history not found")
+    _output_file(a.out, "--out", "preview sheet")
     write_preview(
-        a.out, cfg, reference=a.reference, compare=compare, history=a.history, size=a.size, progress=not a.quiet
+        a.out,
+        cfg,
+        reference=a.reference,
+        compare=compare,
+        history=a.history,
+        size=a.size,
+        progress=not a.quiet,
+        interrupt=interrupt,
     )
     _print_written([a.out])
     return 0
 
 
-def _cmd_bench(a) -> int:
+def _cmd_bench(a, interrupt) -> int:
     try:
         from benchmarks.run import main as bench_main  # the repo's benchmarks/ folder
     except ImportError:
@@ -274,7 +406,7 @@ def _cmd_bench(a) -> int:
     return bench_main(["--out", a.out] + (["--quick"] if a.quick else []))
 
 
-def _cmd_config_reference(a) -> int:
+def _cmd_config_reference(a, interrupt) -> int:
     from asphaltfit._src.config_reference import reference_markdown, write_reference
 
     if a.write is None:
@@ -323,23 +455,50 @@ def _own_warnings():
         warnings.formatwarning = original
 
 
+# Verbs whose Ctrl-C is taken at safe points (the others keep Python's handler: bench runs for minutes
+# between any two points where it could stop).
+_DEFERRED = ("fit", "stats", "export", "preview")
+
+
+def _one_line(e: BaseException) -> str:
+    """``WHERE: WHAT`` of a user error or an operating-system error (``PATH: the OS's reason``)."""
+    if isinstance(e, OSError) and not isinstance(e, UserError):
+        reason = e.strerror or errno.errorcode.get(e.errno or 0, "") or str(e) or type(e).__name__
+        if e.filename is not None and e.filename2 is not None:
+            return f"{e.filename} -> {e.filename2}: {reason}"
+        return f"{e.filename}: {reason}" if e.filename is not None else reason
+    return str(e)
+
+
 def _run(args) -> int:
-    try:
-        return COMMANDS[args.verb](args)
-    except ConfigErrors as e:
-        if len(e.problems) == 1:
-            print(f"asphaltfit: error: {e.where}: {e.problems[0]}", file=sys.stderr)
+    with interrupts.deferred() if args.verb in _DEFERRED else contextlib.nullcontext(interrupts.Interrupt()) as stop:
+        try:
+            return COMMANDS[args.verb](args, stop)
+        except ConfigErrors as e:
+            if len(e.problems) == 1:
+                print(f"asphaltfit: error: {e.where}: {e.problems[0]}", file=sys.stderr)
+                return 2
+            print(f"asphaltfit: error: {e.where}: {len(e.problems)} problems", file=sys.stderr)
+            for p in e.problems:
+                print(f"  {p}", file=sys.stderr)
             return 2
-        print(f"asphaltfit: error: {e.where}: {len(e.problems)} problems", file=sys.stderr)
-        for p in e.problems:
-            print(f"  {p}", file=sys.stderr)
-        return 2
-    except UserError as e:
-        print(f"asphaltfit: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("asphaltfit: interrupted", file=sys.stderr)
-        return 130
+        except (UserError, OSError) as e:  # OSError: a full disk, a read-only folder, a file where a folder is
+            print(f"asphaltfit: error: {_one_line(e)}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("asphaltfit: interrupted; the old outputs are as they were", file=sys.stderr)
+            return 128 + (stop.signum or 2)
+        except MemoryError:
+            print("asphaltfit: error: out of memory; try a smaller --size", file=sys.stderr)
+            return 2
+        except Exception:  # a bug in asphaltfit, not in the input: keep the traceback, say how to report it
+            traceback.print_exc()
+            print(
+                f"asphaltfit: internal error: this is a bug in asphaltfit {__version__}, not a problem with your"
+                " input; please report it with the command line, the config and the traceback above",
+                file=sys.stderr,
+            )
+            return 1
 
 
 if __name__ == "__main__":

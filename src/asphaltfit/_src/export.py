@@ -178,6 +178,7 @@ def export_textures(
     render_size: tuple[int, int] | None = None,
     progress: bool = True,
     tile: int = DEFAULT_TILE,
+    interrupt=None,
 ) -> dict[str, Path]:
     """Writes ``height.png``, ``normal.png``, ``render.png`` and ``asphaltfit.toml`` (module
     docstring).
@@ -198,6 +199,8 @@ def export_textures(
       render_size: ``(width, height)`` of ``render.png`` in pixels; the scene's when ``None``.
       progress: show a progress bar on stderr (each step named: noise, normals, render, files).
       tile: tile side of the tiled passes (results do not depend on it).
+      interrupt: an ``interrupts.Interrupt``: after a signal, ``KeyboardInterrupt`` is raised at the next
+        tile or phase (never inside a computation) and nothing is renamed into place.
 
     Returns:
       ``{"height": path, "normal": path, "render": path, "config": path}`` (and ``"glsl"``,
@@ -242,6 +245,8 @@ def export_textures(
     }
     if glsl is not None:
         paths["glsl"] = Path(glsl)
+        if paths["glsl"].is_dir():
+            raise UserError(str(glsl), "is a folder; --glsl names the GLSL file to write")
     if gltf:
         paths["gltf"] = out / "material.gltf"
     if blender:
@@ -252,7 +257,7 @@ def export_textures(
     spec, params = texture_spec(cfg), texture_params(cfg)
     check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
     show = bool(progress)
-    bar = Progress(2 * n_tiles + n_bands + n_tiles + 1, f"export {size}x{size}", enabled=show)
+    bar = Progress(2 * n_tiles + n_bands + n_tiles + 1, f"export {size}x{size}", enabled=show, interrupt=interrupt)
     try:
         with contextlib.ExitStack() as stack:
             tmp = {k: stack.enter_context(files.atomic_path(p)) for k, p in paths.items()}
@@ -297,10 +302,12 @@ def export_textures(
             if "gltf" in tmp or "blender" in tmp:
                 _write_materials(cfg, tmp, paths, size)
             bar.advance(n_tiles / 4 + 1)
+            bar.check()  # the last safe point: a signal until here leaves the old files
             # leaving the stack renames every temporary file onto its name (or removes them all on
             # error)
     except OSError as e:
-        raise UserError(str(out), f"cannot write the export ({e.strerror or e})") from None
+        where = e.filename if e.filename is not None else out
+        raise UserError(str(where), f"cannot write the export ({e.strerror or e})") from None
     finally:
         bar.close()
     return paths

@@ -305,6 +305,7 @@ def fingerprint_from_image(
     convention: str = "opengl",
     thumbnail: int | None = THUMBNAIL_SIZE,
     progress: bool = False,
+    interrupt=None,
 ) -> dict:
     """Measures every statistic of ``kind`` on the image at each of ``sizes`` (float64), rounded.
 
@@ -319,11 +320,12 @@ def fingerprint_from_image(
       thumbnail: pixels a side of the stored thumbnail (at most the image's short side; module
         docstring), or None for none.
       progress: show a bar on stderr, one step per size (``progress.Progress`` rules).
+      interrupt: an ``interrupts.Interrupt``; after a signal, ``KeyboardInterrupt`` at the next size.
 
     Returns:
       A fingerprint dict (module docstring), ready for ``write_fingerprint``.
     """
-    bar = Progress(len(set(sizes)) + 1, f"stats {Path(path).name}", enabled=progress)
+    bar = Progress(len(set(sizes)) + 1, f"stats {Path(path).name}", enabled=progress, interrupt=interrupt)
     bar.phase("reading")
     with bar:
         image = read_image(path, kind=kind, convention=convention)

@@ -4,32 +4,29 @@
 ``out_dir``: ``fitted.toml`` (a complete config that reproduces the result), ``history.csv`` (loss and
 every statistic's distance per step) and ``checkpoint.npz`` (the whole ``FitState``, written every
 ``fit.checkpoint_seconds``, so ``resume=True`` continues where a killed fit stopped and reproduces the
-uninterrupted fit exactly). SIGINT and SIGTERM stop after the current step, keeping what was reached.
-Every file is written atomically (``files.py``).
+uninterrupted fit exactly; ``checkpoint.py``). SIGINT and SIGTERM stop after the current step, keeping
+what was reached (``interrupts.py``). A failed write (full disk) stops the fit after that step with its
+parameters in memory and the last good checkpoint on disk. Every file is written atomically
+(``files.py``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
-import hashlib
 import io
-import json
 import os
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
+from asphaltfit._src import checkpoint, files, interrupts
 from asphaltfit._src import config as config_lib
-from asphaltfit._src import files
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.fit import FitState, fit_targets, make_fit
+from asphaltfit._src.fit import fit_targets, make_fit
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.stats import DEFAULT_STATS
 
@@ -44,6 +41,8 @@ class FitResult:
     seconds: float
     interrupted: bool
     stopped: str | None  # a message when the fit stopped early (non-finite step)
+    write_error: str | None = None  # "PATH: reason" when a write failed (the fit stopped; fitted is in memory)
+    checkpoint_step: int = 0  # the step of the last checkpoint written to disk (0: none)
 
 
 def replacement_target(cfg: config_lib.Config, reference, kind: str) -> config_lib.Target:
@@ -82,46 +81,6 @@ def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets
     return config_lib.config_document(fitted_config(cfg, values, targets), relative_to=out_dir)
 
 
-def _digest(cfg: config_lib.Config, size: int, reference: str | None) -> str:
-    """What a checkpoint must belong to: the config (its step count aside), the fitting size and reference."""
-    doc = config_lib.config_document(dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, steps=1)))
-    blob = json.dumps([doc, size, reference], sort_keys=True).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
-
-
-def _save_checkpoint(path: Path, state: FitState, history: list[dict], digest: str):
-    leaves = jax.tree_util.tree_leaves(state)
-    buf = io.BytesIO()
-    np.savez(
-        buf,
-        digest=np.asarray(digest),
-        history=np.asarray(json.dumps(history)),
-        **{f"leaf{i}": np.asarray(v) for i, v in enumerate(leaves)},
-    )
-    files.write_bytes(path, buf.getvalue())
-
-
-def _load_checkpoint(path: Path, template: FitState, digest: str) -> tuple[FitState, list[dict]]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if str(z["digest"]) != digest:
-                raise UserError(
-                    str(path), "checkpoint belongs to another config, size or reference; remove it or drop --resume"
-                )
-            leaves_t, treedef = jax.tree_util.tree_flatten(template)
-            leaves = [z[f"leaf{i}"] for i in range(len(leaves_t))]
-            history = json.loads(str(z["history"]))
-    except UserError:
-        raise
-    except Exception as e:  # corrupt, truncated, foreign file
-        raise UserError(str(path), f"unreadable checkpoint ({type(e).__name__}); remove it or drop --resume") from None
-    for a, b in zip(leaves, leaves_t, strict=True):
-        if a.shape != np.shape(b):
-            raise UserError(str(path), "checkpoint does not match this fit's parameters; remove it or drop --resume")
-    leaves = [jnp.asarray(a, dtype=jnp.asarray(b).dtype) for a, b in zip(leaves, leaves_t, strict=True)]
-    return jax.tree_util.tree_unflatten(treedef, leaves), history
-
-
 def write_history(path: Path, history: list[dict], names: tuple[str, ...]):
     buf = io.StringIO()
     w = csv.writer(buf)
@@ -129,6 +88,11 @@ def write_history(path: Path, history: list[dict], names: tuple[str, ...]):
     for row in history:
         w.writerow([row["step"], f"{row['loss']:.6g}", *(f"{row[n]:.6g}" for n in names), f"{row['seconds']:.3f}"])
     files.write_text(path, buf.getvalue())
+
+
+def _write_error(e: OSError, default: Path) -> str:
+    """``PATH: the OS's reason`` of a failed write."""
+    return f"{e.filename if e.filename is not None else default}: {e.strerror or e}"
 
 
 def run_fit(
@@ -139,48 +103,65 @@ def run_fit(
     size: int | None = None,
     reference: str | None = None,
     resume: bool = False,
+    force: bool = False,
     progress: bool = True,
+    interrupt: interrupts.Interrupt | None = None,
 ) -> FitResult:
     """Runs a fit to completion, writing ``fitted.toml``, ``history.csv`` and ``checkpoint.npz`` to ``out_dir``.
 
     A checkpoint is written every ``fit.checkpoint_seconds``; ``resume=True`` continues from it. Ctrl-C
-    (SIGINT) and SIGTERM stop cleanly after the current step, keeping what was reached.
+    (SIGINT) and SIGTERM stop cleanly after the current step, keeping what was reached (``interrupt``:
+    the caller's ``interrupts.Interrupt``; by default the signals are taken for the fit's duration).
+
+    A write that fails (a full disk, a folder made read-only) stops the fit after that step without
+    losing it: ``FitResult.write_error`` says what failed, ``checkpoint_step`` is the step of the last
+    good checkpoint on disk, and ``fitted`` holds the parameters reached, written or not.
+
+    Raises:
+      UserError: no ``[fit]`` table, a bad checkpoint for ``resume``, or, without ``resume`` or ``force``,
+        a checkpoint of another config, size or reference in ``out_dir``.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        if interrupt is None:
+            interrupt = stack.enter_context(interrupts.deferred())
+        return _run_fit(cfg, Path(out_dir), steps, size, reference, resume, force, progress, interrupt)
+
+
+def _run_fit(cfg, out, steps, size, reference, resume, force, progress, interrupt) -> FitResult:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(str(out), f"cannot create the output folder ({e.strerror or e})") from None
     fc = cfg.fit
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
     total_steps = int(steps or fc.steps)
-    bar = Progress(total_steps, "fit", enabled=progress)
-    bar.phase("measuring the reference, noise")
+    bar = Progress(total_steps, "fit", enabled=progress)  # the loop stops on a signal, rather than raising
+    ckpt = out / "checkpoint.npz"
     try:
+        bar.phase("measuring the reference, noise")
         fit = make_fit(cfg, size=size, steps=total_steps, reference=reference)
         state = fit.init()
-        digest = _digest(cfg, fit.size, reference)
-        ckpt = out / "checkpoint.npz"
+        interrupt.check()  # a signal before the first step: nothing to keep yet
+        digest = checkpoint.fit_digest(cfg, fit.size, reference)
+        checkpoint.check_overwrite(ckpt, digest, resume=resume, force=force)
         history: list[dict] = []
         if resume and ckpt.exists():
-            state, history = _load_checkpoint(ckpt, state, digest)
+            state, history = checkpoint.load_checkpoint(ckpt, state, digest)
         elif resume:
             print(f"asphaltfit: no checkpoint in {out}; starting a new fit", file=sys.stderr)
+        bar.phase("compiling")
     except BaseException:  # the bar's line ends before the error is printed
         bar.close()
         raise
 
-    stop = {"signal": None}
-
-    def handler(signum, frame):
-        stop["signal"] = signum
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
-    bar.phase("compiling")
+    checkpoint_step = int(state.step) if resume and history else 0
     t_offset = history[-1]["seconds"] if history else 0.0
     t0 = time.perf_counter()
     last_ckpt = time.monotonic()
-    stopped = None
+    stopped = write_error = None
     try:
-        while int(state.step) < total_steps and stop["signal"] is None:
+        while int(state.step) < total_steps and not interrupt.requested:
             state, m = fit.step(state)
             m = jax.device_get(m)
             if not bool(m["finite"]):
@@ -194,21 +175,34 @@ def run_fit(
             history.append(row)
             bar.update(row["step"], loss=f"{row['loss']:.4g}")
             if time.monotonic() - last_ckpt >= fc.checkpoint_seconds:
-                _save_checkpoint(ckpt, state, history, digest)
-                write_history(out / "history.csv", history, fit.names)
+                try:
+                    checkpoint.save_checkpoint(ckpt, state, history, digest)
+                    checkpoint_step = int(state.step)
+                    write_history(out / "history.csv", history, fit.names)
+                except OSError as e:  # keep the state in memory, stop here
+                    write_error = _write_error(e, ckpt)
+                    break
                 last_ckpt = time.monotonic()
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
         bar.close()
-    _save_checkpoint(ckpt, state, history, digest)
-    write_history(out / "history.csv", history, fit.names)
     values = fit.decode(state.params)
     doc = fitted_document(cfg, values, out, fit.targets)
-    files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
+    if write_error is None:
+        try:
+            checkpoint.save_checkpoint(ckpt, state, history, digest)
+            checkpoint_step = int(state.step)
+            write_history(out / "history.csv", history, fit.names)
+            files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
+        except OSError as e:
+            write_error = _write_error(e, out)
     seconds = history[-1]["seconds"] if history else 0.0
-    return FitResult(doc, history, int(state.step), seconds, stop["signal"] is not None, stopped)
-
-
-def _main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
+    return FitResult(
+        fitted=doc,
+        history=history,
+        steps=int(state.step),
+        seconds=seconds,
+        interrupted=interrupt.requested,
+        stopped=stopped,
+        write_error=write_error,
+        checkpoint_step=checkpoint_step,
+    )

@@ -232,6 +232,8 @@ def _read_history(path: Path) -> dict[str, np.ndarray]:
             rows = list(csv.DictReader(f))
     except OSError as e:
         raise UserError(str(path), f"cannot read the fit history ({e.strerror})") from None
+    except (UnicodeDecodeError, csv.Error):  # an image or other binary file
+        raise UserError(str(path), "not a fit history: expected a CSV with columns step, loss, ..., seconds") from None
     if not rows or "step" not in rows[0] or "loss" not in rows[0]:
         raise UserError(str(path), "not a fit history: expected a CSV with columns step, loss, ..., seconds")
     try:
@@ -410,15 +412,25 @@ def write_preview(path: str | os.PathLike, cfg: Config, **kwargs) -> Path:
     """Saves ``preview_figure(cfg, **kwargs)`` at ``path``, atomically, in the format of its suffix
     (:data:`PREVIEW_FORMATS`: PNG, JPEG, PDF, SVG); returns the path.
 
+    ``interrupt`` (an ``interrupts.Interrupt``): after a signal, ``KeyboardInterrupt`` before the sheet is
+    drawn or written, so an interrupted preview leaves the old file.
+
     Raises:
-      UserError: an unknown suffix (before anything is computed).
+      UserError: an unknown suffix or a folder at ``path`` (before anything is computed).
     """
+    interrupt = kwargs.pop("interrupt", None)
     fmt = PREVIEW_FORMATS.get(Path(path).suffix.lower())
     if fmt is None:
         raise UserError(str(path), "unknown preview format; expected a file ending in " + ", ".join(PREVIEW_FORMATS))
+    if Path(path).is_dir():
+        raise UserError(str(path), "is a folder; --out names the preview file to write")
     fig = preview_figure(cfg, **kwargs)
-    with Progress(1, f"preview: drawing {Path(path).name}", enabled=kwargs.get("progress", False)):
+    with Progress(
+        1, f"preview: drawing {Path(path).name}", enabled=kwargs.get("progress", False), interrupt=interrupt
+    ) as bar:
+        bar.check()
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=100)
+        bar.check()
         files.write_bytes(path, buf.getvalue())
     return Path(path)

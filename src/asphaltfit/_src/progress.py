@@ -4,6 +4,10 @@
 (tqdm's ``disable=None`` rule); otherwise every call is a no-op, so log files and pipes stay clean.
 ``update(done, **fields)`` sets the position (not an increment) and shows ``fields`` after the bar;
 ``phase(text)`` names what is being done now (compiling, noise, normals, writing ...).
+
+Every ``update``, ``advance`` and ``phase`` is also a safe point for Ctrl-C: given an ``interrupt``
+(``interrupts.Interrupt``), each first calls ``interrupt.check()``, which raises ``KeyboardInterrupt``
+there after a signal, drawn or not. Callers report progress where no computation is in flight.
 """
 
 from __future__ import annotations
@@ -18,8 +22,9 @@ __all__ = ["Progress"]
 class Progress:
     """A bar of ``total`` units labelled ``label`` (see the module docstring)."""
 
-    def __init__(self, total: float, label: str, *, enabled: bool = True, stream=None):
+    def __init__(self, total: float, label: str, *, enabled: bool = True, stream=None, interrupt=None):
         stream = sys.stderr if stream is None else stream
+        self._interrupt = interrupt
         # disable=None: tqdm turns itself off when the stream is not a terminal
         self._bar = tqdm(
             total=total,
@@ -38,6 +43,7 @@ class Progress:
 
     def update(self, done: float, **fields) -> None:
         """Moves the bar to ``done`` units; ``fields`` are shown after it (``loss=1.97``)."""
+        self.check()
         if self._bar.disable:
             return
         self._bar.n = min(done, self._bar.total)
@@ -51,8 +57,14 @@ class Progress:
 
     def phase(self, text: str) -> None:
         """Shows what is being done now."""
+        self.check()
         if not self._bar.disable:
             self._bar.set_postfix_str(text)
+
+    def check(self) -> None:
+        """Raises ``KeyboardInterrupt`` if the ``interrupt`` given records a signal (module docstring)."""
+        if self._interrupt is not None:
+            self._interrupt.check()
 
     def close(self) -> None:
         """Ends the bar's line."""

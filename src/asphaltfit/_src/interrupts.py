@@ -1,0 +1,80 @@
+"""Ctrl-C and SIGTERM, taken at safe points: never raised in the middle of a JAX computation.
+
+Python's default SIGINT handler raises ``KeyboardInterrupt`` between any two bytecodes of the main thread,
+including inside JAX's own Python code while XLA computations it dispatched are still running on XLA's
+threads. An export interrupted that way printed "interrupted" and then crashed the interpreter in its
+shutdown (segmentation fault, exit 139, in about a third of the tries whose signal landed while the
+scene was rendering): the computation was still in flight when the interpreter tore down.
+
+``deferred()`` replaces the handlers of SIGINT and SIGTERM, for the block it guards, by one that only
+records the signal in an :class:`Interrupt` the caller owns. Long loops ask it at their safe points
+(between tiles, steps and phases, where no computation is in flight): ``interrupt.check()`` raises
+``KeyboardInterrupt`` there, or ``interrupt.requested`` lets a loop stop and keep what it reached. A
+second signal raises ``KeyboardInterrupt`` at once (the user insists), as Python's own handler would.
+
+Signals are delivered to the main thread only: in another thread ``deferred()`` yields an
+``Interrupt`` that nothing sets, and leaves the handlers alone.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+__all__ = ["Interrupt", "deferred"]
+
+#: The signals ``deferred`` takes: Ctrl-C and the polite kill (``kill PID``, ``timeout``, systemd).
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupt:
+    """The signal received inside a ``deferred()`` block, if any (see the module docstring).
+
+    Attributes:
+      signum: the first signal received (``signal.SIGINT`` or ``signal.SIGTERM``), or ``None``.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    @property
+    def requested(self) -> bool:
+        """Whether a signal asked us to stop."""
+        return self.signum is not None
+
+    def check(self) -> None:
+        """Raises ``KeyboardInterrupt`` if a signal asked us to stop; call it where nothing is in flight."""
+        if self.signum is not None:
+            raise KeyboardInterrupt
+
+    def _handle(self, signum, frame) -> None:
+        if self.signum is not None:  # a second signal: stop now
+            raise KeyboardInterrupt
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def deferred(interrupt: Interrupt | None = None) -> Iterator[Interrupt]:
+    """Records SIGINT/SIGTERM in ``interrupt`` (a new one by default) while the block runs.
+
+    The previous handlers are restored on the way out; a signal recorded but not acted on stays in
+    ``interrupt`` for the caller to see.
+
+    Example:
+      >>> with deferred() as interrupt:
+      ...     for tile in tiles:
+      ...         interrupt.check()   # KeyboardInterrupt here, between tiles, after a Ctrl-C
+      ...         work(tile)
+    """
+    interrupt = Interrupt() if interrupt is None else interrupt
+    if threading.current_thread() is not threading.main_thread():
+        yield interrupt
+        return
+    old = {s: signal.signal(s, interrupt._handle) for s in SIGNALS}
+    try:
+        yield interrupt
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
