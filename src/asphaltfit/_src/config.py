@@ -322,7 +322,7 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>", checker: va
     doc = _resolve_base(doc, path)
     c = validate.Checker() if checker is None else checker
     c.keys(doc, TOP_KEYS, "")
-    name = c.value(doc, "name", "", validate.text(), default="")
+    name = c.value(doc, "name", "", validate.text(one_line=True), default="")
 
     texture = c.table(doc, "texture", "") or {}
     c.keys(texture, TEXTURE_KEYS, "texture")
@@ -397,7 +397,8 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> tuple[lis
     octaves, names = [], []
     for where, o in c.tables(doc, "octaves", "", required=True):
         c.keys(o, OCTAVE_KEYS, where)
-        name = c.value(o, "name", where, validate.text(expected="a string (its name in derived configs)"), default="")
+        name_check = validate.text(expected="a string (its name in derived configs)", one_line=True)
+        name = c.value(o, "name", where, name_check, default="")
         if name and name in names:
             c.got(f"{where}.name", name, "a name no other octave has")
         names.append(name)

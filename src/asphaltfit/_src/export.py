@@ -63,6 +63,7 @@ from asphaltfit._src.gltf import gltf_document
 from asphaltfit._src.height import check_aliasing
 from asphaltfit._src.normals import HALO, decode_normals, encode_normals, normal_map
 from asphaltfit._src.progress import Progress
+from asphaltfit._src.safe_text import comment_text
 from asphaltfit._src.texture import finish_height, raw_height_tiled, texture_params, texture_render, texture_spec
 
 __all__ = ["export_textures", "DEFAULT_TILE"]
@@ -137,7 +138,7 @@ def _write_text(path: Path, text: str) -> None:
 
 def _config_text(cfg: Config, size: int) -> str:
     head = (
-        f"# Written by asphaltfit export ({size} x {size} pixels) from {cfg.path}.\n"
+        f"# Written by asphaltfit export ({size} x {size} pixels) from {comment_text(str(cfg.path))}.\n"
         f"# Reproduce: asphaltfit export THIS_FILE --out FOLDER --size {size}\n\n"
     )
     return head + dump_config(config_document(cfg))

@@ -125,7 +125,8 @@ def output_folder(path: str | os.PathLike, *, flag: str = "--out") -> Iterator[P
     """Creates the folder ``path`` if needed and holds an exclusive lock on it while the block runs.
 
     Stale temporaries in it are swept first (``sweep_stale``). The lock file ``.asphaltfit.lock`` is
-    removed on the way out.
+    removed on the way out, and so is the folder if this call created it and nothing was written in it
+    (a command refused before its first output leaves no empty folder behind).
 
     Raises:
       UserError: ``path`` is a file, cannot be created, or another process holds its lock (the message
@@ -134,6 +135,7 @@ def output_folder(path: str | os.PathLike, *, flag: str = "--out") -> Iterator[P
     folder = Path(path)
     if folder.exists() and not folder.is_dir():
         raise UserError(str(folder), f"is a file; {flag} names the output folder")
+    created = not folder.exists()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -173,3 +175,6 @@ def output_folder(path: str | os.PathLike, *, flag: str = "--out") -> Iterator[P
         with contextlib.suppress(FileNotFoundError):
             os.unlink(lock)
         os.close(fd)
+        if created:
+            with contextlib.suppress(OSError):  # not empty: keep it
+                folder.rmdir()

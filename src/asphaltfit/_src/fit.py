@@ -237,6 +237,12 @@ def make_fit(
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
     targets = fit_targets(cfg, reference)
+    if not any(w > 0 for t in targets for _, w in t.weights):
+        raise UserError(
+            cfg.path,
+            "fit.targets: every statistic's weight is 0, so the loss is 0 and nothing can be fitted;"
+            " give at least one a weight > 0",
+        )
     _check_free(cfg, targets)
     size = int(size or fc.size)
     steps = int(steps or fc.steps)

@@ -38,6 +38,7 @@ import numpy as np
 from asphaltfit._src.bases import basis, glsl_float, glsl_sources
 from asphaltfit._src.config import Config
 from asphaltfit._src.normals import RING8, SEPARABLE_KERNELS, Stencil
+from asphaltfit._src.safe_text import comment_text
 from asphaltfit._src.shading import view_matrix
 from asphaltfit._src.texture import raw_height_tiled, texture_params, texture_spec
 from asphaltfit._src.tone import tangents as tone_tangents
@@ -216,7 +217,7 @@ def glsl_source(
     wrap_uv = (
         "    uv = fract(uv);  // all octaves periodic: keeps float32 lattice coordinates small\n" if periodic else ""
     )
-    title = f' "{name}"' if name else ""
+    title = f' "{comment_text(name, ascii_only=True)}"' if name else ""
     tiles = (
         "Every octave is periodic: the texture tiles seamlessly for any uv."
         if periodic
@@ -229,7 +230,7 @@ def glsl_source(
     header = "\n".join(
         [
             f"// asphaltfit procedural asphalt{title}: made by asphaltfit.glsl_source from",
-            f"// {cfg.path}",
+            f"// {comment_text(str(cfg.path), ascii_only=True)}",
             "//",
             "// Use: paste (or #include) this after your #version line (GLSL 3.30 core",
             "// or later, 4.x works too) and call",

@@ -34,6 +34,7 @@ files to be caught.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -208,9 +209,37 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
         if zero:
             raise UserError(where, f"{zero} pixels have a zero-length normal vector")
         out = vectors / length
+        _check_normal_map(where, length[..., 0], out)
     if np.max(np.abs(out)) > np.finfo(np.float32).max:  # float64 data beyond float32's range
         raise UserError(where, "values too large for float32 (above 3.4e38)")
+    if out.size > 1 and np.all(out == out.flat[0] if out.ndim == 2 else out == out[0, 0]):
+        warnings.warn(
+            f"{where}: every pixel has the same value: a flat {kind}; its statistics have no structure to fit"
+            " and the texture fitted to it comes out flat",
+            stacklevel=2,
+        )
     return np.ascontiguousarray(out, dtype=np.float32)
+
+
+# A coded tangent-space normal decodes to a unit vector up to 8-bit rounding and JPEG error (a few %);
+# the colours of a photo or random RGB decode to lengths anywhere in [0, sqrt(3)].
+NORMAL_LENGTH_TOLERANCE = 0.1
+
+
+def _check_normal_map(where: str, length: np.ndarray, unit: np.ndarray) -> None:
+    """Warns when an image does not look like a tangent-space normal map: its decoded vectors are not
+    near unit length (median of ``|length - 1|`` above ``NORMAL_LENGTH_TOLERANCE``), or they point into
+    the surface on average (mean z <= 0)."""
+    off = float(np.median(np.abs(length - 1.0)))
+    mean_z = float(np.mean(unit[..., 2]))
+    if off > NORMAL_LENGTH_TOLERANCE or mean_z <= 0:
+        warnings.warn(
+            f"{where}: does not look like a tangent-space normal map: its colours decode to vectors"
+            f" {off:.0%} from unit length (median; a normal map: under {NORMAL_LENGTH_TOLERANCE:.0%})"
+            f" and mean z {mean_z:.2f} (a normal map: > 0, pointing out of the surface); is it a photo"
+            " or a height map?",
+            stacklevel=3,
+        )
 
 
 def resample(image: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:

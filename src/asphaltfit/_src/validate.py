@@ -28,6 +28,7 @@ from typing import Any
 import tomli_w
 
 from asphaltfit._src.errors import ConfigErrors, Problem
+from asphaltfit._src.safe_text import has_control
 
 __all__ = [
     "REQUIRED",
@@ -232,11 +233,14 @@ def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False) -> Check
     return Check(expected, convert)
 
 
-def text(*, expected: str = "a string", nonempty: bool = False) -> Check:
-    """A string (non-empty if asked)."""
+def text(*, expected: str = "a string", nonempty: bool = False, one_line: bool = False) -> Check:
+    """A string (non-empty if asked; with ``one_line``, without line breaks or other control characters,
+    ``safe_text.has_control``: a name that goes into generated files' comments)."""
+    if one_line:
+        expected += " on one line, without control characters"
 
     def convert(x):
-        if not isinstance(x, str) or (nonempty and not x):
+        if not isinstance(x, str) or (nonempty and not x) or (one_line and has_control(x)):
             raise Invalid()
         return x
 
