@@ -428,10 +428,16 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    warnings.simplefilter("default")
-    with _own_warnings():
-        return _run(args)
+    # Signals are taken at safe points from the start (``interrupts.py``); argparse's own exits pass through.
+    with interrupts.deferred() as stop:
+        args = _parser().parse_args(argv)
+        warnings.simplefilter("default")
+        with _own_warnings():
+            code = _run(args, stop)
+        if stop.requested and code == 0:  # the signal came after the last safe point: the outputs are complete
+            print("asphaltfit: interrupted after the outputs were complete; they are written", file=sys.stderr)
+            return 128 + stop.signum
+        return code
 
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # src/asphaltfit
@@ -455,9 +461,9 @@ def _own_warnings():
         warnings.formatwarning = original
 
 
-# Verbs whose Ctrl-C is taken at safe points (the others keep Python's handler: bench runs for minutes
-# between any two points where it could stop).
-_DEFERRED = ("fit", "stats", "export", "preview")
+# Verbs with no safe points to check keep Python's handler (bench runs for minutes between any two
+# points where it could stop).
+_IMMEDIATE = ("bench",)
 
 
 def _one_line(e: BaseException) -> str:
@@ -470,8 +476,8 @@ def _one_line(e: BaseException) -> str:
     return str(e)
 
 
-def _run(args) -> int:
-    with interrupts.deferred() if args.verb in _DEFERRED else contextlib.nullcontext(interrupts.Interrupt()) as stop:
+def _run(args, stop: interrupts.Interrupt) -> int:
+    with interrupts.immediate() if args.verb in _IMMEDIATE else contextlib.nullcontext():
         try:
             return COMMANDS[args.verb](args, stop)
         except ConfigErrors as e:

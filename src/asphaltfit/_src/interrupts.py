@@ -23,7 +23,7 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Interrupt", "deferred"]
+__all__ = ["Interrupt", "deferred", "immediate"]
 
 #: The signals ``deferred`` takes: Ctrl-C and the polite kill (``kill PID``, ``timeout``, systemd).
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -78,3 +78,17 @@ def deferred(interrupt: Interrupt | None = None) -> Iterator[Interrupt]:
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
+
+
+@contextlib.contextmanager
+def immediate() -> Iterator[None]:
+    """Python's own SIGINT handler (``KeyboardInterrupt`` at once) for the block, inside a ``deferred()``
+    one: for code with no safe points to check, such as the benchmarks."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
