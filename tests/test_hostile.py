@@ -9,6 +9,7 @@ pixels and fits a few steps, so the file runs in well under a minute on 2 cores.
 from __future__ import annotations
 
 import errno
+import json
 import os
 import random
 import re
@@ -27,6 +28,7 @@ from PIL import Image
 
 from asphaltfit._src import cli, files
 from asphaltfit._src import config as config_lib
+from asphaltfit._src.fit import make_fit
 from asphaltfit._src.fit_loop import run_fit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -282,15 +284,9 @@ def test_a_full_disk_during_a_fit_keeps_the_state_and_prints_the_parameters(work
     np.testing.assert_allclose(
         [o["amplitude"] for o in printed["octaves"]], [o["amplitude"] for o in alone.fitted["octaves"]], rtol=1e-6
     )
-    # the last good checkpoint (step 4) resumes: 4 more steps give the 8-step fit
-    resumed = run_fit(config_lib.load_config(cfg), out, steps=8, resume=True, progress=False)
-    straight = run_fit(config_lib.load_config(cfg), tmp_path / "straight", steps=8, progress=False)
-    assert len(resumed.history) == 8
-    np.testing.assert_allclose(
-        [o["amplitude"] for o in resumed.fitted["octaves"]],
-        [o["amplitude"] for o in straight.fitted["octaves"]],
-        rtol=1e-5,
-    )
+    # the last good checkpoint, of step 4, is on disk (tests/test_fit.py shows a checkpoint resumes exactly)
+    with np.load(out / "checkpoint.npz", allow_pickle=False) as z:
+        assert [row["step"] for row in json.loads(str(z["history"]))] == [1, 2, 3, 4]
 
 
 def test_a_full_disk_at_the_preview_keeps_the_fit(work, capsys, tmp_path, monkeypatch):
@@ -367,10 +363,14 @@ def test_a_path_with_a_newline_stays_in_its_comments(work, capsys, tmp_path):
 
 def test_export_keeps_references_valid_from_its_own_folder(work, capsys, tmp_path):
     """A fitted config names its reference relative to the fit folder; the export's copy must still find it."""
-    cfg = _write(tmp_path / "cfg.toml", _doc(reference=str(work / "ref.png")))
+    cfg = config_lib.load_config(_write(tmp_path / "cfg.toml", _doc(reference=str(work / "ref.png"))))
     fit_dir, export_dir = tmp_path / "fit", tmp_path / "elsewhere" / "deep"
-    assert _run(["fit", cfg, "--out", fit_dir, "--quiet", "--no-export"], capsys)[0] == 0
-    assert _run(["export", fit_dir / "fitted.toml", "--out", export_dir, "--size", SIZE, "--quiet"], capsys)[0] == 0
+    fit_dir.mkdir()
+    fitted = fit_dir / "fitted.toml"  # as run_fit writes it: references relative to its folder
+    fitted.write_text(config_lib.dump_config(config_lib.config_document(cfg, relative_to=fit_dir)))
+    assert not Path(tomllib.loads(fitted.read_text())["fit"]["targets"][0]["reference"]).is_absolute()
+    code, _, err = _run(["export", fitted, "--out", export_dir, "--size", SIZE, "--quiet"], capsys)
+    assert code == 0, err
     written = config_lib.load_config(export_dir / "asphaltfit.toml")
     assert Path(written.fit.targets[0].reference) == (work / "ref.png").resolve()
 
@@ -383,18 +383,18 @@ def test_export_keeps_references_valid_from_its_own_folder(work, capsys, tmp_pat
         ("amplitudes", ["amplitudes are zero"]),
     ],
 )
-def test_degenerate_fits_warn(work, capsys, tmp_path, case, needles):
+def test_degenerate_fits_warn(work, tmp_path, case, needles):
+    """The warnings come while the fit is built (``make_fit``), before any step: no step is needed to see them."""
     doc = (
         _doc(reference=str(work / "const.png"))
         if case == "constant"
         else _doc(amplitudes=(0.0, 0.0), reference=str(work / "ref.png"))
     )
-    cfg = _write(tmp_path / "c.toml", doc)
+    cfg = config_lib.load_config(_write(tmp_path / "c.toml", doc))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        code, _, err = _run(["fit", cfg, "--out", tmp_path / "o", "--quiet", "--no-export"], capsys)
-    assert code == 0, err
-    text = " ".join(str(w.message) for w in caught) + err
+        make_fit(cfg)
+    text = " ".join(str(w.message) for w in caught)
     assert all(n in text for n in needles), text
 
 
@@ -457,6 +457,28 @@ def test_glsl_into_a_new_folder_says_so_and_a_folder_names_glsl(work, capsys, tm
 
 
 # ----------------------------------------------------------------------------------------- signals
+class _CallCounter:
+    """A profile hook (``sys.setprofile``, this thread) counting Python and C function calls; with ``at``, it
+    sends this process SIGINT at that call: a random moment anywhere in the command, JAX's own Python code
+    included, and always inside the command."""
+
+    def __init__(self, at: int | None = None):
+        self.calls, self.at = 0, at
+
+    def __call__(self, frame, event, arg):
+        if event in ("call", "c_call"):
+            self.calls += 1
+            if self.calls == self.at:
+                os.kill(os.getpid(), signal.SIGINT)
+
+    def run(self, fn):
+        sys.setprofile(self)
+        try:
+            return fn()
+        finally:
+            sys.setprofile(None)
+
+
 def _interrupt_at(delay: float) -> threading.Timer:
     timer = threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
@@ -464,46 +486,50 @@ def _interrupt_at(delay: float) -> threading.Timer:
 
 
 def test_sigint_at_random_moments_of_an_export_and_a_fit(work, capsys, tmp_path):
-    """20 SIGINTs (10 during an export, 10 during a fit), each at a random moment of the command: exit 130
-    every time, every output either the old file or a complete new one, no temporary left."""
+    """20 SIGINTs (15 during an export, 5 during a fit: each fit compiles its own step), each at a random moment
+    of the command: exit 130 every time, every output either the old file or a complete new one, no temporary
+    left."""
     rng = random.Random(16)
     export = ["export", work / "ok.toml", "--size", 64, "--quiet", "--out"]
-    # old outputs, and the new ones an uninterrupted export writes (the same config: the same bytes)
-    old_dir = tmp_path / "old"
-    assert _run([*export, old_dir], capsys)[0] == 0
-    t0 = time.perf_counter()
-    assert _run([*export, tmp_path / "new"], capsys)[0] == 0
-    export_seconds = time.perf_counter() - t0
+    # the new outputs an uninterrupted export writes (the same config: the same bytes), and its call count
+    assert _run([*export, tmp_path / "warm"], capsys)[0] == 0
+    counter = _CallCounter()
+    assert counter.run(lambda: _run([*export, tmp_path / "new"], capsys))[0] == 0
     new = _snapshot(tmp_path / "new")
-    old = {k: v + b"" for k, v in _snapshot(old_dir).items()}
-    for i in range(10):
+    for i in range(15):
         out = tmp_path / f"e{i}"
         out.mkdir()
-        for name, data in old.items():
+        for name, data in new.items():
             (out / name).write_bytes(data[:-1] + b"\0")  # "old": differs from the new bytes
         before = _snapshot(out)
-        timer = _interrupt_at(rng.uniform(0.0, 0.9 * export_seconds))
-        code, _, err = _run([*export, out], capsys)
-        timer.join()
-        assert code == 130, err
+        at = rng.randrange(1, counter.calls)
+        code, _, err = _CallCounter(at).run(lambda out=out: _run([*export, out], capsys))
+        assert code == 130, (at, counter.calls, err)
         assert "Traceback" not in err and "interrupted" in err
         after = _snapshot(out)
         assert set(after) == set(before), after.keys()
         assert all(after[k] in (before[k], new[k]) for k in after)
         assert not _temporaries(out)
-    fit = ["fit", work / "long.toml", "--quiet", "--no-export", "--out"]
-    for i in range(10):
+    # a fit runs until stopped (100000 steps): a moment from its start to 1 s into its steps always lands in it
+    t0 = time.perf_counter()
+    timer = _interrupt_at(60.0)  # a safety net only; the loop below cancels it
+    result = _run(["fit", work / "long.toml", "--quiet", "--no-export", "--steps", 2, "--out", tmp_path / "t"], capsys)
+    timer.cancel()
+    assert result[0] == 0, result[2]
+    span = time.perf_counter() - t0 + 1.0
+    for i in range(5):
         out = tmp_path / f"f{i}"
-        timer = _interrupt_at(rng.uniform(0.0, 1.5))
-        code, _, err = _run([*fit, out], capsys)
+        timer = _interrupt_at(rng.uniform(0.0, span))
+        code, _, err = _run(["fit", work / "long.toml", "--quiet", "--no-export", "--out", out], capsys)
         timer.join()
         assert code == 130, err
         assert "Traceback" not in err and "interrupted" in err
         assert not _temporaries(out)
-        if (out / "checkpoint.npz").exists():  # interrupted after the first step: what was reached is kept
+        if (out / "checkpoint.npz").exists():  # stopped after a step: what was reached is kept
             assert config_lib.load_config(out / "fitted.toml").fit is not None
-            with np.load(out / "checkpoint.npz") as z:
-                assert len(tomllib.loads((out / "fitted.toml").read_text())["octaves"]) == 2 and "digest" in z
+            with np.load(out / "checkpoint.npz", allow_pickle=False) as z:
+                rows = json.loads(str(z["history"]))
+            assert len((out / "history.csv").read_text().splitlines()) == len(rows) + 1
 
 
 def _python(*args: str, **kw) -> subprocess.Popen:

@@ -298,9 +298,9 @@ def preview_figure(
     size = int(size)
     if size < 16:
         raise UserError("--size", f"a preview needs at least 16 pixels per side, got {size}")
+    hist = _read_history(Path(history)) if history is not None else None  # a bad file: before any work
     with Progress(3, "preview", enabled=progress) as bar:
         kind, rows = _rows(cfg, reference, compare, size, reference_kind, bar)
-    hist = _read_history(Path(history)) if history is not None else None
 
     image_rows = [name for name, row in rows.items() if any(k in row for k in ("height", "normal", "render", "photo"))]
     n_img = len(image_rows)
