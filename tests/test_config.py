@@ -46,7 +46,8 @@ CASES = [
         'nme = "x"\n' + OCT,
         'nme: unknown key; expected one of base, name, texture, octaves, tone, normal, scene, fit; try name = "x"',
     ),
-    ("name = 3\n" + OCT, "name: got 3; expected a string"),
+    ("name = 3\n" + OCT, "name: got 3; expected a string on one line, without control characters"),
+    ('name = "a\\nb"\n' + OCT, 'name: got "a\\nb"; expected a string on one line, without control characters'),
     # [texture]
     ("texture = 5\n" + OCT, "texture: got 5; expected a table [texture]"),
     (
@@ -73,7 +74,10 @@ CASES = [
         " jitter, width, sharpness, warp;"
         " try amplitude = 1.0",
     ),
-    (OCT + "name = 3\n", "octaves[0].name: got 3; expected a string (its name in derived configs)"),
+    (
+        OCT + "name = 3\n",
+        "octaves[0].name: got 3; expected a string (its name in derived configs) on one line, without control characters",
+    ),
     (
         OCT + 'name = "a"\n' + OCT + 'name = "a"\n',
         'octaves[1].name: got "a"; expected a name no other octave has',

@@ -177,7 +177,7 @@ def test_a_bug_keeps_its_traceback_and_says_how_to_report_it(work, capsys, monke
     assert "bug in asphaltfit" in err and "report" in err
 
 
-# ----------------------------------------------------------------------------------------- outputs: lock, overwrite, sweep
+# -------------------------------------------------------------------------------- outputs: lock, overwrite, sweep
 def test_a_second_writer_is_refused_while_the_first_holds_the_folder(work, capsys, tmp_path):
     out = tmp_path / "locked"
     with files.output_folder(out):  # the first writer (this process, another open file: flock conflicts)

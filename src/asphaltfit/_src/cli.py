@@ -155,6 +155,12 @@ def _cmd_fit(a, interrupt) -> int:
         if not a.no_export and not result.interrupted:
             try:
                 written += _export_after_fit(out, a.config, a.reference, a.quiet, interrupt)
+            except KeyboardInterrupt:
+                print(
+                    f"asphaltfit: interrupted while writing the textures; the fit is kept in {out / 'fitted.toml'}",
+                    file=sys.stderr,
+                )
+                return 128 + (interrupt.signum or 2)
             except (UserError, OSError) as e:
                 print(f"asphaltfit: error: {_one_line(e)}", file=sys.stderr)
                 print(
