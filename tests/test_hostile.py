@@ -210,6 +210,7 @@ def test_the_lock_is_released_when_its_holder_is_killed(work, capsys, tmp_path):
     assert code == 2 and f"pid {holder.pid}" in err
     holder.kill()
     holder.wait()
+    holder.stdout.close()
     code, _, err = _run(["export", work / "ok.toml", "--out", out, "--size", SIZE, "--quiet"], capsys)
     assert code == 0, err
 

@@ -494,7 +494,7 @@ def _run(args, stop: interrupts.Interrupt) -> int:
             for p in e.problems:
                 print(f"  {p}", file=sys.stderr)
             return 2
-        except (UserError, OSError) as e:  # OSError: a full disk, a read-only folder, a file where a folder is
+        except (UserError, OSError) as e:  # OSError: a full disk, a read-only folder, a missing file
             print(f"asphaltfit: error: {_one_line(e)}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
