@@ -229,7 +229,8 @@ def _clear_points(d, n, jitter, margin=0.02, seed=0):
 
 def test_check_grads():
     """f1, f2, f2 - f1 wrt coordinates and jitter (2D to second order, 3D first), the relaxed field
-    wrt softness too, ridged wrt n and sharpness, billow through 0, warp wrt amount."""
+    wrt softness too, ridged wrt n and sharpness, billow through 0, warp wrt amount. Each function is
+    jitted, so the many finite-difference evaluations run one compiled program instead of op by op."""
     rng = np.random.default_rng(9710)
     opts = {"modes": ("rev",), "eps": 1e-6, "atol": 1e-5, "rtol": 1e-5}
     with jax.enable_x64():
@@ -240,20 +241,23 @@ def test_check_grads():
                 w = _worley(d)(*p, jitter=j)
                 return jnp.stack([w.f1, w.f2, w.f2 - w.f1])
 
-            check_grads(fields, (pts, jnp.asarray(0.7)), order=order, **opts)
+            check_grads(jax.jit(fields), (pts, jnp.asarray(0.7)), order=order, **opts)
 
         def relaxed(p, j, s):
             w = worley2(*p, jitter=j, softness=s)
             return jnp.stack([w.f1, w.f2, w.f2 - w.f1, w.cell])
 
         check_grads(
-            relaxed, (jnp.asarray(_clear_points(2, 16, 0.9)), jnp.asarray(0.9), jnp.asarray(0.05)), order=1, **opts
+            jax.jit(relaxed),
+            (jnp.asarray(_clear_points(2, 16, 0.9)), jnp.asarray(0.9), jnp.asarray(0.05)),
+            order=1,
+            **opts,
         )
 
         n = jnp.asarray(np.concatenate([rng.uniform(0.02, 0.98, 30), rng.uniform(-0.98, -0.02, 30), [0.0, 1e-5]]))
-        check_grads(lambda v, p: ridged(v, sharpness=p), (n, jnp.asarray(2.5)), order=1, **opts)
-        check_grads(billow, (n,), order=1, **opts)
-        check_grads(lambda v, a: warp(v, v, v * v, -v, amount=a)[0], (n, jnp.asarray(0.3)), order=1, **opts)
+        check_grads(jax.jit(lambda v, p: ridged(v, sharpness=p)), (n, jnp.asarray(2.5)), order=1, **opts)
+        check_grads(jax.jit(billow), (n,), order=1, **opts)
+        check_grads(jax.jit(lambda v, a: warp(v, v, v * v, -v, amount=a)[0]), (n, jnp.asarray(0.3)), order=1, **opts)
 
 
 def _degenerate_points():
@@ -520,3 +524,35 @@ def test_glsl_snippets_concatenate_with_the_noise_source(gl):
         "    frag = a.x + b.y + asphalt_ridged(0.3, 2.0) + asphalt_billow(0.3) + asphalt_height(t / 64.0);"
     )
     assert np.all(np.isfinite(_draw(gl, body, source, 64, 1)))
+
+
+# --- the registry's cellular kinds, through height_field, against the oracle ----------------------
+def _smoothstep_np(edge, t):
+    u = np.clip(t / edge, 0.0, 1.0)
+    return u * u * (3 - 2 * u)
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_cellular_kinds_match_their_definitions_on_the_oracle(periodic):
+    """``cracks``, ``plates`` and ``spots`` octaves (bases.py's table) = their formulas applied to the
+    float64 brute-force F1, F2 and cell value, at the pixel lattice coordinates height.py documents."""
+    from asphaltfit._src.height import Octave, height_field, height_params, height_spec
+
+    size, cells, jitter, width = 64, 8, 0.9, 0.12
+    formulas = {
+        "cracks": lambda f1, f2, cell: _smoothstep_np(width, f2 - f1) - 1.0,
+        "plates": lambda f1, f2, cell: cell,
+        "spots": lambda f1, f2, cell: 1.0 - _smoothstep_np(width, f1),
+    }
+    c = np.arange(size, dtype=np.float64) * cells / size
+    x, y = np.meshgrid(c, c)  # x[r, c] = column * f, y[r, c] = row * f
+    f1, f2, _, cell = _oracle((x, y), jitter, (cells, cells) if periodic else None)
+    near_tie = (f2 - f1 < 1e-4).reshape(size, size)
+    for kind, formula in formulas.items():
+        octs = [Octave(kind, cells / size, 1.0, periodic=periodic, jitter=jitter, width=width)]
+        with jax.enable_x64():
+            got = np.asarray(height_field(height_params(octs, dtype=jnp.float64), height_spec(octs, base_size=size), size))
+        want = formula(f1, f2, cell).reshape(size, size)
+        keep = ~near_tie if kind == "plates" else np.ones_like(near_tie)
+        np.testing.assert_allclose(got[keep], want[keep], atol=1e-9, err_msg=kind)
+        assert np.ptp(want) > 0.5, kind  # the field varies: the comparison means something

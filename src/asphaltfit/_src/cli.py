@@ -55,6 +55,12 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"asphaltfit {__version__}")
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not read or write compiled programs in the cache folder (also ASPHALTFIT_NO_CACHE=1;"
+        " the folder is ASPHALTFIT_CACHE_DIR, else ~/.cache/asphaltfit/jax)",
+    )
     sub = p.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True
 
@@ -114,6 +120,7 @@ def _parser() -> argparse.ArgumentParser:
     b = verb("bench", "run the benchmarks: accuracy/time and peer throughput tables")
     b.add_argument("--out", default="out/bench")
     b.add_argument("--quick", action="store_true", help="fewer repeats and sizes (a smoke run)")
+    b.add_argument("--compare", metavar="OLD.json", help="list rows more than 20%% slower than an earlier bench.json")
 
     r = verb("config-reference", "print the config reference (every table and key) generated from the validator")
     r.add_argument("--write", metavar="README", help="replace the reference section of this Markdown file instead")
@@ -409,7 +416,10 @@ def _cmd_bench(a, interrupt) -> int:
             from benchmarks.run import main as bench_main
         except ImportError:
             raise UserError("bench", f"benchmarks/ not found beside the package (looked in {root})") from None
-    return bench_main(["--out", a.out] + (["--quick"] if a.quick else []))
+    if a.compare is not None and not Path(a.compare).is_file():
+        raise UserError(a.compare, "no such bench.json to compare with")
+    extra = (["--quick"] if a.quick else []) + (["--compare", a.compare] if a.compare else [])
+    return bench_main(["--out", a.out, *extra])
 
 
 def _cmd_config_reference(a, interrupt) -> int:
@@ -438,6 +448,10 @@ def main(argv: list[str] | None = None) -> int:
     with interrupts.deferred() as stop:
         args = _parser().parse_args(argv)
         warnings.simplefilter("default")
+        if not args.no_cache and args.verb != "config-reference":
+            from asphaltfit._src.compile_cache import enable_compilation_cache
+
+            enable_compilation_cache()  # a second run of the same command loads what the first compiled
         with _own_warnings():
             code = _run(args, stop)
         if stop.requested and code == 0:  # the signal came after the last safe point: the outputs are complete

@@ -35,7 +35,8 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     optimizer = "adam"            # "adam" | "adamw" | "sgd" | "lamb"
     learning_rate = 0.05
     schedule = "constant"         # "constant" | "cosine" | "warmup_cosine"
-    free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal targets)
+    free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal targets),
+                                  # "shape" (jitter, width, sharpness, warp of the structure layers)
     realization = "fixed"         # "fixed" | "several" (a few noise realizations, one drawn per step) | "random"
     realizations = 4              # how many, for "several": the fit matches their expected statistics
     seed = 0
@@ -72,7 +73,7 @@ import tomli_w
 from asphaltfit._src import validate
 from asphaltfit._src.bases import BASES
 from asphaltfit._src.errors import ConfigErrors, Problem, UserError
-from asphaltfit._src.height import HeightSpec, Octave, height_spec
+from asphaltfit._src.height import BLENDS, HeightSpec, Octave, height_spec
 from asphaltfit._src.normals import STENCILS
 from asphaltfit._src.scene import Scene, default_scene, read_scene, scene_table
 from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
@@ -84,7 +85,7 @@ OCTAVE_KINDS = tuple(BASES)
 _DEFAULT_OCTAVE = Octave(kind="2d", frequency=1.0, amplitude=1.0)  # the shape parameters' defaults
 OPTIMIZERS = ("adam", "adamw", "sgd", "lamb")
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
-FREE = ("amplitudes", "tone", "frequencies", "z", "depth")
+FREE = ("amplitudes", "tone", "frequencies", "z", "depth", "shape")
 KINDS = ("height", "normal", "photo")
 SUPPORTED_KINDS = ("height", "normal")  # photo targets are refused at parse time until the fit renders
 REALIZATIONS = ("fixed", "several", "random")
@@ -103,6 +104,7 @@ OCTAVE_KEYS = (
     "width",
     "sharpness",
     "warp",
+    "blend",
 )
 TONE_KEYS = ("curve",)
 NORMAL_KEYS = ("depth", "stencil", "wrap")
@@ -333,6 +335,16 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>", checker: va
     supersample = c.value(texture, "supersample", "texture", validate.integer(lo=1, hi=8), default=1)
 
     octaves, octave_names = _read_octaves(c, doc, size if size_ok else None)
+    blended = [k for k, o in enumerate(octaves) if o.blend != "add"]
+    if supersample > 1 and blended:
+        c.got(
+            "texture.supersample",
+            supersample,
+            "1 when an octave blends by max or min",
+            why=f"octave {blended[0]} has blend = {validate.toml_value(octaves[blended[0]].blend)}: the box average"
+            " of a max is not the max of box averages",
+            hint="supersample = 1",
+        )
     tone = _read_tone(c, doc)
 
     normal = c.table(doc, "normal", "") or {}
@@ -418,6 +430,7 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> tuple[lis
                 o, "sharpness", where, validate.number(lo=0, hi=64, lo_open=True), default=d.sharpness
             ),
             "warp": c.value(o, "warp", where, validate.number(lo=0, hi=4), default=d.warp),
+            "blend": c.value(o, "blend", where, validate.one_of(BLENDS), default=d.blend),
         }
         if periodic and frequency_ok and size is not None and kind in BASES:
             _check_period(c, where, kind, frequency, size)
@@ -573,6 +586,7 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
             "offset": [float(v) for v in o.offset],
             "periodic": bool(o.periodic),
             **{k: float(getattr(o, k)) for k in ("jitter", "width", "sharpness", "warp")},
+            "blend": o.blend,
         }
         for o, name in zip(cfg.octaves, names, strict=True)
     ]

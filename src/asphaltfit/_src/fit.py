@@ -16,7 +16,16 @@ Parametrization (all unconstrained, so any optimizer step is valid):
   the one direction the min/max-normalized texture cannot see (a common scale), so amplitudes stay
   identifiable and bounded;
 * frequencies ``f = exp(phi)`` (non-periodic octaves only: a periodic octave's period is static);
-* z slices as they are; normal-map depth ``exp(psi)``; the tone curve by softmax logits (``tone.py``).
+* z slices as they are; normal-map depth ``exp(psi)``; the tone curve by softmax logits (``tone.py``);
+* shape parameters (``free = [.., "shape"]``), each a scaled sigmoid inside its config range
+  (:data:`SHAPE_BOUNDS`): ``jitter = sigmoid(u)``, ``width = sigmoid(u)`` cells,
+  ``sharpness = 64 sigmoid(u)``, ``warp = 4 sigmoid(u)`` cells (octaves with ``warp = 0`` stay unwarped:
+  whether an octave is warped is static). They move the noise, so it is evaluated every step. The
+  cellular fields are differentiated exactly as they are exported (no relaxation): F1 and F2 are minima
+  of smooth distances, so they are piecewise smooth and their gradient exists away from the cell
+  boundaries (measure zero; finite on them, ``tests/test_cellular.py``). Through the crack width, the
+  ridge sharpness and the warp the gradient is smooth; a plate's value is piecewise constant in its
+  jitter (no gradient there: only the crack edges move it).
 
 Only what the loss needs is computed: the images come from ``texture.target_images`` for the target
 kinds present (a fit with height targets never builds the normal map or the render); a fit whose free
@@ -45,7 +54,7 @@ import optax
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.height import HeightParams, check_aliasing, height_params, noise_basis
+from asphaltfit._src.height import HeightParams, check_aliasing, combine, height_params, noise_basis
 from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
 from asphaltfit._src.texture import TextureParams, target_images, texture_spec
@@ -55,6 +64,8 @@ __all__ = ["FitState", "Fit", "make_fit", "fit_targets", "TONE_KNOTS"]
 TONE_KNOTS = 17
 #: Weight of the tone curve's roughness (``tone.roughness``) in every loss that frees the tone.
 TONE_SMOOTHNESS = 1.0
+#: Freed shape parameters: name -> upper end of its range (the config's), the lower end 0 (open).
+SHAPE_BOUNDS = {"jitter": 1.0, "width": 1.0, "sharpness": 64.0, "warp": 4.0}
 _NONPERIODIC_OFFSET_RANGE = 256.0  # random offsets for GLM octaves: keeps float32 coordinates < 300
 
 
@@ -112,6 +123,11 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
         raise UserError(
             cfg.path, "fit.free: 'frequencies' but every octave is periodic (periods are whole cells, fixed)"
         )
+    shaped = [o for o in cfg.octaves if o.kind in ("cracks", "plates", "spots", "ridged") or o.warp > 0]
+    if "shape" in free and not shaped:
+        raise UserError(
+            cfg.path, "fit.free: 'shape', but no octave has shape parameters (a cracks, plates, spots or ridged octave, or a warp)"
+        )
     if "depth" in free and not any(t.kind in ("normal", "photo") for t in targets):
         raise UserError(cfg.path, "fit.free: 'depth' only matters for normal or photo targets")
     if any(t.kind == "photo" for t in targets):
@@ -159,6 +175,10 @@ class _Parametrization:
             params["z"] = np.asarray([o.z for o in cfg.octaves], np.float64)
         if "depth" in free:
             params["log_depth"] = np.asarray(math.log(max(cfg.depth, 1e-6)))
+        if "shape" in free:
+            for name, top in SHAPE_BOUNDS.items():
+                v = np.clip([getattr(o, name) / top for o in cfg.octaves], 1e-3, 1 - 1e-3)
+                params[f"shape_{name}"] = np.log(v / (1 - v))
         return {k: jnp.asarray(v, self.dtype) for k, v in params.items()}
 
     @property
@@ -185,7 +205,13 @@ class _Parametrization:
             span = jnp.asarray(np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE), dtype)
             off = jax.random.uniform(key, off.shape, dtype) * span[:, None]
         amp = float(self.amplitudes0.sum()) * jax.nn.softmax(p["log_amp"])
-        shape = height_params(cfg.octaves, dtype=dtype)  # jitter, width, sharpness, warp: not fitted
+        shape = height_params(cfg.octaves, dtype=dtype)  # jitter, width, sharpness, warp: the config's
+        if "shape_jitter" in p:  # freed: scaled sigmoids inside the config's ranges (module docstring)
+            warped = jnp.asarray(cfg.spec.warped)
+            shape = shape._replace(
+                **{n: top * jax.nn.sigmoid(p[f"shape_{n}"]) for n, top in SHAPE_BOUNDS.items() if n != "warp"},
+                warp=jnp.where(warped, SHAPE_BOUNDS["warp"] * jax.nn.sigmoid(p["shape_warp"]), 0.0).astype(dtype),
+            )
         return shape._replace(amplitude=amp.astype(dtype), frequency=freq, z=z, offset=off)
 
     def realization_offsets(self, count: int, seed: int) -> list[np.ndarray | None]:
@@ -215,6 +241,9 @@ class _Parametrization:
             out["tone"] = [round(float(v), 6) for v in np.asarray(tone.curve_from_logits(p["tone"]))]
         if "log_depth" in p:
             out["depth"] = float(np.exp(np.asarray(p["log_depth"])))
+        if "shape_jitter" in p:
+            for name in SHAPE_BOUNDS:
+                out[name] = [float(v) for v in np.asarray(getattr(hp, name))]
         return out
 
 
@@ -258,7 +287,7 @@ def make_fit(
     par = _Parametrization(cfg, free, dtype, fc.realization == "random")
     spec = texture_spec(cfg, tone_knots=par.tone_knots)
     kinds = tuple(dict.fromkeys(t.kind for t in targets))
-    moves_noise = bool(free & {"frequencies", "z"})
+    moves_noise = bool(free & {"frequencies", "z", "shape"})
     count = fc.realizations if fc.realization == "several" else 1
     offsets = par.realization_offsets(count, fc.seed)
     key0 = jax.random.PRNGKey(0)
@@ -266,13 +295,16 @@ def make_fit(
     if not moves_noise and not par.random_realization:
         start = par.start()
         bases = jnp.stack([noise_basis(par.octaves(start, key0, o), spec.height, size) for o in offsets])
-    params0 = par.start(_matched_tone(cfg, par, targets, ref_stats, bases, size) if bases is not None else None)
+    start_bases = bases
+    if start_bases is None and "tone" in free and not cfg.tone:  # the start's noise, for the matched tone only
+        start_bases = noise_basis(par.octaves(par.start(), key0), spec.height, size)[None]
+    params0 = par.start(_matched_tone(cfg, par, targets, ref_stats, start_bases, size) if start_bases is not None else None)
     tx = _optimizer(fc, steps)
 
-    def images(p, key, which=kinds):
+    def images(p, key, fixed_bases, which=kinds):
         tp = par.texture(p, key)
-        if bases is not None:
-            basis = bases[jax.random.randint(key, (), 0, count)] if count > 1 else bases[0]
+        if fixed_bases is not None:
+            basis = fixed_bases[jax.random.randint(key, (), 0, count)] if count > 1 else fixed_bases[0]
         elif moves_noise:
             r = jax.random.randint(key, (), 0, count)
             off = jnp.stack([jnp.asarray(par.octaves(p, key, o).offset) for o in offsets])[r]
@@ -281,8 +313,8 @@ def make_fit(
             basis = jax.lax.stop_gradient(noise_basis(tp.height, spec.height, size))
         return target_images(spec, tp, which, size, basis=basis)
 
-    def loss_refs(p, key, refs):
-        imgs = images(p, key)
+    def loss_refs(p, key, refs, fixed_bases=None):
+        imgs = images(p, key, bases if fixed_bases is None else fixed_bases)
         dists, total = {}, jnp.zeros((), dtype)
         if "tone" in p:  # a smooth curve: no staircase of steep and flat segments (plateaus, speckled edges)
             total = total + TONE_SMOOTHNESS * tone.roughness(tone.curve_from_logits(p["tone"]))
@@ -294,9 +326,9 @@ def make_fit(
                 total = total + w * d
         return total, dists
 
-    def step_refs(state: FitState, refs):
+    def step_refs(state: FitState, refs, fixed_bases=None):
         key, sub = jax.random.split(state.key)
-        (value, dists), grads = jax.value_and_grad(loss_refs, has_aux=True)(state.params, sub, refs)
+        (value, dists), grads = jax.value_and_grad(loss_refs, has_aux=True)(state.params, sub, refs, fixed_bases)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         new_params = optax.apply_updates(state.params, updates)
         leaves = [value] + jax.tree_util.tree_leaves(grads) + jax.tree_util.tree_leaves(new_params)
@@ -312,7 +344,7 @@ def make_fit(
 
     return Fit(
         init=init,
-        step=jax.jit(lambda state: step_refs(state, refs)),
+        step=_BoundStep(jax.jit(step_refs), refs, bases),
         decode=par.decode,
         loss=lambda p, key: loss_refs(p, key, refs),
         texture=lambda p, key: target_images(spec, par.texture(p, key), ("height",), size)["height"],
@@ -324,6 +356,25 @@ def make_fit(
     )
 
 
+class _BoundStep:
+    """``step(state)``: the jitted ``step_refs(state, refs, bases)`` with this fit's references and noise
+    bases passed as arguments rather than closed over. Closed over, they were baked into the program as
+    constants (the (R, K, 512, 512) bases made a 66 MB HLO module); as arguments the program is small,
+    compiles faster, and the persistent compilation cache can match it across fits of one structure."""
+
+    def __init__(self, jitted, refs, bases):
+        self._jitted, self._refs, self._bases = jitted, refs, bases
+
+    def __call__(self, state: FitState) -> tuple[FitState, dict]:
+        return self._jitted(state, self._refs, self._bases)
+
+    def lower(self, state: FitState):
+        return self._jitted.lower(state, self._refs, self._bases)
+
+    def _cache_size(self) -> int:
+        return self._jitted._cache_size()
+
+
 def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: int) -> np.ndarray | None:
     """Tone knots that histogram-match the start texture to the first height reference's quantiles:
     ``c_i = Q_ref(F_start(x_i))`` (Heeger and Bergen's histogram step, as a start); None without one."""
@@ -332,7 +383,7 @@ def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: i
     for t, ref in zip(targets, ref_stats, strict=True):
         if t.kind == "height" and "quantiles" in ref:
             amps = np.asarray(par.amplitudes0)
-            raw = np.tensordot(amps / amps.sum(), np.asarray(bases[0], np.float64), axes=1)
+            raw = np.asarray(combine(jnp.asarray(amps / amps.sum()), bases[0], cfg.spec.blends), np.float64)
             h = np.sort(((raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)).ravel())
             knots = np.linspace(0, 1, TONE_KNOTS)
             cdf = np.searchsorted(h, knots, side="right") / h.size
