@@ -1,10 +1,13 @@
 """Ctrl-C and SIGTERM, taken at safe points: never raised in the middle of a JAX computation.
 
 Python's default SIGINT handler raises ``KeyboardInterrupt`` between any two bytecodes of the main thread,
-including inside JAX's own Python code while XLA computations it dispatched are still running on XLA's
-threads. An export interrupted that way printed "interrupted" and then crashed the interpreter in its
-shutdown (segmentation fault, exit 139, in about a third of the tries whose signal landed while the
-scene was rendering): the computation was still in flight when the interpreter tore down.
+including inside JAX's own Python code (tracing, lowering, dispatch, the lazy imports of jaxlib's
+nanobind extension modules at the first compile) while XLA computations it dispatched may still be
+running. An export interrupted that way printed "interrupted" and then crashed the interpreter
+(segmentation fault, exit 139: 2 of 6 tries with the progress bar on a terminal, signal at 20-25 s of a
+2048 export); under gdb the crash was in ``nanobind::detail::nb_module_free`` (jaxlib's
+``libjax_common.so``), freeing a module object inside an import (``module_dealloc`` under
+``import_find_and_load``) that the signal had cut short.
 
 ``deferred()`` replaces the handlers of SIGINT and SIGTERM, for the block it guards, by one that only
 records the signal in an :class:`Interrupt` the caller owns. Long loops ask it at their safe points
