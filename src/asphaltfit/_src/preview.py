@@ -233,6 +233,8 @@ def _read_history(path: Path) -> dict[str, np.ndarray]:
             rows = list(csv.DictReader(f))
     except OSError as e:
         raise UserError(str(path), f"cannot read the fit history ({e.strerror})") from None
+    except (UnicodeDecodeError, csv.Error):  # an image or other binary file
+        raise UserError(str(path), "not a fit history: expected a CSV with columns step, loss, ..., seconds") from None
     if not rows or "step" not in rows[0] or "loss" not in rows[0]:
         raise UserError(str(path), "not a fit history: expected a CSV with columns step, loss, ..., seconds")
     try:
@@ -297,9 +299,9 @@ def preview_figure(
     size = int(size)
     if size < 16:
         raise UserError("--size", f"a preview needs at least 16 pixels per side, got {size}")
+    hist = _read_history(Path(history)) if history is not None else None  # a bad file: before any work
     with Progress(3, "preview", enabled=progress) as bar:
         kind, rows = _rows(cfg, reference, compare, size, reference_kind, bar)
-    hist = _read_history(Path(history)) if history is not None else None
 
     image_rows = [name for name, row in rows.items() if any(k in row for k in ("height", "normal", "render", "photo"))]
     n_img = len(image_rows)
@@ -411,15 +413,25 @@ def write_preview(path: str | os.PathLike, cfg: Config, **kwargs) -> Path:
     """Saves ``preview_figure(cfg, **kwargs)`` at ``path``, atomically, in the format of its suffix
     (:data:`PREVIEW_FORMATS`: PNG, JPEG, PDF, SVG); returns the path.
 
+    ``interrupt`` (an ``interrupts.Interrupt``): after a signal, ``KeyboardInterrupt`` before the sheet is
+    drawn or written, so an interrupted preview leaves the old file.
+
     Raises:
-      UserError: an unknown suffix (before anything is computed).
+      UserError: an unknown suffix or a folder at ``path`` (before anything is computed).
     """
+    interrupt = kwargs.pop("interrupt", None)
     fmt = PREVIEW_FORMATS.get(Path(path).suffix.lower())
     if fmt is None:
         raise UserError(str(path), "unknown preview format; expected a file ending in " + ", ".join(PREVIEW_FORMATS))
+    if Path(path).is_dir():
+        raise UserError(str(path), "is a folder; --out names the preview file to write")
     fig = preview_figure(cfg, **kwargs)
-    with Progress(1, f"preview: drawing {Path(path).name}", enabled=kwargs.get("progress", False)):
+    with Progress(
+        1, f"preview: drawing {Path(path).name}", enabled=kwargs.get("progress", False), interrupt=interrupt
+    ) as bar:
+        bar.check()
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=100)
+        bar.check()
         files.write_bytes(path, buf.getvalue())
     return Path(path)
