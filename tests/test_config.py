@@ -35,7 +35,7 @@ HEIGHT_STATS = (
     " ps_cross_scale_phase, ps_band_energy_db"
 )
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
-FREE = '"amplitudes", "tone", "frequencies", "z", "depth"'
+FREE = ", ".join(f'"{f}"' for f in config_lib.FREE)  # the message lists every parameter name
 KINDS_4D = 'octaves[0].kind: got "4d"; expected one of "2d", "3d", "ridged", "billow", "cracks", "plates", "spots"'
 WHOLE_2D = "an even whole number of cells across texture.size for a periodic 2d octave"
 

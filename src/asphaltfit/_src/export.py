@@ -228,6 +228,7 @@ def export_textures(
         raise UserError(
             flag, "glTF and Blender read normal maps as OpenGL (+Y green); drop --normal-convention directx"
         )
+    written = cfg  # asphaltfit.toml keeps the scene's own size: the render size is an export option
     if render_size is not None:
         width, height = (int(v) for v in render_size)
         if not (1 <= width <= 16384 and 1 <= height <= 16384):
@@ -299,7 +300,7 @@ def export_textures(
             del normals
             bar.advance(n_tiles / 4)
             _write_png(tmp["render"], srgb_encode_u8(image), "RGB")
-            _write_text(tmp["config"], _config_text(cfg, size))
+            _write_text(tmp["config"], _config_text(written, size))
             if "gltf" in tmp or "blender" in tmp:
                 _write_materials(cfg, tmp, paths, size)
             bar.advance(n_tiles / 4 + 1)
