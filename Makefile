@@ -1,5 +1,5 @@
 # Two commands set everything up on a fresh machine with Python 3.11 and pip:
-#   make demo   -- create .venv, install asphaltfit, fit the bundled default config into out/demo/
+#   make demo   -- create .venv, install asphaltfit, fit the bundled default config (structured.toml) into out/demo/
 #   make test   -- create .venv, install asphaltfit with its test extras, run the whole suite
 PYTHON ?= python3
 VENV := .venv
@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	touch $@
 
 demo: $(VENV)/.installed
-	$(BIN)/asphaltfit fit configs/asphalt.toml --out out/demo
+	$(BIN)/asphaltfit fit configs/structured.toml --out out/demo
 
 # --dist loadfile: each test file runs in one worker, so the programs its tests share (one size per file)
 # and its module fixtures are compiled once, not once per worker; tests/conftest.py shares one temporary

@@ -474,8 +474,8 @@ def run(
         for o in others:  # another road, for scale: a real asphalt that is not this one
             rows[f"the other scan ({o})"] = {"scores": score(f"scan/{o}", scans[o]["scan"], name), "fit": None}
         rows["floor (scan quadrant vs quadrant)"] = {"scores": floor(name), "fit": None}
-        values = {c: _whole_values(img) for c, (img, _) in cands.items()}
-        values["scan"] = _whole_values(scans[name]["scan"])
+        values = {c: _whole_values(img, scans[name]["scan"]) for c, (img, _) in cands.items()}
+        values["scan"] = _whole_values(scans[name]["scan"], scans[name]["scan"])
         results[name] = {"rows": rows, "values": values}
     abl = {}
     for (name, g), fr in ablations.items():
@@ -526,9 +526,25 @@ def _fit_json(fr):
     return None if fr is None else {k: v for k, v in fr.items() if k not in ("height", "_fit", "_state")}
 
 
-def _whole_values(img: np.ndarray) -> dict[str, float]:
+#: circular shifts (rows, columns) of a 512² image over which the whole-image Hann spectrum is averaged
+_SHIFTS = ((0, 0), (128, 0), (0, 256), (256, 384), (384, 128))
+
+
+def _hann_512(img: np.ndarray) -> np.ndarray:
+    """Hann-windowed octave-band power (dB) of the whole image, all bands, averaged over :data:`_SHIFTS`:
+    one window's lowest bands swing by several dB with where the window falls on the scan."""
+    return np.mean([band_spectrum_db(np.roll(img, sh, axis=(0, 1))) for sh in _SHIFTS], axis=0)
+
+
+def _whole_values(img: np.ndarray, scan: np.ndarray) -> dict[str, float]:
     v = marginal(img)
-    return {"mode": v["mode"], "kurt": v["kurt"], "min": float(img.min()), "max": float(img.max())}
+    return {
+        "mode": v["mode"],
+        "kurt": v["kurt"],
+        "min": float(img.min()),
+        "max": float(img.max()),
+        "hann_db": _rms(_hann_512(img) - _hann_512(scan)),  # RMS dB over all bands, against the scan
+    }
 
 
 def _markdown(meta, results, abl, weights, number) -> str:
@@ -605,11 +621,14 @@ def _markdown(meta, results, abl, weights, number) -> str:
     val_rows = []
     for name, res in results.items():
         for cand, v in res["values"].items():
-            val_rows.append([name, cand, v["mode"], v["kurt"], v["min"], v["max"]])
+            val_rows.append([name, cand, v["mode"], v["kurt"], v["min"], v["max"], v["hann_db"]])
     parts += [
-        "#### Marginal values of the whole 512² images",
+        "#### Marginal values and spectrum of the whole 512² images",
         "",
-        _table(["scan", "image", "mode share", "kurtosis", "min", "max"], val_rows),
+        "Hann dB: RMS over all octave bands (the lowest included) of the Hann-windowed whole-image band power"
+        " minus the scan's, each averaged over 5 circular shifts of the window.",
+        "",
+        _table(["scan", "image", "mode share", "kurtosis", "min", "max", "Hann dB vs scan"], val_rows),
     ]
     first = next(iter(cfg_meta))
     marks = _marks(weights)

@@ -1,4 +1,5 @@
-"""With the CC0 scans present: fitting asphalt_02 and asphalt_04 beats the seed config on every statistic,
+"""With the CC0 scans present: fitting the default config (structured.toml, what `make demo` fits) to
+asphalt_02 and asphalt_04 beats the seed config on every statistic,
 and the fitted texture looks like the scan where posterization and outliers showed: the most common 8-bit
 level holds at most 1.5 times the scan's share, and the pixel kurtosis is within 20% of the scan's
 (both measured here with NumPy on the 8-bit images, not with asphaltfit's statistics)."""
@@ -36,13 +37,13 @@ def test_fit_to_real_scan_beats_seed_on_every_statistic(references_dir, scan):
     seed_stats = image_stats(resample(np.asarray(hs), SIZE), kind="height", which=NAMES)
     before = {n: float(stat_distance(n, seed_stats[n], ref[n])) for n in NAMES}
 
-    cfg = config_lib.load_config(ROOT / "configs" / "asphalt.toml")
+    cfg = config_lib.load_config(ROOT / "configs" / "structured.toml")
     cfg = dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, size=SIZE))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        fit = make_fit(cfg, size=SIZE, steps=300, reference=path)
+        fit = make_fit(cfg, size=SIZE, reference=path)
     state = fit.init()
-    for _ in range(300):
+    for _ in range(cfg.fit.steps):
         state, m = fit.step(state)
     after = {n: float(m[f"height.{n}"]) for n in NAMES}
     for n in NAMES:
