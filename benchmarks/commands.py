@@ -76,12 +76,13 @@ def measure(steps: int | None = None) -> list[CommandTime]:
 
 def markdown(results: list[CommandTime]) -> str:
     lines = [
-        "| command | run | wall (s) | CPU (s) | wall × --no-cache |",
-        "|---|---|---|---|---|",
+        "| command | run | wall (s) | CPU (s) | wall × --no-cache | CPU × --no-cache |",
+        "|---|---|---|---|---|---|",
     ]
     for r in results:
         base = next(b for b in results if b.command == r.command and b.state == STATES[0])
-        lines.append(f"| `{r.command}` | {r.state} | {r.wall:.1f} | {r.cpu:.1f} | {r.wall / base.wall:.2f} |")
+        ratios = f"{r.wall / base.wall:.2f} | {r.cpu / base.cpu:.2f}"
+        lines.append(f"| `{r.command}` | {r.state} | {r.wall:.1f} | {r.cpu:.1f} | {ratios} |")
     return "\n".join(lines)
 
 

@@ -635,7 +635,7 @@ def issue_table(rows, peers, fit_notes, command_times, export_sizes) -> list[dic
                 add(
                     f"`{c.command}` {state}",
                     f"{c.wall:.1f} s (CPU {c.cpu:.1f} s)",
-                    f"--no-cache {base.wall:.1f} s",
+                    f"--no-cache {base.wall:.1f} s (CPU {base.cpu:.1f} s)",
                     c.wall / base.wall,
                     target,
                 )
