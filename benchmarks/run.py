@@ -794,7 +794,7 @@ def main(argv=None) -> int:
         md += [fidelity.run(out, number="5. "), ""]
 
     def speedup(d, n=1024):
-        mine = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("asphaltfit")), None)
+        mine = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("asphaltfit (jit)")), None)
         base = next((s for m, dd, nm, s, _ in peers if m == n and dd == d and nm.startswith("GLM C++")), None)
         return None if mine is None or base is None else base / mine
 
