@@ -229,8 +229,7 @@ def _clear_points(d, n, jitter, margin=0.02, seed=0):
 
 def test_check_grads():
     """f1, f2, f2 - f1 wrt coordinates and jitter (2D to second order, 3D first), the relaxed field
-    wrt softness too, ridged wrt n and sharpness, billow through 0, warp wrt amount. Each function is
-    jitted, so the many finite-difference evaluations run one compiled program instead of op by op."""
+    wrt softness too, ridged wrt n and sharpness, billow through 0, warp wrt amount."""
     rng = np.random.default_rng(9710)
     opts = {"modes": ("rev",), "eps": 1e-6, "atol": 1e-5, "rtol": 1e-5}
     with jax.enable_x64():
@@ -241,23 +240,20 @@ def test_check_grads():
                 w = _worley(d)(*p, jitter=j)
                 return jnp.stack([w.f1, w.f2, w.f2 - w.f1])
 
-            check_grads(jax.jit(fields), (pts, jnp.asarray(0.7)), order=order, **opts)
+            check_grads(fields, (pts, jnp.asarray(0.7)), order=order, **opts)
 
         def relaxed(p, j, s):
             w = worley2(*p, jitter=j, softness=s)
             return jnp.stack([w.f1, w.f2, w.f2 - w.f1, w.cell])
 
         check_grads(
-            jax.jit(relaxed),
-            (jnp.asarray(_clear_points(2, 16, 0.9)), jnp.asarray(0.9), jnp.asarray(0.05)),
-            order=1,
-            **opts,
+            relaxed, (jnp.asarray(_clear_points(2, 16, 0.9)), jnp.asarray(0.9), jnp.asarray(0.05)), order=1, **opts
         )
 
         n = jnp.asarray(np.concatenate([rng.uniform(0.02, 0.98, 30), rng.uniform(-0.98, -0.02, 30), [0.0, 1e-5]]))
-        check_grads(jax.jit(lambda v, p: ridged(v, sharpness=p)), (n, jnp.asarray(2.5)), order=1, **opts)
-        check_grads(jax.jit(billow), (n,), order=1, **opts)
-        check_grads(jax.jit(lambda v, a: warp(v, v, v * v, -v, amount=a)[0]), (n, jnp.asarray(0.3)), order=1, **opts)
+        check_grads(lambda v, p: ridged(v, sharpness=p), (n, jnp.asarray(2.5)), order=1, **opts)
+        check_grads(billow, (n,), order=1, **opts)
+        check_grads(lambda v, a: warp(v, v, v * v, -v, amount=a)[0], (n, jnp.asarray(0.3)), order=1, **opts)
 
 
 def _degenerate_points():
