@@ -3,7 +3,8 @@
 One persistent compilation cache for the whole run, in a temporary folder: the xdist workers and the
 command-line subprocesses inherit it through ``ASPHALTFIT_CACHE_DIR``, so a program one of them compiled
 is loaded by the others instead of compiled again (never the user's ``~/.cache``). Set
-``ASPHALTFIT_TEST_CACHE_DIR`` to keep the cache between runs.
+``ASPHALTFIT_TEST_CACHE_DIR`` to keep the cache between runs, ``ASPHALTFIT_TEST_NO_CACHE=1`` to run
+without one (as a first run of every command would).
 """
 
 import os
@@ -19,12 +20,15 @@ from asphaltfit._src.compile_cache import enable_compilation_cache
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 _OWN_CACHE = None  # the temporary cache folder this process made (removed when the run ends)
-if "PYTEST_XDIST_WORKER" not in os.environ:  # the controller (or a run without xdist) picks the folder
+if os.environ.get("ASPHALTFIT_TEST_NO_CACHE") == "1":
+    os.environ["ASPHALTFIT_NO_CACHE"] = "1"  # the command-line subprocesses too
+elif "PYTEST_XDIST_WORKER" not in os.environ:  # the controller (or a run without xdist) picks the folder
     _kept = os.environ.get("ASPHALTFIT_TEST_CACHE_DIR")
     _OWN_CACHE = None if _kept else tempfile.mkdtemp(prefix="asphaltfit-test-jax-cache-")
     os.environ["ASPHALTFIT_CACHE_DIR"] = _kept or _OWN_CACHE
-os.environ.pop("ASPHALTFIT_NO_CACHE", None)
-enable_compilation_cache(os.environ["ASPHALTFIT_CACHE_DIR"])
+if os.environ.get("ASPHALTFIT_TEST_NO_CACHE") != "1":
+    os.environ.pop("ASPHALTFIT_NO_CACHE", None)
+    enable_compilation_cache(os.environ["ASPHALTFIT_CACHE_DIR"])
 
 
 def pytest_unconfigure(config):
