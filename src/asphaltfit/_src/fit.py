@@ -321,8 +321,8 @@ def make_fit(
 class _BoundStep:
     """``step(state)``: the jitted ``step_refs(state, refs, bases)`` with this fit's references and noise
     bases passed as arguments rather than closed over. Closed over, they were baked into the program as
-    constants (the (R, K, 512, 512) bases made a 66 MB HLO module); as arguments the program is small,
-    compiles faster, and the persistent compilation cache can match it across fits of one structure."""
+    constants (the (R, K, 512, 512) bases made a 66 MB HLO module, now 7.5 MB); the compile itself is
+    only a little faster (asphalt.toml at 512: 7.5-8.0 s CPU before, 6.9-7.6 s after)."""
 
     def __init__(self, jitted, refs, bases):
         self._jitted, self._refs, self._bases = jitted, refs, bases
