@@ -28,13 +28,25 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
 
     [scene]                       # see asphaltfit.parse_scene
 
+    [photo]                       # how photo targets render the texture (photo.py): top-down, one light
+    effects = ["diffuse", "specular"]
+    elevation_deg = 45.0          # light above the road plane, (0, 90]
+    azimuth_deg = 135.0           # 0 = toward image right, 90 = toward image top
+    diffuse = 1.0                 # the light's intensity
+    ambient = 0.25
+    specular = 0.04
+    shininess = 16.0
+    albedo = [[0.03, 0.03, 0.03], [0.22, 0.22, 0.22]]   # optional ramp: linear RGB at evenly spaced heights
+
     [fit]
     steps = 300
     size = 256                    # fitting resolution
     optimizer = "adam"            # "adam" | "adamw" | "sgd" | "lamb"
     learning_rate = 0.05
     schedule = "constant"         # "constant" | "cosine" | "warmup_cosine"
-    free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal targets)
+    free = ["amplitudes", "tone"] # also "frequencies" (non-periodic octaves), "z", "depth" (normal, photo
+                                  # targets), and for photos "light_direction", "ambient", "diffuse",
+                                  # "specular", "shininess", "albedo" (not with "diffuse": confounded)
     realization = "fixed"         # "fixed" | "several" (a few noise realizations, one drawn per step) | "random"
     realizations = 4              # how many, for "several": the fit matches their expected statistics
     seed = 0
@@ -42,7 +54,7 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
 
     [[fit.targets]]
     reference = "../references/asphalt_02_height.json"   # an image or a fingerprint JSON
-    kind = "height"                                       # "height" | "normal" ("photo": not supported yet)
+    kind = "height"                                       # "height" | "normal" | "photo"
     weights = { band_power_db = 1.0, quantiles = 20.0 }   # default: stats.DEFAULT_STATS[kind], each 1.0
 
 Relative paths are relative to the config file (a base's, relative to the base). Every problem is
@@ -68,6 +80,7 @@ from asphaltfit._src.bases import BASES
 from asphaltfit._src.errors import ConfigErrors, Problem, UserError
 from asphaltfit._src.height import HeightSpec, Octave, height_spec
 from asphaltfit._src.normals import STENCILS
+from asphaltfit._src.photo import Photo, photo_table, read_photo
 from asphaltfit._src.scene import Scene, default_scene, read_scene, scene_table
 from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
 
@@ -78,12 +91,12 @@ OCTAVE_KINDS = tuple(BASES)
 _DEFAULT_OCTAVE = Octave(kind="2d", frequency=1.0, amplitude=1.0)  # the shape parameters' defaults
 OPTIMIZERS = ("adam", "adamw", "sgd", "lamb")
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
-FREE = ("amplitudes", "tone", "frequencies", "z", "depth")
+PHOTO_FREE = ("light_direction", "ambient", "diffuse", "specular", "shininess", "albedo")
+FREE = ("amplitudes", "tone", "frequencies", "z", "depth", *PHOTO_FREE)
 KINDS = ("height", "normal", "photo")
-SUPPORTED_KINDS = ("height", "normal")  # photo targets are refused at parse time until the fit renders
 REALIZATIONS = ("fixed", "several", "random")
 
-TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "fit")
+TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "photo", "fit")
 TEXTURE_KEYS = ("size", "variant", "supersample")
 OCTAVE_KEYS = ("kind", "frequency", "amplitude", "z", "offset", "periodic", "jitter", "width", "sharpness", "warp")
 TONE_KEYS = ("curve",)
@@ -150,6 +163,7 @@ class Config:
       depth, stencil, wrap: the ``[normal]`` table.
       scene: the ``[scene]`` table (:func:`asphaltfit.default_scene` when absent).
       fit: the ``[fit]`` table, or ``None``.
+      photo: the ``[photo]`` table (``photo.Photo()`` when absent): how photo targets render.
       doc: the TOML document it was parsed from, ``base`` merged in (not compared; stale after
         ``dataclasses.replace``: write a config with :func:`config_document`).
       spec: ``height_spec`` of the octaves, built once here (and again by ``dataclasses.replace``).
@@ -167,6 +181,7 @@ class Config:
     wrap: bool
     scene: Scene
     fit: FitConfig | None
+    photo: Photo = Photo()
     doc: dict | None = dataclasses.field(default=None, compare=False, repr=False)
     spec: HeightSpec = dataclasses.field(init=False, compare=False, repr=False)
 
@@ -290,6 +305,10 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
     if "scene" in doc:
         scene = read_scene(c, doc["scene"], at="scene")
 
+    photo = Photo()
+    if "photo" in doc:
+        photo = read_photo(c, doc["photo"], at="photo") or photo
+
     fit = None
     if "fit" in doc:
         fit_table = c.table(doc, "fit", "")
@@ -310,6 +329,7 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>") -> Config:
         wrap=wrap,
         scene=scene,
         fit=fit,
+        photo=photo,
         doc=doc,
     )
 
@@ -435,15 +455,7 @@ def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave])
         )
         if reference is not None and not os.path.isabs(reference):
             reference = str((path.parent / reference).resolve())
-        start = len(c.problems)
         kind = c.value(t, "kind", where, validate.one_of(KINDS), default="height")
-        if kind not in SUPPORTED_KINDS and len(c.problems) == start:
-            c.got(
-                f"{where}.kind",
-                kind,
-                "one of " + ", ".join(validate.toml_value(k) for k in SUPPORTED_KINDS),
-                why=f"{kind} targets are not supported yet",
-            )
         targets.append(Target(reference=reference or "", kind=kind, weights=_read_weights(c, t, where, kind)))
 
     # The fit as a whole; what runtime overrides (--reference) change is checked again by make_fit.
@@ -456,13 +468,30 @@ def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave])
             why='"frequencies", but every octave is periodic: its frequency is fixed to whole cells',
             hint=f"free = {validate.toml_value([f for f in free if f != 'frequencies'])}",
         )
-    if "depth" in free and targets and not any(t.kind == "normal" for t in targets):
+    if "depth" in free and targets and not any(t.kind in ("normal", "photo") for t in targets):
         c.got(
             "fit.free",
             list(free),
-            'a [[fit.targets]] table with kind = "normal" when "depth" is free',
-            why='"depth", but no target is a normal map: the depth only changes normals',
+            'a [[fit.targets]] table with kind = "normal" or "photo" when "depth" is free',
+            why='"depth", but no target is a normal map or photo: the depth only changes normals',
             hint=f"free = {validate.toml_value([f for f in free if f != 'depth'])}",
+        )
+    photo_free = [f for f in free if f in PHOTO_FREE]
+    if photo_free and targets and not any(t.kind == "photo" for t in targets):
+        c.got(
+            "fit.free",
+            list(free),
+            'a [[fit.targets]] table with kind = "photo" when light or material parameters are free',
+            why=f"{validate.toml_value(photo_free)}, but no target is a photo: they only change the photo render",
+            hint=f"free = {validate.toml_value([f for f in free if f not in PHOTO_FREE])}",
+        )
+    if "albedo" in free and "diffuse" in free:
+        c.got(
+            "fit.free",
+            list(free),
+            'either "albedo" or "diffuse" free',
+            why="both: a brighter albedo under a dimmer light is the same photo (confounded)",
+            hint=f"free = {validate.toml_value([f for f in free if f != 'diffuse'])}",
         )
     return FitConfig(**values, targets=tuple(targets))
 
@@ -517,6 +546,8 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
         doc["tone"] = {"curve": [float(v) for v in cfg.tone]}
     doc["normal"] = {"depth": float(cfg.depth), "stencil": cfg.stencil, "wrap": bool(cfg.wrap)}
     doc["scene"] = scene_table(cfg.scene)
+    if cfg.photo != Photo() or (cfg.fit is not None and any(t.kind == "photo" for t in cfg.fit.targets)):
+        doc["photo"] = photo_table(cfg.photo)
     if cfg.fit is not None:
         fc = cfg.fit
         doc["fit"] = {

@@ -20,7 +20,7 @@ Format (version 1)::
 Conventions: numbers are rounded to ``SIGNIFICANT_DIGITS = 6`` significant digits (relative error
 at most 5e-6), so a recomputation agrees to ``rtol = 5e-6``. Statistics are computed in float64.
 Normal maps are downsampled per component and renormalized (as mip-maps are); photos are averaged
-in linear luminance.
+in linear RGB (the scalar statistics measure its luminance, ``stats.py``).
 
 The optional thumbnail is a picture of the scan, for previews, not a statistic: the scan
 area-downsampled (``images.resample``, the centred square of a non-square scan) to at most
@@ -49,7 +49,7 @@ import numpy as np
 from PIL import Image
 
 from asphaltfit._src import stats as stats_lib
-from asphaltfit._src.color import srgb_decode, srgb_encode
+from asphaltfit._src.color import luminance, srgb_decode, srgb_encode
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.files import write_text
 from asphaltfit._src.images import read_image, resample, unit_normals
@@ -315,7 +315,7 @@ def fingerprint_from_image(
     Returns:
       A fingerprint dict (module docstring), ready for ``write_fingerprint``.
     """
-    image = read_image(path, kind=kind, convention=convention)
+    image = read_image(path, kind=kind, convention=convention, rgb=kind == "photo")
     height, width = image.shape[:2]
     too_big = [s for s in sizes if s > min(height, width)]
     if too_big:
@@ -365,8 +365,9 @@ def measure(image: np.ndarray, kind: str, size: int, which: tuple[str, ...] | No
     with jax.enable_x64():
         out = stats_lib.image_stats(small, kind=kind, which=which, window=False)
         out = {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
-        if "hann_band_power_db" in out and tiles(small):
-            out["hann_band_power_db"] = _expected_hann_band_power_db(small)
+        scalar = luminance(small) if small.ndim == 3 and kind == "photo" else small
+        if "hann_band_power_db" in out and tiles(scalar):
+            out["hann_band_power_db"] = _expected_hann_band_power_db(scalar)
         return out
 
 

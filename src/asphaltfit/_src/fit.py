@@ -16,7 +16,15 @@ Parametrization (all unconstrained, so any optimizer step is valid):
   the one direction the min/max-normalized texture cannot see (a common scale), so amplitudes stay
   identifiable and bounded;
 * frequencies ``f = exp(phi)`` (non-periodic octaves only: a periodic octave's period is static);
-* z slices as they are; normal-map depth ``exp(psi)``; the tone curve by softmax logits (``tone.py``).
+* z slices as they are; normal-map depth ``exp(psi)``; the tone curve by softmax logits (``tone.py``);
+* photo targets (``photo.py``): light elevation ``(pi / 2) sigmoid(epsilon)`` (inside (0, 90) degrees),
+  azimuth as it is (radians; decoded modulo 360 degrees); ambient, diffuse, specular strength and
+  shininess each ``exp`` of a free number (shininess clipped to [1, 1e4]); the albedo ramp per channel
+  as ``K + 1`` softmax logits whose cumulative sums are ``K`` non-decreasing knots in (0, 1)
+  (``tone.curve_from_logits`` without a slope floor). "albedo" and "diffuse" are not freed together
+  (a brighter albedo under a dimmer light is the same photo). When the config has no ramp, the fit
+  starts from the histogram match of each channel: knot ``i`` is the photo's channel quantile at the
+  start height's CDF at ``i / (K - 1)``, divided by the start render's mean shading.
 
 Only what the loss needs is computed: the images come from ``texture.target_images`` for the target
 kinds present (a fit with height targets never builds the normal map or the render); a fit whose free
@@ -44,6 +52,7 @@ import optax
 
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
+from asphaltfit._src.photo import PhotoParams, photo_params
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.height import HeightParams, check_aliasing, height_params, noise_basis
 from asphaltfit._src.references import fingerprint_kind, reference_stats
@@ -81,20 +90,23 @@ class Fit:
     step_refs: Callable[[FitState, Any], tuple[FitState, dict]]  # step with the references as an argument
     refs: tuple  # per target, {statistic: array}: the references ``step`` closes over
     targets: tuple  # the config_lib.Target of each reference, after defaults and --reference
+    images: Callable[[dict], dict] | None = None  # {kind: image} the targets compare, config's noise realization
 
 
-def fit_targets(cfg: config_lib.Config, reference: str | None = None) -> list[config_lib.Target]:
+def fit_targets(
+    cfg: config_lib.Config, reference: str | None = None, *, kind: str | None = None
+) -> list[config_lib.Target]:
     """The config's targets with ``reference`` (if given) replacing the first one's and default weights filled.
 
-    A fingerprint's kind overrides the target's; with no [[fit.targets]] a reference becomes a height
-    target.
+    The reference's kind: ``kind`` when given, else a fingerprint's own, else the first target's; with no
+    [[fit.targets]] a reference becomes a target of that kind (height by default).
     """
     fc = cfg.fit
     targets = list(fc.targets)
     if reference is not None:
         if not targets:
-            targets = [config_lib.Target(str(Path(reference).resolve()), "height", ())]
-        kind = fingerprint_kind(reference, targets[0].kind)
+            targets = [config_lib.Target(str(Path(reference).resolve()), kind or "height", ())]
+        kind = kind or fingerprint_kind(reference, targets[0].kind)
         weights = targets[0].weights if kind == targets[0].kind else ()  # another kind: its default weights
         targets[0] = config_lib.Target(str(Path(reference).resolve()), kind, weights)
     if not targets:
@@ -114,8 +126,11 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
         )
     if "depth" in free and not any(t.kind in ("normal", "photo") for t in targets):
         raise UserError(cfg.path, "fit.free: 'depth' only matters for normal or photo targets")
-    if any(t.kind == "photo" for t in targets):
-        raise UserError(cfg.path, "fit: photo targets are not supported yet (use height or normal targets)")
+    photo_free = sorted(free & set(config_lib.PHOTO_FREE))
+    if photo_free and not any(t.kind == "photo" for t in targets):
+        raise UserError(cfg.path, f"fit.free: {photo_free} only matter for photo targets")
+    if {"albedo", "diffuse"} <= free:
+        raise UserError(cfg.path, "fit.free: 'albedo' and 'diffuse' are confounded (light strength vs albedo scale): fix one")
 
 
 def _optimizer(fc: config_lib.FitConfig, steps: int) -> optax.GradientTransformation:
@@ -142,8 +157,9 @@ class _Parametrization:
     dtype: Any
     random_realization: bool
 
-    def start(self, tone_start=None) -> dict[str, jax.Array]:
-        """The free parameters at the config's values (``tone_start``: knots for a config without a curve)."""
+    def start(self, tone_start=None, albedo_start=None) -> dict[str, jax.Array]:
+        """The free parameters at the config's values (``tone_start``, ``albedo_start``: knots for a config
+        without a curve or ramp)."""
         cfg, free = self.cfg, self.free
         amps0 = self.amplitudes0
         params: dict[str, np.ndarray] = {"log_amp": np.log(np.maximum(amps0, amps0.max() * 1e-12) / amps0.sum())}
@@ -159,6 +175,17 @@ class _Parametrization:
             params["z"] = np.asarray([o.z for o in cfg.octaves], np.float64)
         if "depth" in free:
             params["log_depth"] = np.asarray(math.log(max(cfg.depth, 1e-6)))
+        ph = cfg.photo
+        if "light_direction" in free:
+            e = min(max(ph.elevation_deg / 90.0, 1e-4), 1 - 1e-4)
+            params["elevation"] = np.asarray(math.log(e / (1 - e)))
+            params["azimuth"] = np.asarray(math.radians(ph.azimuth_deg))
+        for name in ("ambient", "diffuse", "specular", "shininess"):
+            if name in free:
+                params[f"log_{name}"] = np.asarray(math.log(max(getattr(ph, name), 1e-4)))
+        if "albedo" in free:
+            ramp = np.asarray(ph.ramp if albedo_start is None else albedo_start, np.float64).reshape(-1, 3)
+            params["albedo"] = np.stack([tone.logits_from_curve(ramp[:, c], floor=0.0) for c in range(3)], axis=1)
         return {k: jnp.asarray(v, self.dtype) for k, v in params.items()}
 
     @property
@@ -202,7 +229,25 @@ class _Parametrization:
         else:
             curve = jnp.asarray(cfg.tone if cfg.tone else np.zeros(0), dtype)
         depth = jnp.exp(p["log_depth"]) if "log_depth" in p else jnp.asarray(max(cfg.depth, 1e-6), dtype)
-        return TextureParams(self.octaves(p, key), curve, depth)
+        return TextureParams(height=self.octaves(p, key), tone=curve, depth=depth, photo=self.photo(p))
+
+    def photo(self, p: dict) -> PhotoParams:
+        """The photo render's parameters: the free ones decoded (module docstring), the rest the config's."""
+        fixed = photo_params(self.cfg.photo, dtype=self.dtype)
+        values = fixed._asdict()
+        if "elevation" in p:
+            values["elevation"] = (0.5 * math.pi) * jax.nn.sigmoid(p["elevation"])
+            values["azimuth"] = p["azimuth"]
+        for name in ("ambient", "diffuse", "specular"):
+            if f"log_{name}" in p:
+                values[name] = jnp.exp(p[f"log_{name}"])
+        if "log_shininess" in p:
+            values["shininess"] = jnp.clip(jnp.exp(p["log_shininess"]), 1.0, 1e4)
+        if "albedo" in p:
+            values["albedo"] = jnp.stack(
+                [tone.curve_from_logits(p["albedo"][:, c], floor=0.0) for c in range(3)], axis=1
+            )
+        return PhotoParams(**values)
 
     def decode(self, p: dict) -> dict:
         hp = self.octaves(p, jax.random.PRNGKey(0))
@@ -215,6 +260,14 @@ class _Parametrization:
             out["tone"] = [round(float(v), 6) for v in np.asarray(tone.curve_from_logits(p["tone"]))]
         if "log_depth" in p:
             out["depth"] = float(np.exp(np.asarray(p["log_depth"])))
+        if self.free & set(config_lib.PHOTO_FREE):
+            ph = self.photo(p)
+            out["photo"] = {
+                "elevation_deg": float(np.degrees(np.asarray(ph.elevation))),
+                "azimuth_deg": float(np.mod(np.degrees(np.asarray(ph.azimuth)), 360.0)),
+                **{k: float(np.asarray(getattr(ph, k))) for k in ("ambient", "diffuse", "specular", "shininess")},
+                "albedo": [[round(float(v), 6) for v in knot] for knot in np.asarray(ph.albedo)],
+            }
         return out
 
 
@@ -224,10 +277,12 @@ def make_fit(
     size: int | None = None,
     steps: int | None = None,
     reference: str | None = None,
+    kind: str | None = None,
     dtype=jnp.float32,
     ref_stats: list[dict[str, np.ndarray]] | None = None,
 ) -> Fit:
-    """Builds the fit described by ``cfg.fit`` (``size``/``steps``/``reference`` override it).
+    """Builds the fit described by ``cfg.fit`` (``size``/``steps``/``reference``/``kind`` override it;
+    ``kind`` is the reference's).
 
     Raises:
       UserError: the config has no [fit] or no targets, a free parameter that cannot be fitted, or a bad
@@ -236,7 +291,7 @@ def make_fit(
     fc = cfg.fit
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
-    targets = fit_targets(cfg, reference)
+    targets = fit_targets(cfg, reference, kind=kind)
     _check_free(cfg, targets)
     size = int(size or fc.size)
     steps = int(steps or fc.steps)
@@ -260,7 +315,9 @@ def make_fit(
     if not moves_noise and not par.random_realization:
         start = par.start()
         bases = jnp.stack([noise_basis(par.octaves(start, key0, o), spec.height, size) for o in offsets])
-    params0 = par.start(_matched_tone(cfg, par, targets, ref_stats, bases, size) if bases is not None else None)
+    tone0 = _matched_tone(cfg, par, targets, ref_stats, bases, size) if bases is not None else None
+    albedo0 = _matched_albedo(cfg, par, spec, targets, ref_stats, bases, size, tone0) if bases is not None else None
+    params0 = par.start(tone0, albedo0)
     tx = _optimizer(fc, steps)
 
     def images(p, key, which=kinds):
@@ -315,7 +372,39 @@ def make_fit(
         step_refs=step_refs,
         refs=refs,
         targets=tuple(targets),
+        images=jax.jit(lambda p: target_images(spec, _own_realization(par, p), kinds, size)),
     )
+
+
+def _own_realization(par: _Parametrization, p: dict) -> TextureParams:
+    """The texture of free parameters ``p`` in the config's own noise realization (its offsets)."""
+    tp = par.texture(p, jax.random.PRNGKey(0))
+    offsets = np.asarray([o.offset for o in par.cfg.octaves], np.float64).reshape(-1, 2)
+    return tp._replace(height=par.octaves(p, jax.random.PRNGKey(0), offsets))
+
+
+def _matched_albedo(cfg, par: _Parametrization, spec, targets, ref_stats, bases, size: int, tone0) -> np.ndarray | None:
+    """Albedo knots whose render histogram-matches the first photo reference's channels (module docstring);
+    None when the albedo is not free, the config has a ramp, or no photo reference has channel quantiles."""
+    if cfg.photo.albedo is not None or "albedo" not in par.free:
+        return None
+    for t, ref in zip(targets, ref_stats, strict=True):
+        if t.kind == "photo" and "channel_quantiles" in ref:
+            p = par.start(tone0)
+            tp = par.texture(p, jax.random.PRNGKey(0))
+            white = tp.photo._replace(albedo=jnp.ones_like(tp.photo.albedo))
+            start = jax.jit(lambda tp, b: target_images(spec, tp, ("height", "photo"), size, basis=b))
+            imgs = start(tp._replace(photo=white), bases[0])
+            h = np.sort(np.asarray(imgs["height"], np.float64).ravel())
+            shade = max(float(np.mean(np.asarray(imgs["photo"], np.float64))), 1e-6)
+            k = np.asarray(cfg.photo.ramp).shape[0]
+            x = np.linspace(0, 1, k)
+            cdf = np.searchsorted(h, x, side="right") / h.size  # the start height's CDF at the ramp's knots
+            q = np.asarray(ref["channel_quantiles"], np.float64).reshape(3, -1)
+            probs = (np.arange(q.shape[1]) + 0.5) / q.shape[1]
+            knots = np.stack([np.interp(cdf, probs, q[c]) for c in range(3)], axis=1) / shade
+            return np.clip(np.maximum.accumulate(knots, axis=0), 1e-3, 1.0)
+    return None
 
 
 def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: int) -> np.ndarray | None:

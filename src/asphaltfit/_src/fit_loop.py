@@ -2,7 +2,9 @@
 
 ``run_fit(cfg, out_dir)`` steps ``fit.make_fit``'s pure ``step`` to completion and writes, in
 ``out_dir``: ``fitted.toml`` (a complete config that reproduces the result), ``history.csv`` (loss and
-every statistic's distance per step) and ``checkpoint.npz`` (the whole ``FitState``, written every
+every statistic's distance per step), for a photo target ``photo.png`` (the fitted texture rendered
+exactly as it was compared with the photo, at the fit size, in the config's own noise realization:
+linear RGB clipped to [0, 1], sRGB encoded) and ``checkpoint.npz`` (the whole ``FitState``, written every
 ``fit.checkpoint_seconds``, so ``resume=True`` continues where a killed fit stopped and reproduces the
 uninterrupted fit exactly). SIGINT and SIGTERM stop after the current step, keeping what was reached.
 Every file is written atomically (``files.py``).
@@ -28,6 +30,7 @@ import numpy as np
 
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import files
+from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import FitState, fit_targets, make_fit
 from asphaltfit._src.progress import Progress
@@ -67,8 +70,19 @@ def fitted_config(cfg: config_lib.Config, values: dict, targets=None) -> config_
         for k, o in enumerate(cfg.octaves)
     )
     fit = cfg.fit if targets is None else dataclasses.replace(cfg.fit, targets=tuple(targets))
+    photo = cfg.photo
+    if "photo" in values:
+        v = values["photo"]
+        photo = dataclasses.replace(
+            photo,
+            elevation_deg=round(v["elevation_deg"], 6),
+            azimuth_deg=round(v["azimuth_deg"], 6),
+            **{k: round(v[k], 8) for k in ("ambient", "diffuse", "specular", "shininess")},
+            albedo=tuple(tuple(knot) for knot in v["albedo"]) if "albedo" in cfg.fit.free else photo.albedo,
+        )
     return dataclasses.replace(
         cfg,
+        photo=photo,
         octaves=octaves,
         tone=tuple(values["tone"]) if "tone" in values else cfg.tone,
         depth=round(values["depth"], 6) if "depth" in values else cfg.depth,
@@ -82,10 +96,10 @@ def fitted_document(cfg: config_lib.Config, values: dict, out_dir: Path, targets
     return config_lib.config_document(fitted_config(cfg, values, targets), relative_to=out_dir)
 
 
-def _digest(cfg: config_lib.Config, size: int, reference: str | None) -> str:
+def _digest(cfg: config_lib.Config, size: int, reference: str | None, kind: str | None = None) -> str:
     """What a checkpoint must belong to: the config (its step count aside), the fitting size and reference."""
     doc = config_lib.config_document(dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, steps=1)))
-    blob = json.dumps([doc, size, reference], sort_keys=True).encode()
+    blob = json.dumps([doc, size, reference] + ([kind] if kind else []), sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
@@ -138,6 +152,7 @@ def run_fit(
     steps: int | None = None,
     size: int | None = None,
     reference: str | None = None,
+    kind: str | None = None,
     resume: bool = False,
     progress: bool = True,
 ) -> FitResult:
@@ -152,8 +167,8 @@ def run_fit(
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
     total_steps = int(steps or fc.steps)
-    fit = make_fit(cfg, size=size, steps=total_steps, reference=reference)
-    digest = _digest(cfg, fit.size, reference)
+    fit = make_fit(cfg, size=size, steps=total_steps, reference=reference, kind=kind)
+    digest = _digest(cfg, fit.size, reference, kind)
     ckpt = out / "checkpoint.npz"
     state = fit.init()
     history: list[dict] = []
@@ -201,8 +216,19 @@ def run_fit(
     values = fit.decode(state.params)
     doc = fitted_document(cfg, values, out, fit.targets)
     files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
+    if any(t.kind == "photo" for t in fit.targets):
+        write_png_rgb(out / "photo.png", srgb_encode_u8(fit.images(state.params)["photo"]))
     seconds = history[-1]["seconds"] if history else 0.0
     return FitResult(doc, history, int(state.step), seconds, stop["signal"] is not None, stopped)
+
+
+def write_png_rgb(path: Path, rgb8: np.ndarray) -> None:
+    """Writes an [H, W, 3] uint8 array as an RGB PNG, atomically."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb8, dtype=np.uint8), mode="RGB").save(buf, format="PNG")
+    files.write_bytes(path, buf.getvalue())
 
 
 def _main_thread() -> bool:

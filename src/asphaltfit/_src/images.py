@@ -19,7 +19,8 @@ Conventions, stated once for the module:
 * ``kind="photo"`` -> float32 ``[H, W]`` linear luminance: coded values are decoded from sRGB (``c /
   12.92`` for ``c <= 0.04045``, else ``((c + 0.055) / 1.055)^2.4``) and weighted with the Rec.709 /
   sRGB weights ``0.2126, 0.7152, 0.0722`` (grey files: the decoded grey). Float data is taken as
-  already linear.
+  already linear. With ``rgb=True``: float32 ``[H, W, 3]`` linear RGB instead (a grey file's grey in
+  all three channels), what photo targets compare colour with.
 * Alpha is ignored everywhere; palette, CMYK and other colour modes are converted to RGB;
   multi-frame files give their first frame.
 * Images smaller than ``MIN_SIDE`` x ``MIN_SIDE`` = 16 x 16 are refused: the multi-scale statistics
@@ -117,7 +118,7 @@ def _reason(e: BaseException) -> str:
 
 
 # ------------------------------------------------------------------------------------------- public
-def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl") -> np.ndarray:
+def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl", rgb: bool = False) -> np.ndarray:
     """Reads a height map, normal map or photo as float32 (module docstring for every convention).
 
     Args:
@@ -127,6 +128,7 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
         [H, W] linear luminance.
       convention: normal maps only: "opengl" (+Y green, default) or "directx" (green flipped on
         reading).
+      rgb: photos only: return [H, W, 3] linear RGB rather than its luminance.
 
     Returns:
       A C-contiguous float32 array.
@@ -196,7 +198,10 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
     elif kind == "photo":
         if coded:
             array = srgb_decode(array)
-        out = luminance(array) if array.ndim == 3 else array
+        if rgb:
+            out = array if array.ndim == 3 else np.repeat(array[..., None], 3, axis=-1)
+        else:
+            out = luminance(array) if array.ndim == 3 else array
     else:
         if array.ndim != 3:
             raise UserError(where, "a normal map needs 3 colour channels (RGB); this image has one")

@@ -1,7 +1,7 @@
 """References: what a texture is compared with, read from an image or a fingerprint JSON.
 
 A reference is a path and a kind (``"height"``, ``"normal"`` or ``"photo"``). An image is read with
-``images.read_image`` (heights and photo luminance [H, W], normals [H, W, 3], float32) and its statistics
+``images.read_image`` (heights [H, W], normals [H, W, 3], photos [H, W, 3] linear RGB, float32) and its statistics
 measured at the size asked for (area-resampled, ``fingerprint.measure``); a fingerprint carries the
 statistics at the sizes it was measured at and no pixels. The fit, the batch fit and the preview read
 references only through this module.
@@ -65,7 +65,7 @@ def read_reference(path: str | os.PathLike, kind: str) -> Reference:
         if fp.get("kind") != kind:
             raise UserError(str(path), f"is a {fp.get('kind')} fingerprint, but the target's kind is {kind!r}")
         return Reference(path, kind, fingerprint=fp)
-    return Reference(path, kind, image=images.read_image(path, kind=kind))
+    return Reference(path, kind, image=images.read_image(path, kind=kind, rgb=kind == "photo"))
 
 
 def reference_stats(path: str | os.PathLike, kind: str, size: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:

@@ -2,9 +2,12 @@
 
 Conventions, stated once for the whole module:
 
-* **One image per call.** A height map or photo luminance is ``[H, W]``; a normal map is ``[H, W,
-  3]`` (unit vectors in the OpenGL tangent frame: x along increasing column, y up = decreasing row,
-  z out of the surface). Rows are image y going down, as stored. Batch with ``jax.vmap``; every
+* **One image per call.** A height map is ``[H, W]``; a normal map is ``[H, W, 3]`` (unit vectors in
+  the OpenGL tangent frame: x along increasing column, y up = decreasing row, z out of the surface);
+  a photo is ``[H, W, 3]`` linear RGB (sRGB decoded) or ``[H, W]`` linear luminance (a grey photo).
+  Every scalar statistic of a photo (spectra, quantiles, pyramids) measures its Rec.709 luminance
+  ``0.2126 R + 0.7152 G + 0.0722 B``; the colour statistics measure the RGB (a grey photo's is its
+  luminance in all three channels). Rows are image y going down, as stored. Batch with ``jax.vmap``; every
   function here is a kernel for one image and vmaps (the CPU sort callback included).
 * **Pixel units.** Frequencies are in cycles per pixel, slopes in height units per pixel. Two images
   are comparable when they have the same pixel size (compare a 512 texture with the scan resampled
@@ -56,6 +59,19 @@ Statistics (``N = min(H, W)``):
 ``normal_band_power_db`` [K] (normal maps)
     ``10 log10((B_k(nx) + B_k(ny)) / 2 + EPS)`` with ``B_k`` the band means of ``P`` above: the
     spectrum of the tangential (slope) part of the normals.
+``hann_orientation_db`` [S], ``S = ORIENTATIONS = 8``
+    How the power is spread over orientations: the Hann-windowed periodogram ``P`` above, in the
+    octave bands ``k`` whose lower edge is at least ``4 / N`` (the lowest two bands hold too few
+    frequencies to have an orientation) and sectors ``s`` of the frequency angle ``theta = atan2(fy,
+    fx) mod pi``, ``|theta - s pi / S| < pi / (2 S)`` (mod pi; s = 0 is horizontal frequency, change
+    along the columns); ``D_ks = 10 log10(mean_{band k, sector s} P + EPS)``; value ``mean_k (D_ks -
+    mean_s D_ks)``: 0 in every sector for an isotropic image. A photo's shading under a directional
+    light is a directional derivative of the height, whose power lies along the light's azimuth: this
+    sees the azimuth modulo pi.
+``channel_quantiles`` [3 Q], ``chroma_quantiles`` [2 Q] (photos)
+    The quantiles (as ``quantiles``) of R, of G and of B, concatenated; and of the chromaticities ``r
+    = R / (R + G + B)`` and ``g = G / (R + G + B)`` (1/3 where the sum is 0): colour apart from
+    brightness.
 ``pyramid_var_db``, ``pyramid_skew``, ``pyramid_kurt`` [L], ``L = floor(log2 N) - 3``
     Marginal moments of the bands of a filter-subtract-decimate pyramid (Anderson et al. 1984), in
     the spirit of Portilla & Simoncelli's marginal statistics: ``g_0 = h``; ``B`` the separable
@@ -101,10 +117,12 @@ import numpy as np
 from jax import lax
 
 from asphaltfit._src import pyramid
-from asphaltfit._src.numerics import safe_sqrt
+from asphaltfit._src.color import luminance
+from asphaltfit._src.numerics import safe_ratio, safe_sqrt
 
 EPS = 1e-12
 QUANTILE_COUNT = 64
+ORIENTATIONS = 8
 HISTOGRAM_LEVELS = 256  # the 8-bit levels
 
 _BINOMIAL = (1.0 / 16, 4.0 / 16, 6.0 / 16, 4.0 / 16, 1.0 / 16)  # [1, 4, 6, 4, 1] / 16, sums to 1
@@ -179,6 +197,44 @@ def _band_means(x: jax.Array, *, window: bool) -> jax.Array:
     )[:k_count]
     counts = np.bincount(ids.ravel(), weights=weight.ravel(), minlength=k_count + 1)[:k_count]
     return sums / jnp.asarray(counts, dtype)
+
+
+@functools.lru_cache(maxsize=64)
+def _orientation_layout(height: int, width: int) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """For the rfft2 half plane: the (band, sector) cell of each frequency (``bands * S`` where in none,
+    module docstring), the Hermitian weight, the number of bands used and ``S``."""
+    band_ids, weight, k_count = _band_layout(height, width)
+    n = min(height, width)
+    bands = sum(1 for k in range(k_count) if 2.0 ** -(k + 1) >= 4.0 / n)
+    fy = np.fft.fftfreq(height)[:, None]
+    fx = np.fft.rfftfreq(width)[None, :]
+    theta = np.mod(np.arctan2(fy, fx), np.pi)
+    sector = np.mod(np.floor(theta / (np.pi / ORIENTATIONS) + 0.5), ORIENTATIONS).astype(np.int32)
+    ids = np.where(band_ids < bands, band_ids * ORIENTATIONS + sector, bands * ORIENTATIONS).astype(np.int32)
+    return ids, weight, bands, ORIENTATIONS
+
+
+def hann_orientation_db(image: jax.Array) -> jax.Array:
+    """Relative Hann-windowed power per orientation sector, in dB (module docstring), [S]."""
+    _check_image(image, 2, "hann_orientation_db")
+    height, width = image.shape
+    dtype = image.dtype
+    w = np.outer(_hann(height), _hann(width))
+    x = (image - jnp.mean(image)) * jnp.asarray(w, dtype)
+    spectrum = jnp.fft.rfft2(x)
+    power = (jnp.real(spectrum) ** 2 + jnp.imag(spectrum) ** 2) / float(np.sum(w**2))
+    ids, weight, bands, sectors = _orientation_layout(height, width)
+    cells = bands * sectors
+    sums = jax.ops.segment_sum((power * jnp.asarray(weight, dtype)).ravel(), jnp.asarray(ids.ravel()), cells + 1)
+    counts = np.bincount(ids.ravel(), weights=weight.ravel(), minlength=cells + 1)[:cells]
+    db = _to_db(sums[:cells] / jnp.asarray(np.maximum(counts, 1.0), dtype)).reshape(bands, sectors)
+    return jnp.mean(db - jnp.mean(db, axis=1, keepdims=True), axis=0)
+
+
+def chromaticity(rgb: jax.Array) -> jax.Array:
+    """``[..., 2]`` chromaticities ``(R, G) / (R + G + B)`` of linear RGB ``[..., 3]`` (1/3 where the sum is 0)."""
+    total = rgb[..., 0] + rgb[..., 1] + rgb[..., 2]
+    return jnp.stack([safe_ratio(rgb[..., c], total, 0.0) + jnp.where(total > 0, 0.0, 1.0 / 3) for c in (0, 1)], -1)
 
 
 def _argsort_ranks_numpy(values: np.ndarray, ranks: np.ndarray) -> np.ndarray:
@@ -396,7 +452,8 @@ class Statistic:
 
     Attributes:
       name: its name in configs, fingerprints and metrics.
-      kinds: the image kinds it measures (``"height"`` and ``"photo"``: [H, W]; ``"normal"``: [H, W, 3]).
+      kinds: the image kinds it measures (``"height"``: [H, W]; ``"normal"``: [H, W, 3]; ``"photo"``: [H, W, 3]
+        linear RGB, whose luminance [H, W] the scalar statistics see).
       min_size: the smallest short side (pixels) it accepts.
       distance: ``(a, b) -> scalar`` in the statistic's own units.
       compute: ``(image, *, window, shared) -> array``; ``shared`` is a dict, new for every call, in which
@@ -435,6 +492,23 @@ _SCALAR = ("height", "photo")  # heights and photo luminance are both [H, W] sca
 
 def _moment(index: int):
     return lambda image, *, shared, **_: _moments(image, shared)[index]
+
+
+def _rgb(image, shared):
+    """The photo's RGB: ``shared["rgb"]`` (set by ``_image_stats`` for an RGB photo), else grey in 3 channels."""
+    if "rgb" in shared:
+        return shared["rgb"]
+    return jnp.stack([image, image, image], axis=-1)
+
+
+def _channel_quantiles(image, *, shared, **_):
+    rgb = _rgb(image, shared)
+    return jnp.concatenate([quantiles(rgb[..., c]) for c in range(3)])
+
+
+def _chroma_quantiles(image, *, shared, **_):
+    chroma = chromaticity(_rgb(image, shared))
+    return jnp.concatenate([quantiles(chroma[..., c]) for c in range(2)])
 
 
 def _normal_band_power_db(normals, *, window, shared):
@@ -491,9 +565,34 @@ for _stat in (
             min_size=16,  # L = floor(log2 N) - 3 >= 1
             distance=rms_distance,
             compute=_moment(index),
-            default_for=() if name == "pyramid_var_db" else _SCALAR,
+            # photos: left out of the defaults for compile time (13 s on two loaded cores) and step time
+            default_for=() if name == "pyramid_var_db" else ("height",),
         )
         for index, name in enumerate(("pyramid_var_db", "pyramid_skew", "pyramid_kurt"))
+    ),
+    Statistic(
+        name="hann_orientation_db",
+        kinds=_SCALAR,
+        min_size=32,  # at least one band with 4 / N <= 2^-(k+1)
+        distance=rms_distance,
+        compute=lambda image, **_: hann_orientation_db(image),
+        default_for=("photo",),
+    ),
+    Statistic(
+        name="channel_quantiles",
+        kinds=("photo",),
+        min_size=1,
+        distance=wasserstein1,
+        compute=_channel_quantiles,
+        default_for=("photo",),
+    ),
+    Statistic(
+        name="chroma_quantiles",
+        kinds=("photo",),
+        min_size=1,
+        distance=wasserstein1,
+        compute=_chroma_quantiles,
+        default_for=("photo",),
     ),
     Statistic(
         name="normal_band_power_db",
@@ -560,16 +659,22 @@ def _validate(image, kind: str, which: tuple[str, ...]) -> None:
         raise ValueError(f"image_stats: {unknown} not statistics of kind {kind!r}; available: {available_stats(kind)}")
     if not which:
         raise ValueError("image_stats: which is empty")
-    ndim = 3 if kind == "normal" else 2
     if kind == "normal" and (image.ndim != 3 or image.shape[-1] != 3):
         raise ValueError(f"image_stats: a normal map is [H, W, 3], got shape {tuple(image.shape)}")
+    if kind == "photo" and not (image.ndim == 2 or (image.ndim == 3 and image.shape[-1] == 3)):
+        raise ValueError(f"image_stats: a photo is [H, W, 3] linear RGB or [H, W] luminance, got {tuple(image.shape)}")
+    ndim = 3 if kind == "normal" else 2
+    probe = image[..., 0] if kind == "photo" and image.ndim == 3 else image
     for name in which:
-        _check_image(image, ndim, name)
+        _check_image(probe, ndim, name)
 
 
-@functools.partial(jax.jit, static_argnames=("which", "window"))
-def _image_stats(image, *, which, window):
+@functools.partial(jax.jit, static_argnames=("which", "window", "rgb_photo"))
+def _image_stats(image, *, which, window, rgb_photo):
     shared: dict = {}
+    if rgb_photo:  # scalar statistics see the luminance, colour statistics the RGB
+        shared["rgb"] = image
+        image = luminance(image)
     return {name: STATISTICS[name].compute(image, window=window, shared=shared) for name in which}
 
 
@@ -585,7 +690,8 @@ def image_stats(
     Traceable (call it inside a jitted, differentiated loss) and jitted itself; vmap for a batch.
 
     Args:
-      image: "height" or "photo": [H, W] float; "normal": [H, W, 3] float unit vectors.
+      image: "height": [H, W] float; "normal": [H, W, 3] float unit vectors; "photo": [H, W, 3] linear RGB
+        (or [H, W] luminance).
       kind: static, "height", "normal" or "photo".
       which: static sequence of names from ``available_stats(kind)`` (``default_stats(kind)`` is a good
         start).
@@ -601,8 +707,9 @@ def image_stats(
     which = tuple(which)
     image = jnp.asarray(image) if not isinstance(image, jax.Array) else image
     _validate(image, kind, which)
-    # "photo" statistics are the "height" definitions on luminance: one compiled program serves both.
-    out = _image_stats(image, which=which, window=bool(window))
+    # "photo" statistics are the "height" definitions on luminance (an RGB photo's taken inside).
+    rgb_photo = kind == "photo" and image.ndim == 3
+    out = _image_stats(image, which=which, window=bool(window), rgb_photo=rgb_photo)
     return {name: out[name] for name in which}
 
 
@@ -629,7 +736,7 @@ def stat_shapes(kind: str, size: tuple[int, int]) -> dict[str, tuple[int, ...]]:
         raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
     height, width = size
     which = tuple(n for n in AVAILABLE_STATS[kind] if min(height, width) >= MIN_SIZE[n])
-    shape = (height, width, 3) if kind == "normal" else (height, width)
+    shape = (height, width, 3) if kind in ("normal", "photo") else (height, width)
     spec = jax.ShapeDtypeStruct(shape, jnp.float32)
     out = jax.eval_shape(functools.partial(image_stats, kind=kind, which=which), spec)
     return {k: tuple(v.shape) for k, v in out.items()}

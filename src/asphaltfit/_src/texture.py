@@ -5,6 +5,7 @@ Every verb (fit, export, preview, batch) makes its textures here and nowhere els
     raw     = sum_k a_k noise_k(x, y)                 # height.py, over the noise-basis registry
     height  = tone(normalize(raw))                    # [0, 1], what height.png stores
     normals = normal_map(height, depth, stencil)      # what normal.png stores (OpenGL tangent space)
+    photo   = render_photo(height, normals, light, albedo ramp)   # photo.py: top-down, one light, linear RGB
 
 :class:`TextureSpec` is static and hashable (octave structure, tone-curve length, stencil, wrap): it is
 closed over at trace time, so a change of structure is a new program and a change of a number is not.
@@ -13,7 +14,7 @@ kinds, size)`` returns the image each target kind is compared with; the kind swi
 :data:`TARGET_KINDS` alone, and only what the requested kinds need is computed (a height target never
 builds the normal map).
 
-Conventions: images are (H, W) (heights) or (H, W, 3) (normals), row 0 at the top; see ``height.py``
+Conventions: images are (H, W) (heights) or (H, W, 3) (normals, linear RGB photos), row 0 at the top; see ``height.py``
 for the pixel grid and ``normals.py`` for the normal convention. Heights are [0, 1] floats, not
 quantized. ``raw_height_tiled`` is the same raw sum computed window by window (exports at 16K pixels):
 windows join bit for bit.
@@ -42,6 +43,7 @@ from asphaltfit._src.height import (
 )
 from asphaltfit._src.normals import normal_map
 from asphaltfit._src.numerics import safe_ratio
+from asphaltfit._src.photo import PhotoParams, photo_params, render_photo
 from asphaltfit._src.scene import render
 
 __all__ = [
@@ -57,6 +59,7 @@ __all__ = [
     "texture_height",
     "texture_normals",
     "texture_render",
+    "texture_photo",
 ]
 
 
@@ -69,12 +72,14 @@ class TextureSpec:
       tone_knots: knots of the tone curve; 0 for none.
       stencil: the normal-map stencil (``normals.STENCILS``).
       wrap: whether the normal map wraps at the edges (the texture tiles).
+      photo_effects: the photo render's static shading terms (``photo.PHOTO_EFFECTS``).
     """
 
     height: HeightSpec
     tone_knots: int
     stencil: str
     wrap: bool
+    photo_effects: tuple[str, ...] = ("diffuse", "specular")
 
 
 class TextureParams(NamedTuple):
@@ -83,12 +88,15 @@ class TextureParams(NamedTuple):
     height: HeightParams  # octave amplitudes (K,), frequencies (K,), z (K,), offsets (K, 2)
     tone: jax.Array  # (tone_knots,) curve outputs at evenly spaced inputs; (0,) for no curve
     depth: jax.Array  # () normal-map depth: the height of 1.0 in pixel spacings
+    photo: PhotoParams | None = None  # light, material and albedo ramp of photo targets (photo.py)
 
 
 def texture_spec(cfg, *, tone_knots: int | None = None) -> TextureSpec:
     """The static structure of config ``cfg`` (``tone_knots`` overrides the curve's length)."""
     knots = len(cfg.tone or ()) if tone_knots is None else int(tone_knots)
-    return TextureSpec(height=cfg.spec, tone_knots=knots, stencil=cfg.stencil, wrap=cfg.wrap)
+    return TextureSpec(
+        height=cfg.spec, tone_knots=knots, stencil=cfg.stencil, wrap=cfg.wrap, photo_effects=cfg.photo.effects
+    )
 
 
 def texture_params(cfg, *, dtype=jnp.float32) -> TextureParams:
@@ -97,6 +105,7 @@ def texture_params(cfg, *, dtype=jnp.float32) -> TextureParams:
         height=height_params(cfg.octaves, dtype=dtype),
         tone=jnp.asarray(cfg.tone if cfg.tone else np.zeros(0), dtype),
         depth=jnp.asarray(cfg.depth, dtype),
+        photo=photo_params(cfg.photo, dtype=dtype),
     )
 
 
@@ -127,9 +136,16 @@ def _normal_target(spec, params, height, cache):
     return cache["normal"]
 
 
+def _photo_target(spec, params, height, cache):
+    if params.photo is None:
+        raise ValueError("target_images: a photo target needs TextureParams.photo (light, material, albedo ramp)")
+    normals = _normal_target(spec, params, height, cache)
+    return render_photo(height, normals, params.photo, effects=spec.photo_effects)
+
+
 #: The image each target kind is compared with: ``(spec, params, height, cache) -> image``; ``cache`` is
 #: a dict shared by the kinds of one call, so intermediates (the normal map) are computed once.
-TARGET_KINDS: dict[str, Callable] = {"height": _height_target, "normal": _normal_target}
+TARGET_KINDS: dict[str, Callable] = {"height": _height_target, "normal": _normal_target, "photo": _photo_target}
 
 
 def target_images(
@@ -197,6 +213,13 @@ def texture_height(cfg, size: int | None = None, *, dtype=jnp.float32) -> jax.Ar
 def texture_normals(cfg, height: jax.Array) -> jax.Array:
     """The config's tangent-space normal map of ``height`` (its depth, stencil and wrap)."""
     return normal_map(height, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
+
+
+def texture_photo(cfg, height: jax.Array, normals: jax.Array | None = None) -> jax.Array:
+    """The config's top-down photo render of ``height`` (its ``[photo]`` light and albedo ramp), linear RGB."""
+    if normals is None:
+        normals = texture_normals(cfg, height)
+    return render_photo(height, normals, photo_params(cfg.photo, dtype=height.dtype), effects=cfg.photo.effects)
 
 
 def texture_render(cfg, normals: jax.Array) -> jax.Array:
