@@ -35,7 +35,10 @@ HEIGHT_STATS = (
     " ps_cross_scale_phase, ps_band_energy_db"
 )
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
-FREE = '"amplitudes", "tone", "frequencies", "z", "depth"'
+FREE = (
+    '"amplitudes", "tone", "frequencies", "z", "depth", "light_direction", "ambient", "diffuse", "specular",'
+    ' "shininess", "albedo"'
+)
 KINDS_4D = 'octaves[0].kind: got "4d"; expected one of "2d", "3d", "ridged", "billow", "cracks", "plates"'
 WHOLE_2D = "an even whole number of cells across texture.size for a periodic 2d octave"
 
@@ -44,7 +47,7 @@ CASES = [
     # the document
     (
         'nme = "x"\n' + OCT,
-        'nme: unknown key; expected one of base, name, texture, octaves, tone, normal, scene, fit; try name = "x"',
+        'nme: unknown key; expected one of base, name, texture, octaves, tone, normal, scene, photo, fit; try name = "x"',
     ),
     ("name = 3\n" + OCT, "name: got 3; expected a string"),
     # [texture]
@@ -69,9 +72,14 @@ CASES = [
     ("octaves = [3]\n", "octaves[0]: got 3; expected a table"),
     (
         OCT + "amplitdue = 1.0\n",
-        "octaves[0].amplitdue: unknown key; expected one of kind, frequency, amplitude, z, offset, periodic, jitter,"
-        " width, sharpness, warp;"
+        "octaves[0].amplitdue: unknown key; expected one of name, kind, frequency, amplitude, z, offset, periodic,"
+        " jitter, width, sharpness, warp;"
         " try amplitude = 1.0",
+    ),
+    (OCT + "name = 3\n", "octaves[0].name: got 3; expected a string (its name in derived configs)"),
+    (
+        OCT + 'name = "a"\n' + OCT + 'name = "a"\n',
+        'octaves[1].name: got "a"; expected a name no other octave has',
     ),
     (OCT.replace('"2d"', '"4d"'), KINDS_4D),
     (OCT.replace('"2d"', '"3D"'), KINDS_4D.replace('"4d"', '"3D"') + '; try kind = "3d"'),
@@ -257,8 +265,24 @@ CASES = [
         'fit.targets[0].kind: got "hieght"; expected one of "height", "normal", "photo"; try kind = "height"',
     ),
     (
-        TARGET + 'kind = "photo"\n' + OCT,
-        'fit.targets[0].kind: got "photo" (photo targets are not supported yet); expected one of "height", "normal"',
+        "[photo]\nelevation_deg = 0\n" + OCT,
+        "photo.elevation_deg: got 0; expected a number in (0, 90]",
+    ),
+    (
+        "[photo]\nalbedo = [[0.2, 0.2, 0.2], [0.1, 0.3, 0.3]]\n" + OCT,
+        "photo.albedo: got [[0.2, 0.2, 0.2], [0.1, 0.3, 0.3]]; expected a list of at least 2 [r, g, b] knots in"
+        " [0, 1], each channel non-decreasing (linear RGB at evenly spaced heights)",
+    ),
+    (
+        '[fit]\nfree = ["amplitudes", "albedo", "diffuse"]\n' + TARGET + 'kind = "photo"\n' + OCT,
+        'fit.free: got ["amplitudes", "albedo", "diffuse"] (both: a brighter albedo under a dimmer light is the'
+        ' same photo (confounded)); expected either "albedo" or "diffuse" free; try free = ["amplitudes", "albedo"]',
+    ),
+    (
+        '[fit]\nfree = ["amplitudes", "ambient"]\n' + TARGET + OCT,
+        'fit.free: got ["amplitudes", "ambient"] (["ambient"], but no target is a photo: they only change the photo'
+        ' render); expected a [[fit.targets]] table with kind = "photo" when light or material parameters are'
+        ' free; try free = ["amplitudes"]',
     ),
     (
         TARGET + "weights = 3\n" + OCT,
@@ -289,8 +313,8 @@ CASES = [
     ),
     (
         '[fit]\nfree = ["amplitudes", "depth"]\n' + TARGET + OCT,
-        'fit.free: got ["amplitudes", "depth"] ("depth", but no target is a normal map: the depth only changes'
-        ' normals); expected a [[fit.targets]] table with kind = "normal" when "depth" is free;'
+        'fit.free: got ["amplitudes", "depth"] ("depth", but no target is a normal map or photo: the depth only'
+        ' changes normals); expected a [[fit.targets]] table with kind = "normal" or "photo" when "depth" is free;'
         ' try free = ["amplitudes"]',
     ),
     # base (the files it names: test_base_*)
@@ -363,7 +387,7 @@ def test_each_hint_is_toml_that_fixes_the_problem(tmp_path, text, message):
 def test_several_problems_reported_together_in_document_order(tmp_path):
     text = (
         'nme = "x"\n[texture]\nsize = "big"\n[normal]\nstencil = "sobel4"\n[scene.camera]\nfov_deg = 0\n'
-        '[fit]\noptimizer = "adma"\nfree = ["amplitudes", "frequencies"]\n[[fit.targets]]\nkind = "photo"\n'
+        '[fit]\noptimizer = "adma"\nfree = ["amplitudes", "frequencies"]\n[[fit.targets]]\nkind = "foto"\n'
         '[[octaves]]\nkind = "2d"\nfrequency = 0.013\namplitude = -1\nperiodic = true\n'
         "[[octaves]]\nkind = 3\n"
     )

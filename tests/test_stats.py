@@ -173,12 +173,68 @@ def test_normal_stats_match_numpy(dtype):
     assert_matches_reference(got, ref_stats(n, "normal"), dtype)
 
 
-def test_photo_stats_are_the_height_definitions():
+def ref_orientation_db(image, sectors=8):
+    """From stats.py's definition, on the full fft2 plane: Hann-windowed power, per (octave band with lower
+    edge >= 4 / N and k >= 1, angle sector of atan2(fy, fx) mod pi; Nyquist row and column out), dB, centred per band,
+    averaged over bands."""
+    h = np.asarray(image, np.float64)
+    height, width = h.shape
+    w = np.outer(np.sin(np.pi * np.arange(height) / height) ** 2, np.sin(np.pi * np.arange(width) / width) ** 2)
+    power = np.abs(np.fft.fft2(w * (h - h.mean()))) ** 2
+    fy, fx = np.fft.fftfreq(height)[:, None], np.fft.fftfreq(width)[None, :]
+    r = np.hypot(fy, fx)
+    theta = np.mod(np.arctan2(fy, fx), np.pi)
+    sector = np.mod(np.rint(theta / (np.pi / sectors)), sectors)
+    rows = []
+    for k in range(1, int(np.log2(min(height, width)))):
+        if 2.0 ** -(k + 1) < 4.0 / min(height, width):
+            break
+        band = (r >= 2.0 ** -(k + 1)) & (r < 2.0**-k) & (np.abs(fy) != 0.5) & (np.abs(fx) != 0.5)
+        d = np.array([10 * np.log10(power[band & (sector == s)].mean() / np.sum(w**2) + 1e-12) for s in range(sectors)])
+        rows.append(d - d.mean())
+    return np.mean(rows, axis=0)
+
+
+def ref_photo_stats(rgb):
+    rgb = np.asarray(rgb, np.float64)
+    lum = rgb @ np.array([0.2126, 0.7152, 0.0722])
+    total = rgb.sum(-1)
+    chroma = [np.where(total > 0, rgb[..., c] / np.where(total > 0, total, 1.0), 1 / 3) for c in (0, 1)]
+    return {
+        **ref_stats(lum, "height"),
+        "hann_orientation_db": ref_orientation_db(lum),
+        "channel_quantiles": np.concatenate([ref_quantiles(rgb[..., c]) for c in range(3)]),
+        "chroma_quantiles": np.concatenate([ref_quantiles(c) for c in chroma]),
+    }
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_photo_stats_match_numpy(dtype):
+    """An RGB photo: the scalar statistics are the height oracle's on Rec.709 luminance; orientation, channel
+    and chroma quantiles from their definitions (a directional, coloured image, non-square)."""
+    rng = np.random.default_rng(3)
+    base = smooth_random(rng, (48, 64), np.float64)
+    ramp = np.roll(base, 1, axis=1) - base  # a directional derivative: anisotropic power
+    rgb = np.stack([0.3 + 0.5 * base, 0.2 + 0.4 * base + ramp, 0.1 + 0.2 * base], axis=-1).astype(dtype)
+    rgb[0, 0] = 0.0  # a black pixel: chromaticity 1/3
+    with x64(dtype):
+        got = S.image_stats(jnp.asarray(rgb), kind="photo", which=ALL["photo"])
+    want = ref_photo_stats(rgb)
+    assert abs(want["hann_orientation_db"]).max() > 1.0  # the test image is anisotropic enough to matter
+    assert_matches_reference(got, want, dtype)
+
+
+def test_grey_photo_is_its_luminance_in_three_channels():
+    """[H, W] grey = the same grey in 3 channels (float32 roundoff of the luma weights' sum), and its
+    scalar statistics are exactly the height definitions."""
     p = smooth_random(np.random.default_rng(3), (32, 32))
     a = S.image_stats(p, kind="photo", which=ALL["photo"])
-    b = S.image_stats(p, kind="height", which=ALL["photo"])
+    b = S.image_stats(np.repeat(p[..., None], 3, axis=-1), kind="photo", which=ALL["photo"])
+    c = S.image_stats(p, kind="height", which=ALL["height"])
+    assert_matches_reference(b, {k: np.asarray(v, np.float64) for k, v in a.items()}, np.float32)  # roundoff
     for k in a:
-        np.testing.assert_array_equal(a[k], b[k])
+        if k in c:
+            np.testing.assert_array_equal(a[k], c[k])
 
 
 def test_quantiles_of_few_values_and_ties():

@@ -54,6 +54,7 @@ from asphaltfit._src.errors import UserError
 from asphaltfit._src.files import write_text
 from asphaltfit._src.images import read_image, resample, unit_normals
 from asphaltfit._src.normals import encode_normals
+from asphaltfit._src.progress import Progress
 
 FORMAT = "asphaltfit-fingerprint"
 VERSION = 1
@@ -75,8 +76,11 @@ def _reject_constant(name: str) -> float:
 
 
 # --------------------------------------------------------------------------------------- validation
-def _problems(fp: Any) -> list[str]:
-    """Every problem with a fingerprint dict, as short phrases (empty when valid)."""
+def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
+    """Every problem with a fingerprint dict, as short phrases (empty when valid). The lengths of the
+    statistics ``names`` are checked against ``stats.stat_shapes`` (default: every statistic; a
+    reader passes the ones it will use, so that reading a fingerprint for its band powers does not
+    trace the steerable pyramid)."""
     if not isinstance(fp, dict):
         return [f"expected a JSON object, got {type(fp).__name__}"]
     if fp.get("format") != FORMAT:
@@ -115,13 +119,14 @@ def _problems(fp: Any) -> list[str]:
         if not isinstance(entry, dict):
             problems.append(f"stats[{key!r}] must be an object")
             continue
-        shapes = stats_lib.stat_shapes(kind, (int(key), int(key)))
+        known = stats_lib.AVAILABLE_STATS[kind]
+        shapes = stats_lib.stat_shapes(kind, (int(key), int(key)), tuple(n for n in entry if n in known and (names is None or n in names)))
         for name, values in entry.items():
-            if name not in shapes:
+            if name not in known or int(key) < stats_lib.MIN_SIZE[name]:
                 problems.append(f"stats[{key!r}]: {name!r} is not a {kind} statistic at size {key}")
             elif not (isinstance(values, list) and all(_is_number(v) for v in values)):
                 problems.append(f"stats[{key!r}][{name!r}] must be a list of finite numbers")
-            elif (len(values),) != shapes[name]:
+            elif name in shapes and (len(values),) != shapes[name]:
                 problems.append(f"stats[{key!r}][{name!r}] has {len(values)} values, expected {shapes[name][0]}")
     return problems
 
@@ -222,8 +227,9 @@ def _thumbnail(path: str | os.PathLike, image: np.ndarray, kind: str, size: int)
 
 
 # ------------------------------------------------------------------------------------------ reading
-def read_fingerprint(path: str | os.PathLike) -> dict:
-    """Reads and validates a fingerprint JSON file.
+def read_fingerprint(path: str | os.PathLike, *, names: tuple[str, ...] | None = None) -> dict:
+    """Reads and validates a fingerprint JSON file (the lengths of the statistics ``names``, default
+    all of them: a reader passes the ones it uses).
 
     Raises:
       UserError: ``path: what`` for a missing, unreadable, non-JSON, foreign, wrong-version or
@@ -240,7 +246,7 @@ def read_fingerprint(path: str | os.PathLike) -> dict:
         fp = json.loads(text, parse_constant=_reject_constant)
     except ValueError as e:  # json.JSONDecodeError is a ValueError; so is our NaN rejection
         raise UserError(where, f"not valid fingerprint JSON ({str(e).splitlines()[0]})") from None
-    problems = _problems(fp)
+    problems = _problems(fp, names)
     if problems:
         raise UserError(where, "; ".join(problems))
     return fp
@@ -298,6 +304,7 @@ def fingerprint_from_image(
     provenance: Mapping[str, Any] | None = None,
     convention: str = "opengl",
     thumbnail: int | None = THUMBNAIL_SIZE,
+    progress: bool = False,
 ) -> dict:
     """Measures every statistic of ``kind`` on the image at each of ``sizes`` (float64), rounded.
 
@@ -311,11 +318,20 @@ def fingerprint_from_image(
       convention: for normal maps, "opengl" or "directx".
       thumbnail: pixels a side of the stored thumbnail (at most the image's short side; module
         docstring), or None for none.
+      progress: show a bar on stderr, one step per size (``progress.Progress`` rules).
 
     Returns:
       A fingerprint dict (module docstring), ready for ``write_fingerprint``.
     """
-    image = read_image(path, kind=kind, convention=convention, rgb=kind == "photo")
+    bar = Progress(len(set(sizes)) + 1, f"stats {Path(path).name}", enabled=progress)
+    bar.phase("reading")
+    with bar:
+        image = read_image(path, kind=kind, convention=convention, rgb=kind == "photo")
+        bar.advance()
+        return _fingerprint(path, image, kind, sizes, provenance, thumbnail, bar)
+
+
+def _fingerprint(path, image, kind, sizes, provenance, thumbnail, bar) -> dict:
     height, width = image.shape[:2]
     too_big = [s for s in sizes if s > min(height, width)]
     if too_big:
@@ -346,7 +362,11 @@ def fingerprint_from_image(
                 f"fingerprint_from_image: thumbnail must be 1..{_THUMBNAIL_MAX_SIDE} pixels or None, got {thumbnail!r}"
             )
         fp["thumbnail"] = _thumbnail(path, image, kind, int(thumbnail))
-    fp["stats"] = {str(s): _stats_at_size(image, kind, int(s)) for s in sorted(set(sizes))}
+    fp["stats"] = {}
+    for s in sorted(set(sizes)):
+        bar.phase(f"measuring at {s} px")
+        fp["stats"][str(s)] = _stats_at_size(image, kind, int(s))
+        bar.advance()
     return fp
 
 

@@ -61,11 +61,12 @@ Statistics (``N = min(H, W)``):
     spectrum of the tangential (slope) part of the normals.
 ``hann_orientation_db`` [S], ``S = ORIENTATIONS = 8``
     How the power is spread over orientations: the Hann-windowed periodogram ``P`` above, in the
-    octave bands ``k`` whose lower edge is at least ``4 / N`` (the lowest two bands hold too few
-    frequencies to have an orientation) and sectors ``s`` of the frequency angle ``theta = atan2(fy,
+    octave bands ``k >= 1`` (inside the Nyquist square) whose lower edge is at least ``4 / N`` (the
+    lowest two bands hold too few frequencies to have an orientation) and sectors ``s`` of the frequency angle ``theta = atan2(fy,
     fx) mod pi``, ``|theta - s pi / S| < pi / (2 S)`` (mod pi; s = 0 is horizontal frequency, change
-    along the columns); ``D_ks = 10 log10(mean_{band k, sector s} P + EPS)``; value ``mean_k (D_ks -
-    mean_s D_ks)``: 0 in every sector for an isotropic image. A photo's shading under a directional
+    along the columns), the Nyquist row and column left out (their sign, so their angle, is
+    ambiguous); ``D_ks = 10 log10(mean_{band k, sector s} P + EPS)``; value ``mean_k (D_ks - mean_s
+    D_ks)``: 0 in every sector for an isotropic image. A photo's shading under a directional
     light is a directional derivative of the height, whose power lies along the light's azimuth: this
     sees the azimuth modulo pi.
 ``channel_quantiles`` [3 Q], ``chroma_quantiles`` [2 Q] (photos)
@@ -205,12 +206,21 @@ def _orientation_layout(height: int, width: int) -> tuple[np.ndarray, np.ndarray
     module docstring), the Hermitian weight, the number of bands used and ``S``."""
     band_ids, weight, k_count = _band_layout(height, width)
     n = min(height, width)
-    bands = sum(1 for k in range(k_count) if 2.0 ** -(k + 1) >= 4.0 / n)
+    # bands k >= 1 (r < 1/2: inside the Nyquist square, so every sector holds frequencies) down to the
+    # lowest whose lower edge is >= 4 / N
+    used_bands = [k for k in range(1, k_count) if 2.0 ** -(k + 1) >= 4.0 / n]
+    bands = len(used_bands)
     fy = np.fft.fftfreq(height)[:, None]
     fx = np.fft.rfftfreq(width)[None, :]
     theta = np.mod(np.arctan2(fy, fx), np.pi)
     sector = np.mod(np.floor(theta / (np.pi / ORIENTATIONS) + 0.5), ORIENTATIONS).astype(np.int32)
-    ids = np.where(band_ids < bands, band_ids * ORIENTATIONS + sector, bands * ORIENTATIONS).astype(np.int32)
+    # The Nyquist row and column (|f| = 1/2 along an axis, even sides) alias +1/2 and -1/2: their angle is
+    # ambiguous, so they are left out (kept, half-plane and full-plane sums would give them different sectors).
+    nyquist = (np.abs(fy) == 0.5) | (np.abs(fx) == 0.5)
+    used = (band_ids >= 1) & (band_ids <= bands) & ~nyquist
+    ids = np.where(used, (band_ids - 1) * ORIENTATIONS + sector, bands * ORIENTATIONS).astype(np.int32)
+    counts = np.bincount(ids.ravel(), weights=weight.ravel(), minlength=bands * ORIENTATIONS + 1)
+    assert counts[: bands * ORIENTATIONS].min() > 0, (height, width)  # internal: every cell holds frequencies
     return ids, weight, bands, ORIENTATIONS
 
 
@@ -227,7 +237,7 @@ def hann_orientation_db(image: jax.Array) -> jax.Array:
     cells = bands * sectors
     sums = jax.ops.segment_sum((power * jnp.asarray(weight, dtype)).ravel(), jnp.asarray(ids.ravel()), cells + 1)
     counts = np.bincount(ids.ravel(), weights=weight.ravel(), minlength=cells + 1)[:cells]
-    db = _to_db(sums[:cells] / jnp.asarray(np.maximum(counts, 1.0), dtype)).reshape(bands, sectors)
+    db = _to_db(sums[:cells] / jnp.asarray(counts, dtype)).reshape(bands, sectors)
     return jnp.mean(db - jnp.mean(db, axis=1, keepdims=True), axis=0)
 
 
@@ -572,7 +582,7 @@ for _stat in (
     ),
     Statistic(
         name="hann_orientation_db",
-        kinds=_SCALAR,
+        kinds=("photo",),
         min_size=32,  # at least one band with 4 / N <= 2^-(k+1)
         distance=rms_distance,
         compute=lambda image, **_: hann_orientation_db(image),
@@ -728,15 +738,21 @@ def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
     return STATISTICS[name].distance(a, b)
 
 
-@functools.lru_cache(maxsize=256)
-def stat_shapes(kind: str, size: tuple[int, int]) -> dict[str, tuple[int, ...]]:
-    """Shapes of every statistic of ``AVAILABLE_STATS[kind]`` that an image of ``size = (H, W)``
-    pixels allows (``MIN_SIZE``), found by ``jax.eval_shape`` (nothing is computed)."""
+def stat_shapes(kind: str, size: tuple[int, int], which: tuple[str, ...] | None = None) -> dict[str, tuple[int, ...]]:
+    """Shapes of the statistics ``which`` (default every one of ``AVAILABLE_STATS[kind]``) that an
+    image of ``size = (H, W)`` pixels allows (``MIN_SIZE``; the others are left out), found by
+    ``jax.eval_shape`` one statistic at a time (nothing is computed, and asking for the band powers
+    does not trace the steerable pyramid)."""
     if kind not in KINDS:
         raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
+    names = AVAILABLE_STATS[kind] if which is None else which
+    return {n: _stat_shape(kind, tuple(size), n) for n in names if n in AVAILABLE_STATS[kind] and min(size) >= MIN_SIZE[n]}
+
+
+@functools.lru_cache(maxsize=1024)
+def _stat_shape(kind: str, size: tuple[int, int], name: str) -> tuple[int, ...]:
     height, width = size
-    which = tuple(n for n in AVAILABLE_STATS[kind] if min(height, width) >= MIN_SIZE[n])
     shape = (height, width, 3) if kind in ("normal", "photo") else (height, width)
     spec = jax.ShapeDtypeStruct(shape, jnp.float32)
-    out = jax.eval_shape(functools.partial(image_stats, kind=kind, which=which), spec)
-    return {k: tuple(v.shape) for k, v in out.items()}
+    out = jax.eval_shape(functools.partial(image_stats, kind=kind, which=(name,)), spec)
+    return tuple(out[name].shape)
