@@ -47,7 +47,8 @@ CASES = [
     # the document
     (
         'nme = "x"\n' + OCT,
-        'nme: unknown key; expected one of base, name, texture, octaves, tone, normal, scene, photo, fit; try name = "x"',
+        "nme: unknown key; expected one of base, name, texture, octaves, tone, normal, scene, photo, fit;"
+        ' try name = "x"',
     ),
     ("name = 3\n" + OCT, "name: got 3; expected a string"),
     # [texture]

@@ -23,6 +23,8 @@ EPILOG = {
     "fit": "example:\n  asphaltfit fit configs/asphalt.toml --out out/fit\n"
     "  asphaltfit fit configs/asphalt.toml --reference references/asphalt_04_height.json --steps 100"
     " --out out/asphalt_04\n"
+    "  asphaltfit fit configs/photo.toml --reference references/asphalt_04_photo.json --kind photo --steps 20"
+    " --size 256 --out out/photo_04\n"
     "  asphaltfit fit configs/asphalt.toml --out out/fit --resume   # continue after a kill\n"
     "  asphaltfit fit configs/asphalt.toml --reference 'references/*_height.json' --steps 100 --out out/library",
     "stats": "example:\n  asphaltfit export configs/seed.toml --out out/seed\n"
@@ -60,6 +62,11 @@ def _parser() -> argparse.ArgumentParser:
         "--reference",
         help="an image or fingerprint JSON (overrides the config's first target); a folder or glob fits each"
         " reference in it as one batch sharded over the devices, writing OUT/<name>/fitted.toml",
+    )
+    f.add_argument(
+        "--kind",
+        choices=("height", "normal", "photo"),
+        help="what --reference is (default: a fingerprint's own kind; for an image, guessed from its colours)",
     )
     f.add_argument("--steps", type=int, help="optimizer steps (default: fit.steps)")
     f.add_argument("--size", type=int, help="fitting resolution in pixels (default: fit.size)")
@@ -113,6 +120,8 @@ def _parser() -> argparse.ArgumentParser:
 def _cmd_fit(a) -> int:
     from asphaltfit._src.config import load_config
     from asphaltfit._src.fit_loop import run_fit
+    from asphaltfit._src.images import guess_kind
+    from asphaltfit._src.references import is_fingerprint
 
     cfg = load_config(a.config)
     if a.steps is not None and a.steps < 1:
@@ -123,8 +132,21 @@ def _cmd_fit(a) -> int:
         return _batch_fit(cfg, a)
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
+    kind = a.kind
+    if a.reference is not None and kind is None and not is_fingerprint(a.reference):
+        kind, why = guess_kind(a.reference)
+        print(f"asphaltfit: {a.reference}: taken as a {kind} ({why}); --kind overrides", file=sys.stderr)
+    if a.reference is None and kind is not None:
+        raise UserError("--kind", "says what --reference is; give --reference too")
     result = run_fit(
-        cfg, a.out, steps=a.steps, size=a.size, reference=a.reference, resume=a.resume, progress=not a.quiet
+        cfg,
+        a.out,
+        steps=a.steps,
+        size=a.size,
+        reference=a.reference,
+        kind=kind,
+        resume=a.resume,
+        progress=not a.quiet,
     )
     out = Path(a.out)
     h = result.history

@@ -13,6 +13,13 @@ itself.
   normal.png* (what a renderer loading the export sees), its linear RGB clipped to [0, 1] and then
   **sRGB encoded** (IEC 61966-2-1: ``12.92 c`` for ``c <= 0.0031308``, else ``1.055 c^(1/2.4) -
   0.055``), RGB8.
+* for a photo material (``photo.is_photo_material``: an albedo ramp, or a photo target):
+  ``albedo.png``, the base colour ``photo.albedo_ramp`` of the float height, sRGB encoded, RGB8; and
+  ``roughness.png``, grey8 ``round(255 r)`` everywhere with ``r = gltf.roughness_from_shininess`` of
+  the fitted ``[photo] shininess`` ``n``: ``r = (2 / (n + 2))^(1/4)`` (Blinn-Phong ``n`` matches a
+  Beckmann/GGX lobe of width ``alpha = sqrt(2 / (n + 2))``, and engines take ``alpha = r^2``). The
+  exponent is one number, so the map is uniform; it is there so the set drops into a PBR slot (glTF
+  reads roughness from G: grey has it, and ``metallicFactor = 0`` ignores B).
 * ``asphaltfit.toml``: the config used (``config_document(cfg)``, written from typed values, reference paths
   absolute), so ``asphaltfit export DIR/asphaltfit.toml --out DIR2 --size N`` reproduces the export
   exactly.
@@ -59,9 +66,10 @@ from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.config import Config, config_document, dump_config
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.glsl import glsl_source
-from asphaltfit._src.gltf import gltf_document
+from asphaltfit._src.gltf import gltf_document, roughness_from_shininess
 from asphaltfit._src.height import check_aliasing
 from asphaltfit._src.normals import HALO, decode_normals, encode_normals, normal_map
+from asphaltfit._src.photo import albedo_ramp, is_photo_material
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.texture import finish_height, raw_height_tiled, texture_params, texture_render, texture_spec
 
@@ -117,6 +125,15 @@ def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, 
     return out
 
 
+def _albedo_tiled(cfg: Config, height: np.ndarray, tile: int) -> np.ndarray:
+    """sRGB8 ``albedo_ramp`` of the float height, row band by row band."""
+    knots = jnp.asarray(np.asarray(cfg.photo.ramp, np.float32))
+    out = np.empty((*height.shape, 3), np.uint8)
+    for r0, r1 in _bands(height.shape[0], max(1, tile // 4)):
+        out[r0:r1] = np.asarray(srgb_encode_u8(albedo_ramp(jnp.asarray(height[r0:r1]), knots)))
+    return out
+
+
 # ----------------------------------------------------------------------------------------- writing
 def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
     """Encodes ``array`` (uint8 ``L``/``RGB``, or uint16 ``I;16``) as a PNG into ``path`` (a
@@ -145,7 +162,7 @@ def _config_text(cfg: Config, size: int) -> str:
 
 def _write_materials(cfg: Config, tmp: dict[str, Path], paths: dict[str, Path], size: int) -> None:
     """``material.gltf`` and/or ``material.py`` naming the textures of this export by relative path."""
-    textures = {"normal": paths["normal"].name}  # photo fits add "albedo", "roughness" here
+    textures = {name: paths[name].name for name in ("normal", "albedo", "roughness") if name in paths}
     name = cfg.name or "asphalt"
     if "gltf" in tmp:
         doc = gltf_document(
@@ -200,8 +217,8 @@ def export_textures(
       tile: tile side of the tiled passes (results do not depend on it).
 
     Returns:
-      ``{"height": path, "normal": path, "render": path, "config": path}`` (and ``"glsl"``,
-      ``"gltf"``, ``"blender"``).
+      ``{"height": path, "normal": path, "render": path, "config": path}`` (and ``"albedo"``,
+      ``"roughness"``, ``"glsl"``, ``"gltf"``, ``"blender"``).
 
     Raises:
       UserError: a bad size, or ``out_dir`` cannot be written.
@@ -240,6 +257,9 @@ def export_textures(
         "render": out / "render.png",
         "config": out / "asphaltfit.toml",
     }
+    if is_photo_material(cfg):
+        paths["albedo"] = out / "albedo.png"
+        paths["roughness"] = out / "roughness.png"
     if glsl is not None:
         paths["glsl"] = Path(glsl)
     if gltf:
@@ -278,6 +298,11 @@ def export_textures(
             bar.phase("normal.png")
             _write_png(tmp["normal"], rgb, "RGB")
             bar.advance(n_tiles / 4)
+            if "albedo" in tmp:
+                bar.phase("albedo.png")
+                _write_png(tmp["albedo"], _albedo_tiled(cfg, height, tile), "RGB")
+                level = round(255 * roughness_from_shininess(cfg.photo.shininess))
+                _write_png(tmp["roughness"], np.full((size, size), level, np.uint8), "L")
             if "glsl" in tmp:
                 bar.phase("glsl")
                 _write_text(

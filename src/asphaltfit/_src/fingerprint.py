@@ -120,7 +120,9 @@ def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
             problems.append(f"stats[{key!r}] must be an object")
             continue
         known = stats_lib.AVAILABLE_STATS[kind]
-        shapes = stats_lib.stat_shapes(kind, (int(key), int(key)), tuple(n for n in entry if n in known and (names is None or n in names)))
+        shapes = stats_lib.stat_shapes(
+            kind, (int(key), int(key)), tuple(n for n in entry if n in known and (names is None or n in names))
+        )
         for name, values in entry.items():
             if name not in known or int(key) < stats_lib.MIN_SIZE[name]:
                 problems.append(f"stats[{key!r}]: {name!r} is not a {kind} statistic at size {key}")

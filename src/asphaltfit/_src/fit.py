@@ -52,9 +52,9 @@ import optax
 
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
-from asphaltfit._src.photo import PhotoParams, photo_params
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.height import HeightParams, check_aliasing, height_params, noise_basis
+from asphaltfit._src.photo import PhotoParams, photo_params
 from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
 from asphaltfit._src.texture import TextureParams, target_images, texture_spec
@@ -130,7 +130,9 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
     if photo_free and not any(t.kind == "photo" for t in targets):
         raise UserError(cfg.path, f"fit.free: {photo_free} only matter for photo targets")
     if {"albedo", "diffuse"} <= free:
-        raise UserError(cfg.path, "fit.free: 'albedo' and 'diffuse' are confounded (light strength vs albedo scale): fix one")
+        raise UserError(
+            cfg.path, "fit.free: 'albedo' and 'diffuse' are confounded (light strength vs albedo scale): fix one"
+        )
 
 
 def _optimizer(fc: config_lib.FitConfig, steps: int) -> optax.GradientTransformation:

@@ -6,6 +6,7 @@ shader.
     float asphalt_height(vec2 uv);   // the config's [0, 1] height (toned), uv in texture units
     vec3  asphalt_normal(vec2 uv);   // its tangent-space unit normal (OpenGL: +x = +u, +y = toward
     v = 0)
+    vec3  asphalt_albedo(float h);   // photo materials only: the albedo ramp, linear RGB base colour
 
 with every coefficient baked in as a constant: per octave its kind, frequency (lattice cells per
 texel at the export size), amplitude, z slice and offset; the min/max normalization constants of a
@@ -38,6 +39,7 @@ import numpy as np
 from asphaltfit._src.bases import basis, glsl_float, glsl_sources
 from asphaltfit._src.config import Config
 from asphaltfit._src.normals import RING8, SEPARABLE_KERNELS, Stencil
+from asphaltfit._src.photo import is_photo_material
 from asphaltfit._src.shading import view_matrix
 from asphaltfit._src.texture import raw_height_tiled, texture_params, texture_spec
 from asphaltfit._src.tone import tangents as tone_tangents
@@ -283,7 +285,36 @@ def glsl_source(
             "    return vec3(n.x, -n.y, n.z);\n"
             "}\n"
         )
-    return header + glsl_sources(cfg.octaves) + "\n" + consts + "\n" + tone + height_fn + normal_fn
+    albedo_fn = _albedo_source(cfg) if is_photo_material(cfg) else ""
+    return header + glsl_sources(cfg.octaves) + "\n" + consts + "\n" + tone + height_fn + normal_fn + albedo_fn
+
+
+def _albedo_source(cfg: Config) -> str:
+    """``asphalt_albedo(h)``: the ``[photo]`` albedo ramp, each channel's monotone cubic (``tone.py``)."""
+    ramp = np.asarray(cfg.photo.ramp, np.float64).reshape(-1, 3)
+    kn = ramp.shape[0]
+    slopes = np.stack([tone_tangents(ramp[:, c]) / (kn - 1) for c in range(3)], axis=1)
+
+    def vecs(rows):
+        return ", ".join("vec3(" + ", ".join(glsl_float(v) for v in row) + ")" for row in rows)
+
+    return (
+        f"\n// Albedo ramp: {kn} linear RGB knots at evenly spaced heights, each channel a monotone cubic\n"
+        "// (as the tone curve). Base colour for height h in [0, 1]:\n"
+        "//   vec3 albedo = asphalt_albedo(asphalt_height(uv));\n"
+        "// sRGB-encode it only when writing to an sRGB target (albedo.png stores it encoded).\n"
+        f"const vec3 ASPHALT_ALBEDO[{kn}] = vec3[{kn}]({vecs(ramp)});\n"
+        f"const vec3 ASPHALT_ALBEDO_SLOPE[{kn}] = vec3[{kn}]({vecs(slopes)});\n"
+        "vec3 asphalt_albedo(float h) {\n"
+        f"    float x = clamp(h, 0.0, 1.0) * {glsl_float(kn - 1)};\n"
+        f"    int i = clamp(int(floor(x)), 0, {kn - 2});\n"
+        "    float t = x - float(i);\n"
+        "    float t2 = t * t;\n"
+        "    float t3 = t2 * t;\n"
+        "    return (2.0 * t3 - 3.0 * t2 + 1.0) * ASPHALT_ALBEDO[i] + (t3 - 2.0 * t2 + t) * ASPHALT_ALBEDO_SLOPE[i]\n"
+        "        + (-2.0 * t3 + 3.0 * t2) * ASPHALT_ALBEDO[i + 1] + (t3 - t2) * ASPHALT_ALBEDO_SLOPE[i + 1];\n"
+        "}\n"
+    )
 
 
 def _scene_vec(v) -> str:

@@ -117,6 +117,32 @@ def _reason(e: BaseException) -> str:
     return text[0] if text else type(e).__name__
 
 
+def _read_array(path: Path) -> tuple[np.ndarray, bool]:
+    """(float64 [H, W] or [H, W, 3] as stored, coded) of an image file; UserError for any problem."""
+    where = str(path)
+    try:
+        if not path.exists():
+            raise UserError(where, "file not found")
+        if path.is_dir():
+            raise UserError(where, "is a folder, not an image file")
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(len(_NPY_MAGIC))
+    except OSError as e:
+        raise UserError(where, f"cannot open ({_reason(e)})") from None
+    if size == 0:
+        raise UserError(where, "file is empty (0 bytes)")
+    array, coded = _decode_npy(path) if head == _NPY_MAGIC else _decode_pillow(path)
+
+    if array.ndim == 3 and array.shape[-1] == 1:
+        array = array[..., 0]
+    if array.ndim == 3 and array.shape[-1] == 4:
+        array = array[..., :3]  # alpha ignored
+    if not (array.ndim == 2 or (array.ndim == 3 and array.shape[-1] == 3)):
+        raise UserError(where, f"array of shape {array.shape} is not an image ([H, W] or [H, W, 1|3|4])")
+    return array, coded
+
+
 # ------------------------------------------------------------------------------------------- public
 def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl", rgb: bool = False) -> np.ndarray:
     """Reads a height map, normal map or photo as float32 (module docstring for every convention).
@@ -148,26 +174,7 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
         raise ValueError(f"read_image: convention must be one of {CONVENTIONS}, got {convention!r}")
     path = Path(path)
     where = str(path)
-    try:
-        if not path.exists():
-            raise UserError(where, "file not found")
-        if path.is_dir():
-            raise UserError(where, "is a folder, not an image file")
-        size = path.stat().st_size
-        with open(path, "rb") as f:
-            head = f.read(len(_NPY_MAGIC))
-    except OSError as e:
-        raise UserError(where, f"cannot open ({_reason(e)})") from None
-    if size == 0:
-        raise UserError(where, "file is empty (0 bytes)")
-    array, coded = _decode_npy(path) if head == _NPY_MAGIC else _decode_pillow(path)
-
-    if array.ndim == 3 and array.shape[-1] == 1:
-        array = array[..., 0]
-    if array.ndim == 3 and array.shape[-1] == 4:
-        array = array[..., :3]  # alpha ignored
-    if not (array.ndim == 2 or (array.ndim == 3 and array.shape[-1] == 3)):
-        raise UserError(where, f"array of shape {array.shape} is not an image ([H, W] or [H, W, 1|3|4])")
+    array, coded = _read_array(path)
     height, width = array.shape[:2]
     if min(height, width) < MIN_SIDE:
         raise UserError(
@@ -262,3 +269,34 @@ def unit_normals(normals: np.ndarray) -> np.ndarray:
     """Renormalizes [H, W, 3] normals (area averaging shortens them); an exactly cancelled one becomes +z."""
     length = np.linalg.norm(normals, axis=-1, keepdims=True)
     return np.where(length > 0, normals / np.where(length > 0, length, 1), np.asarray([0.0, 0.0, 1.0]))
+
+
+#: ``guess_kind``'s thresholds on coded values: a normal map is bluish with mean near (0.5, 0.5, 1).
+_NORMAL_MEAN_RG = 0.1  # |mean R - 0.5|, |mean G - 0.5| at most this
+_NORMAL_MIN_B = 0.75  # mean B at least this
+_GREY_SPREAD = 2.5 / 255  # a grey file: 99% of pixels have max - min channel below this (JPEG noise)
+
+
+def guess_kind(path: str | os.PathLike) -> tuple[str, str]:
+    """Guesses what an image is: ``(kind, why)``, ``why`` a short phrase for a message.
+
+    On the stored (coded) values: one channel, or three equal ones (99% of pixels within 2.5/255) ->
+    "height"; three channels with mean R and G within 0.1 of 0.5 and mean B at least 0.75 (a tangent-space
+    normal map's (0.5, 0.5, 1)) -> "normal"; any other colour image -> "photo". A grey photo guesses
+    "height": say ``kind`` when it is one.
+
+    Raises:
+      UserError: the file cannot be read as an image.
+    """
+    path = Path(path)
+    array, _ = _read_array(path)
+    if array.ndim == 2:
+        return "height", "one channel"
+    spread = np.quantile(np.ptp(array[::4, ::4], axis=-1), 0.99)
+    if spread <= _GREY_SPREAD:
+        return "height", "grey (R = G = B)"
+    mean = array.reshape(-1, 3).mean(axis=0)
+    shown = "(" + ", ".join(f"{v:.2f}" for v in mean) + ")"
+    if abs(mean[0] - 0.5) <= _NORMAL_MEAN_RG and abs(mean[1] - 0.5) <= _NORMAL_MEAN_RG and mean[2] >= _NORMAL_MIN_B:
+        return "normal", f"bluish, mean RGB {shown} near a normal map's (0.5, 0.5, 1)"
+    return "photo", f"colour, mean RGB {shown}, not a normal map's (0.5, 0.5, 1)"

@@ -43,8 +43,9 @@ albedo ramp        the colour and luminance distributions (``channel_quantiles``
 
 Confounded: a common scale of the albedo against ``ambient`` and ``diffuse`` (``c albedo (ambient / c +
 diffuse / c ..)`` is the same photo for any ``c``): fit the albedo or the light strength, not both
-(``fit.free`` refuses ``"albedo"`` with ``"diffuse"``). With small slopes, ``N.L ~ sin e - depth cos e dh/dl``: depth and
-elevation trade off, so a fit that frees both recovers their product's effect, not each.
+(``fit.free`` refuses ``"albedo"`` with ``"diffuse"``). With small slopes, ``N.L ~ sin e - depth cos e
+dh/dl``: depth and elevation trade off, so a fit that frees both recovers their product's effect, not
+each (``configs/photo.toml`` fixes the elevation).
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ __all__ = [
     "Photo",
     "PhotoParams",
     "albedo_ramp",
-    "blinn_phong_roughness",
+    "is_photo_material",
     "light_direction",
     "photo_params",
     "photo_table",
@@ -142,6 +143,12 @@ def photo_params(photo: Photo, *, dtype=jnp.float32) -> PhotoParams:
     )
 
 
+def is_photo_material(cfg) -> bool:
+    """Whether config ``cfg`` describes a photographed material (its exports add albedo and roughness):
+    it has an albedo ramp, or its fit has a photo target."""
+    return cfg.photo.albedo is not None or bool(cfg.fit and any(t.kind == "photo" for t in cfg.fit.targets))
+
+
 def light_direction(elevation, azimuth) -> jax.Array:
     """``[3]`` world direction toward the light (module docstring); unit length (for ``scene.Light``)."""
     ce = jnp.cos(elevation)
@@ -194,16 +201,6 @@ def render_photo(
         strength = jnp.asarray(params.specular, dtype) * jnp.asarray(params.diffuse, dtype)  # white light
         color = color + (strength * lobe)[..., None]
     return color
-
-
-def blinn_phong_roughness(shininess: float) -> float:
-    """The perceptual (Disney / glTF / Blender Principled) roughness of a Blinn-Phong exponent.
-
-    Blinn-Phong ``n`` matches a Beckmann (and, near the peak, GGX) lobe of width ``alpha = sqrt(2 / (n +
-    2))`` (Walter et al. 2007, eq. 30, inverted); engines take ``alpha = roughness^2``, so
-    ``roughness = (2 / (n + 2))^(1/4)``: ``n = 16`` gives 0.57, ``n = 2`` 0.84, ``n = 1e4`` 0.12.
-    """
-    return float((2.0 / (float(shininess) + 2.0)) ** 0.25)
 
 
 # ----------------------------------------------------------------------------------------- TOML

@@ -26,8 +26,9 @@ cumulative distribution through them, differenced over the bins), which smooths 
 quantile interval.
 
 Statistics are ``stats.image_stats`` at ``size`` pixels of the kind of the reference ("height"
-without one): height and photo references compare height statistics (photo: of the top-down render's
-luminance); a normal reference compares normal-map statistics (band power of nx, ny; tilt quantiles;
+without one): height and photo references compare height statistics (photo: of the luminance of the
+top-down photo render ``texture.texture_photo``, which the before and after rows show in the first
+column, under the photo); a normal reference compares normal-map statistics (band power of nx, ny; tilt quantiles;
 the tilt's distribution). Textures are generated at ``size`` pixels (the same texture as at
 ``texture.size``, fewer pixels), so statistics are per pixel at that size, like a fingerprint's
 entry for it.
@@ -36,7 +37,6 @@ entry for it.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import os
 from pathlib import Path
@@ -46,7 +46,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from asphaltfit._src import files
-from asphaltfit._src.color import luminance, srgb_encode
+from asphaltfit._src.color import srgb_encode
 from asphaltfit._src.config import Config
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fingerprint import fingerprint_thumbnail, stats_at
@@ -54,9 +54,8 @@ from asphaltfit._src.images import resample, unit_normals
 from asphaltfit._src.normals import encode_normals, normal_map
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.references import fingerprint_kind, is_fingerprint, read_reference
-from asphaltfit._src.scene import Camera, render
 from asphaltfit._src.stats import HISTOGRAM_LEVELS, QUANTILE_COUNT, image_stats, tilt
-from asphaltfit._src.texture import texture_height, texture_normals, texture_render
+from asphaltfit._src.texture import texture_height, texture_normals, texture_photo, texture_render
 
 __all__ = ["PREVIEW_FORMATS", "preview_figure", "write_preview"]
 
@@ -98,11 +97,13 @@ def _config_row(cfg: Config, size: int, kind: str) -> dict:
     if full != size:
         h = jnp.asarray(resample(np.asarray(h), size))
     n = texture_normals(cfg, h)
-    row = {
-        "height": np.asarray(h),
-        "normal": np.asarray(encode_normals(n)),
-        "render": _srgb(texture_render(cfg, n)),
-    }
+    row = {"height": np.asarray(h), "normal": np.asarray(encode_normals(n))}
+    if kind == "photo":  # the top-down photo render the fit compares (photo.py), beside the photo
+        linear = texture_photo(cfg, h, n)
+        row["photo"] = _srgb(linear)
+        row["stats"] = _measured(linear, "photo")
+        return row
+    row["render"] = _srgb(texture_render(cfg, n))
     row["stats"] = _row_stats(cfg, h, n, kind)
     return row
 
@@ -125,9 +126,8 @@ def _row_stats(cfg: Config, h, n, kind: str) -> dict[str, np.ndarray]:
         image = h
     elif kind == "normal":
         image = n
-    else:  # photo: luminance of the texture seen straight down (top-down camera, config's lights)
-        top = dataclasses.replace(cfg.scene, camera=Camera(kind="topdown"))
-        image = luminance(render(top, {"normal": n}))
+    else:  # photo
+        image = texture_photo(cfg, h, n)
     return _measured(image, kind)
 
 
@@ -178,7 +178,7 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
         row.update(normal=np.asarray(encode_normals(n)), render=_srgb(texture_render(cfg, n)))
         row["stats"] = _measured(n, "normal")
     else:
-        row.update(photo=_srgb(image))  # linear luminance, shown sRGB-coded
+        row.update(photo=_srgb(image))  # linear RGB, shown sRGB-coded
         row["stats"] = _measured(jnp.asarray(image), "photo")
     return kind, row
 
@@ -307,19 +307,20 @@ def preview_figure(
     grid = fig.add_gridspec(n_img + 1, 12, height_ratios=[1.0] * n_img + [1.05])
     for i, name in enumerate(image_rows):
         row = rows[name]
-        for j, (key, what) in enumerate(
-            (("height", "height map"), ("normal", "normal map (RGB)"), ("render", "road scene"))
-        ):
+        columns = (("height", "height map"), ("normal", "normal map (RGB)"), ("render", "road scene"))
+        if kind == "photo":  # the photo renders in the first column, under the photo
+            columns = (("photo", "photo render (as fitted)"), ("height", "height map"), ("normal", "normal map (RGB)"))
+        for j, (key, what) in enumerate(columns):
             ax = fig.add_subplot(grid[i, 4 * j : 4 * j + 4])
             ax.set_xticks([])
             ax.set_yticks([])
             label = f"{name}: {what}"
-            shown = "photo" if key == "height" and "photo" in row else key
+            shown = "photo" if key == "height" and "photo" in row and kind != "photo" else key
             if shown in row:
                 extra = {"cmap": "gray", "vmin": 0.0, "vmax": 1.0} if row[shown].ndim == 2 else {}
                 ax.imshow(row[shown], interpolation="nearest" if key != "render" else "antialiased", **extra)
                 if shown == "photo":
-                    label = f"{name}: photo"
+                    label = f"{name}: photo" if name == "reference" else f"{name}: {what}"
                 if "thumbnail" in row:
                     label += f" (thumbnail, {row['thumbnail'][1]} x {row['thumbnail'][0]} px)"
             else:

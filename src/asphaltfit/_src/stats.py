@@ -62,13 +62,13 @@ Statistics (``N = min(H, W)``):
 ``hann_orientation_db`` [S], ``S = ORIENTATIONS = 8``
     How the power is spread over orientations: the Hann-windowed periodogram ``P`` above, in the
     octave bands ``k >= 1`` (inside the Nyquist square) whose lower edge is at least ``4 / N`` (the
-    lowest two bands hold too few frequencies to have an orientation) and sectors ``s`` of the frequency angle ``theta = atan2(fy,
-    fx) mod pi``, ``|theta - s pi / S| < pi / (2 S)`` (mod pi; s = 0 is horizontal frequency, change
-    along the columns), the Nyquist row and column left out (their sign, so their angle, is
-    ambiguous); ``D_ks = 10 log10(mean_{band k, sector s} P + EPS)``; value ``mean_k (D_ks - mean_s
-    D_ks)``: 0 in every sector for an isotropic image. A photo's shading under a directional
-    light is a directional derivative of the height, whose power lies along the light's azimuth: this
-    sees the azimuth modulo pi.
+    lowest two bands hold too few frequencies to have an orientation) and sectors ``s`` of the
+    frequency angle ``theta = atan2(fy, fx) mod pi``, ``|theta - s pi / S| < pi / (2 S)`` (mod pi;
+    s = 0 is horizontal frequency, change along the columns), the Nyquist row and column left out
+    (their sign, so their angle, is ambiguous); ``D_ks = 10 log10(mean_{band k, sector s} P +
+    EPS)``; value ``mean_k (D_ks - mean_s D_ks)``: 0 in every sector for an isotropic image. A
+    photo's shading under a directional light is a directional derivative of the height, whose
+    power lies along the light's azimuth: this sees the azimuth modulo pi.
 ``channel_quantiles`` [3 Q], ``chroma_quantiles`` [2 Q] (photos)
     The quantiles (as ``quantiles``) of R, of G and of B, concatenated; and of the chromaticities ``r
     = R / (R + G + B)`` and ``g = G / (R + G + B)`` (1/3 where the sum is 0): colour apart from
@@ -746,7 +746,9 @@ def stat_shapes(kind: str, size: tuple[int, int], which: tuple[str, ...] | None 
     if kind not in KINDS:
         raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
     names = AVAILABLE_STATS[kind] if which is None else which
-    return {n: _stat_shape(kind, tuple(size), n) for n in names if n in AVAILABLE_STATS[kind] and min(size) >= MIN_SIZE[n]}
+    return {
+        n: _stat_shape(kind, tuple(size), n) for n in names if n in AVAILABLE_STATS[kind] and min(size) >= MIN_SIZE[n]
+    }
 
 
 @functools.lru_cache(maxsize=1024)
