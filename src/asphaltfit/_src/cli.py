@@ -159,6 +159,8 @@ def _cmd_fit(a) -> int:
     if result.stopped:
         print(f"asphaltfit: {result.stopped}", file=sys.stderr)
     written = [out / "fitted.toml", out / "history.csv", out / "checkpoint.npz"]
+    if result.photo is not None:
+        written.append(result.photo)
     if not a.no_export and not result.interrupted:
         written += _export_after_fit(out, a)
     _print_written(written, next_line=next_step(out / "fitted.toml") if not result.interrupted else "")

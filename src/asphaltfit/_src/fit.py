@@ -24,7 +24,7 @@ Parametrization (all unconstrained, so any optimizer step is valid):
   (``tone.curve_from_logits`` without a slope floor). "albedo" and "diffuse" are not freed together
   (a brighter albedo under a dimmer light is the same photo). When the config has no ramp, the fit
   starts from the histogram match of each channel: knot ``i`` is the photo's channel quantile at the
-  start height's CDF at ``i / (K - 1)``, divided by the start render's mean shading.
+  start height's CDF at ``i / (K - 1)``, less a flat road's highlight, divided by its shading.
 
 Only what the loss needs is computed: the images come from ``texture.target_images`` for the target
 kinds present (a fit with height targets never builds the normal map or the render); a fit whose free
@@ -318,7 +318,7 @@ def make_fit(
         start = par.start()
         bases = jnp.stack([noise_basis(par.octaves(start, key0, o), spec.height, size) for o in offsets])
     tone0 = _matched_tone(cfg, par, targets, ref_stats, bases, size) if bases is not None else None
-    albedo0 = _matched_albedo(cfg, par, spec, targets, ref_stats, bases, size, tone0) if bases is not None else None
+    albedo0 = _matched_albedo(cfg, par, targets, ref_stats, bases, tone0) if bases is not None else None
     params0 = par.start(tone0, albedo0)
     tx = _optimizer(fc, steps)
 
@@ -385,26 +385,36 @@ def _own_realization(par: _Parametrization, p: dict) -> TextureParams:
     return tp._replace(height=par.octaves(p, jax.random.PRNGKey(0), offsets))
 
 
-def _matched_albedo(cfg, par: _Parametrization, spec, targets, ref_stats, bases, size: int, tone0) -> np.ndarray | None:
-    """Albedo knots whose render histogram-matches the first photo reference's channels (module docstring);
-    None when the albedo is not free, the config has a ramp, or no photo reference has channel quantiles."""
+def _matched_albedo(cfg, par: _Parametrization, targets, ref_stats, bases, tone0) -> np.ndarray | None:
+    """Albedo knots whose render roughly histogram-matches the first photo reference's channels (module
+    docstring); None when the albedo is not free, the config has a ramp, or no photo reference has
+    channel quantiles. On the host, from the start height (the noise basis) and the shading of a flat
+    road (``ambient + diffuse sin e + specular diffuse H_z^n``): a start, not a fit, and no second
+    compiled program."""
     if cfg.photo.albedo is not None or "albedo" not in par.free:
         return None
     for t, ref in zip(targets, ref_stats, strict=True):
         if t.kind == "photo" and "channel_quantiles" in ref:
-            p = par.start(tone0)
-            tp = par.texture(p, jax.random.PRNGKey(0))
-            white = tp.photo._replace(albedo=jnp.ones_like(tp.photo.albedo))
-            start = jax.jit(lambda tp, b: target_images(spec, tp, ("height", "photo"), size, basis=b))
-            imgs = start(tp._replace(photo=white), bases[0])
-            h = np.sort(np.asarray(imgs["height"], np.float64).ravel())
-            shade = max(float(np.mean(np.asarray(imgs["photo"], np.float64))), 1e-6)
-            k = np.asarray(cfg.photo.ramp).shape[0]
-            x = np.linspace(0, 1, k)
-            cdf = np.searchsorted(h, x, side="right") / h.size  # the start height's CDF at the ramp's knots
+            amps = np.asarray(par.amplitudes0)
+            raw = np.tensordot(amps / amps.sum(), np.asarray(bases[0], np.float64), axes=1)
+            h = (raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)
+            curve = tone0 if tone0 is not None else cfg.tone
+            if curve is not None and len(curve) > 1:
+                h = np.interp(h, np.linspace(0, 1, len(curve)), np.asarray(curve, np.float64))  # ~ the cubic
+            h = np.sort(h.ravel())
+            ph = cfg.photo
+            e = math.radians(ph.elevation_deg)
+            shade = ph.ambient
+            if "diffuse" in ph.effects:
+                shade += ph.diffuse * math.sin(e)
+            k = np.asarray(ph.ramp).shape[0]
+            cdf = np.searchsorted(h, np.linspace(0, 1, k), side="right") / h.size  # start CDF at the knots
             q = np.asarray(ref["channel_quantiles"], np.float64).reshape(3, -1)
+            if "specular" in ph.effects:  # a white highlight adds to every channel
+                half_z = math.cos((0.5 * math.pi - e) / 2)
+                q = q - ph.specular * ph.diffuse * half_z**ph.shininess
             probs = (np.arange(q.shape[1]) + 0.5) / q.shape[1]
-            knots = np.stack([np.interp(cdf, probs, q[c]) for c in range(3)], axis=1) / shade
+            knots = np.stack([np.interp(cdf, probs, q[c]) for c in range(3)], axis=1) / max(shade, 1e-6)
             return np.clip(np.maximum.accumulate(knots, axis=0), 1e-3, 1.0)
     return None
 

@@ -47,6 +47,7 @@ class FitResult:
     seconds: float
     interrupted: bool
     stopped: str | None  # a message when the fit stopped early (non-finite step)
+    photo: Path | None = None  # photo.png, written for a photo target
 
 
 def replacement_target(cfg: config_lib.Config, reference, kind: str) -> config_lib.Target:
@@ -221,10 +222,20 @@ def run_fit(
     values = fit.decode(state.params)
     doc = fitted_document(cfg, values, out, fit.targets)
     files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
+    photo = None
     if any(t.kind == "photo" for t in fit.targets):
-        write_png_rgb(out / "photo.png", srgb_encode_u8(fit.images(state.params)["photo"]))
+        photo = out / "photo.png"
+        write_png_rgb(photo, srgb_encode_u8(fit.images(state.params)["photo"]))
     seconds = history[-1]["seconds"] if history else 0.0
-    return FitResult(doc, history, int(state.step), seconds, stop["signal"] is not None, stopped)
+    return FitResult(
+        fitted=doc,
+        history=history,
+        steps=int(state.step),
+        seconds=seconds,
+        interrupted=stop["signal"] is not None,
+        stopped=stopped,
+        photo=photo,
+    )
 
 
 def write_png_rgb(path: Path, rgb8: np.ndarray) -> None:

@@ -27,6 +27,7 @@ OUTPUT_KINDS: dict[str, str] = {
     "preview.png": "comparison sheet: reference, before, after, statistics",
     "material.gltf": "glTF 2.0 material on a tiled plane (engines, viewers)",
     "material.py": "Blender script building the material (blender --python)",
+    "photo.png": "the fit's photo render, as compared with the photo (sRGB)",
     "albedo.png": "base colour (sRGB)",
     "roughness.png": "roughness (linear grey)",
 }
