@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import textwrap
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -296,3 +298,70 @@ def test_cli_fit_guesses_the_kind_in_one_line_and_kind_overrides(tmp_path, capsy
     assert not (tmp_path / "h" / "photo.png").exists()
     assert main(["fit", str(cfg.path), "--kind", "photo", "--out", str(tmp_path / "x"), "--quiet"]) == 2
     assert "--kind" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------ cross-domain
+CROSS_SIZE = 128
+CROSS_STEPS = 40
+
+
+def test_photo_fit_recovers_geometry_closer_to_the_scan_normal_map_than_seed(references_dir, tmp_path):
+    """Fitting only asphalt_02's photo (from seed's octaves, photo.toml's light and free parameters) at
+    128 px, 40 steps: the fitted normal map's tilt quantiles and normal band power are closer to Poly
+    Haven's own asphalt_02_nor_gl_1k.jpg (area-resampled to 128 px, renormalized) than seed's normal
+    map (512 px, resampled the same way) is. The fit never sees a normal map or a height.
+    Slow: about 30 s of compilation on two idle cores (the whole photo step at 128 px)."""
+    from asphaltfit._src.fit import make_fit
+    from asphaltfit._src.fit_loop import fitted_config
+    from asphaltfit._src.images import read_image, resample, unit_normals
+    from asphaltfit._src.texture import texture_height, texture_normals
+
+    root = Path(__file__).resolve().parents[1]
+    photo = references_dir / "polyhaven_asphalt_02" / "asphalt_02_diff_1k.jpg"
+    nor = references_dir / "polyhaven_asphalt_02" / "asphalt_02_nor_gl_1k.jpg"
+    shipped = load_config(root / "configs" / "photo.toml")
+    path = tmp_path / "from_seed.toml"
+    free = ", ".join(f'"{f}"' for f in shipped.fit.free)
+    path.write_text(
+        textwrap.dedent(
+            f"""
+            base = "{root / "configs" / "seed.toml"}"
+            [photo]
+            elevation_deg = {shipped.photo.elevation_deg}
+            azimuth_deg = {shipped.photo.azimuth_deg}
+            [fit]
+            steps = {CROSS_STEPS}
+            size = {CROSS_SIZE}
+            learning_rate = {shipped.fit.learning_rate}
+            free = [{free}]
+            [[fit.targets]]
+            reference = "{photo}"
+            kind = "photo"
+            weights = {{ {", ".join(f"{n} = {w}" for n, w in shipped.fit.targets[0].weights)} }}
+            """
+        )
+    )
+    cfg = load_config(path)
+    names = ("tilt_quantiles", "normal_band_power_db")
+    scan = resample(read_image(nor, kind="normal"), CROSS_SIZE).astype(np.float32)
+    ref = S.image_stats(jnp.asarray(unit_normals(scan), jnp.float32), kind="normal", which=names)
+
+    def distances(normals):
+        ours = S.image_stats(jnp.asarray(normals, jnp.float32), kind="normal", which=names)
+        return {n: float(S.stat_distance(n, ours[n], ref[n])) for n in names}
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # seed's finest octave aliases below 512 px: part of "before"
+        seed = load_config(root / "configs" / "seed.toml")
+        seed_normals = np.asarray(texture_normals(seed, texture_height(seed, seed.size)))
+        before = distances(unit_normals(resample(seed_normals, CROSS_SIZE)))
+        fit = make_fit(cfg)
+        state = fit.init()
+        for _ in range(CROSS_STEPS):
+            state, _metrics = fit.step(state)
+        fitted = fitted_config(cfg, fit.decode(state.params))
+        after = distances(texture_normals(fitted, texture_height(fitted, CROSS_SIZE)))
+    for n in names:
+        assert after[n] < before[n], (n, before, after)

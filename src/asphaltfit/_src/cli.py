@@ -23,8 +23,6 @@ EPILOG = {
     "fit": "example:\n  asphaltfit fit configs/asphalt.toml --out out/fit\n"
     "  asphaltfit fit configs/asphalt.toml --reference references/asphalt_04_height.json --steps 100"
     " --out out/asphalt_04\n"
-    "  asphaltfit fit configs/photo.toml --reference references/asphalt_04_photo.json --kind photo --steps 20"
-    " --size 256 --out out/photo_04\n"
     "  asphaltfit fit configs/asphalt.toml --out out/fit --resume   # continue after a kill\n"
     "  asphaltfit fit configs/asphalt.toml --reference 'references/*_height.json' --steps 100 --out out/library",
     "stats": "example:\n  asphaltfit export configs/seed.toml --out out/seed\n"

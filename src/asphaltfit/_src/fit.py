@@ -360,6 +360,13 @@ def make_fit(
         metrics = {"loss": value, "finite": ok, **dists}
         return FitState(params, opt_state, state.step + ok.astype(jnp.int32), key), metrics
 
+    def own_images(p):
+        """The images of the config's own realization: ``bases[0]`` (what a fixed fit compares) when the
+        noise is fixed, else computed (no second noise program for the common case)."""
+        if bases is not None:
+            return target_images(spec, par.texture(p, key0), kinds, size, basis=bases[0])
+        return target_images(spec, _own_realization(par, p), kinds, size)
+
     def init() -> FitState:
         return FitState(params0, tx.init(params0), jnp.zeros((), jnp.int32), jax.random.PRNGKey(fc.seed))
 
@@ -374,7 +381,7 @@ def make_fit(
         step_refs=step_refs,
         refs=refs,
         targets=tuple(targets),
-        images=jax.jit(lambda p: target_images(spec, _own_realization(par, p), kinds, size)),
+        images=jax.jit(own_images),
     )
 
 
