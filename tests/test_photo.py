@@ -278,24 +278,35 @@ def test_kind_guess_from_the_image(tmp_path):
     assert kind == "photo" and "mean RGB" in why
 
 
-def test_cli_fit_guesses_the_kind_in_one_line_and_kind_overrides(tmp_path, capsys):
+def test_cli_fit_guesses_the_kind_in_one_line_and_kind_overrides(tmp_path, capsys, monkeypatch):
+    """One real fit (2 steps at 32 px: photo.png at the fit size); the override and the errors with run_fit
+    replaced by a recorder (what the CLI passes on is what is tested there)."""
+    from asphaltfit._src import fit_loop
     from asphaltfit._src.cli import main
 
-    cfg = _config(tmp_path, steps=2, size=32)
+    cfg = _config(tmp_path, steps=2, size=32, effects='["diffuse"]', weights="{ quantiles = 1.0 }")  # compiles less
     photo = np.random.default_rng(1).integers(30, 120, (48, 48, 3)).astype(np.uint8)
     photo[..., 2] //= 2  # brownish: not grey, not a normal map
     Image.fromarray(photo).save(tmp_path / "road.png")
     out = tmp_path / "out"
-    args = ["fit", str(cfg.path), "--reference", str(tmp_path / "road.png"), "--out", str(out), "--quiet"]
-    assert main([*args, "--no-export"]) == 0
-    err = capsys.readouterr().err
-    guessed = [line for line in err.splitlines() if "taken as" in line]
+    args = ["fit", str(cfg.path), "--reference", str(tmp_path / "road.png"), "--quiet", "--no-export"]
+    assert main([*args, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    guessed = [line for line in captured.err.splitlines() if "taken as" in line]
     assert len(guessed) == 1 and "a photo" in guessed[0] and "--kind overrides" in guessed[0]
-    assert (out / "photo.png").is_file() and Image.open(out / "photo.png").size == (32, 32)
-    # --kind height: no guess printed; the colour image is read as a height (its luminance), no photo.png
-    assert main([*args, "--no-export", "--kind", "height", "--out", str(tmp_path / "h")]) == 0
-    assert "taken as" not in capsys.readouterr().err
-    assert not (tmp_path / "h" / "photo.png").exists()
+    with Image.open(out / "photo.png") as im:
+        assert im.size == (32, 32) and im.mode == "RGB"
+    assert "photo.png" in captured.out  # listed with the files written
+
+    seen = {}
+
+    def recorder(cfg, out_dir, **kw):
+        seen.update(kw)
+        raise KeyboardInterrupt  # stop here: exit 130, nothing fitted
+
+    monkeypatch.setattr(fit_loop, "run_fit", recorder)
+    assert main([*args, "--out", str(tmp_path / "h"), "--kind", "height"]) == 130
+    assert seen["kind"] == "height" and "taken as" not in capsys.readouterr().err
     assert main(["fit", str(cfg.path), "--kind", "photo", "--out", str(tmp_path / "x"), "--quiet"]) == 2
     assert "--kind" in capsys.readouterr().err
 
@@ -365,3 +376,50 @@ def test_photo_fit_recovers_geometry_closer_to_the_scan_normal_map_than_seed(ref
         after = distances(texture_normals(fitted, texture_height(fitted, CROSS_SIZE)))
     for n in names:
         assert after[n] < before[n], (n, before, after)
+
+
+# ------------------------------------------------------------------------------------------ export
+def test_export_of_a_photo_material_adds_albedo_roughness_and_their_material_slots(tmp_path):
+    """albedo.png decodes (sRGB) to the ramp of the exported 16-bit height (a linear ramp: np.interp is
+    exact), to 8-bit rounding; roughness.png is (2 / (n + 2))^(1/4) everywhere; glTF and Blender name
+    them in their slots; the GLSL's asphalt_albedo constants evaluate to the same ramp."""
+    import json
+    import re
+
+    from asphaltfit._src.color import srgb_decode
+    from asphaltfit._src.export import export_textures
+    from asphaltfit._src.glsl import glsl_source
+
+    cfg = _config(tmp_path)
+    ramp = ((0.02, 0.02, 0.015), (0.11, 0.1, 0.085), (0.2, 0.18, 0.155))  # collinear per channel
+    cfg = dataclasses.replace(cfg, photo=dataclasses.replace(cfg.photo, albedo=ramp, shininess=30.0))
+    out = tmp_path / "export"
+    paths = export_textures(cfg, out, size=32, height_bits=16, gltf=True, blender=True, progress=False)
+    assert {"albedo", "roughness"} <= set(paths)
+    with Image.open(out / "height.png") as im:
+        h = np.asarray(im, np.float64) / 65535
+    with Image.open(out / "albedo.png") as im:
+        assert im.mode == "RGB"
+        albedo = srgb_decode(np.asarray(im, np.float64) / 255)
+    want = np.stack([np.interp(h, [0, 0.5, 1], np.asarray(ramp)[:, c]) for c in range(3)], -1)
+    # 8-bit sRGB steps near 0.02 linear are about 1.2e-3 apart: half a step, plus height rounding
+    np.testing.assert_allclose(albedo, want, atol=8e-4)
+    with Image.open(out / "roughness.png") as im:
+        rough = np.asarray(im)
+    assert im.mode == "L" and np.all(rough == round(255 * (2 / 32) ** 0.25))
+    doc = json.loads((out / "material.gltf").read_text())
+    pbr = doc["materials"][0]["pbrMetallicRoughness"]
+    uri = {i: doc["images"][doc["textures"][t["index"]]["source"]]["uri"] for i, t in pbr.items() if "Texture" in i}
+    assert uri == {"baseColorTexture": "albedo.png", "metallicRoughnessTexture": "roughness.png"}
+    assert pbr["metallicFactor"] == 0.0  # roughness.png is grey: its B (metallic) must not count
+    script = (out / "material.py").read_text()
+    assert "'albedo': 'albedo.png'" in script and "'roughness': 'roughness.png'" in script
+
+    source = glsl_source(cfg, size=32)
+    knots = re.search(r"ASPHALT_ALBEDO\[3\] = vec3\[3\]\((.*)\);", source).group(1)
+    values = np.asarray([float(v) for v in re.findall(r"[-+0-9.e]+(?=[,)])", knots)]).reshape(3, 3)
+    np.testing.assert_allclose(values, np.asarray(ramp), rtol=1e-6)
+    assert "vec3 asphalt_albedo(float h)" in source
+    plain = dataclasses.replace(cfg, photo=dataclasses.replace(cfg.photo, albedo=None), fit=None)
+    assert "asphalt_albedo" not in glsl_source(plain, size=32)
+    assert "albedo" not in export_textures(plain, tmp_path / "plain", size=16, progress=False)
