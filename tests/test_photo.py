@@ -386,7 +386,7 @@ def test_export_of_a_photo_material_adds_albedo_roughness_and_their_material_slo
     import json
     import re
 
-    from asphaltfit._src.color import srgb_decode
+    from asphaltfit._src.color import srgb_encode
     from asphaltfit._src.export import export_textures
     from asphaltfit._src.glsl import glsl_source
 
@@ -400,10 +400,10 @@ def test_export_of_a_photo_material_adds_albedo_roughness_and_their_material_slo
         h = np.asarray(im, np.float64) / 65535
     with Image.open(out / "albedo.png") as im:
         assert im.mode == "RGB"
-        albedo = srgb_decode(np.asarray(im, np.float64) / 255)
+        albedo = np.asarray(im, np.int64)
     want = np.stack([np.interp(h, [0, 0.5, 1], np.asarray(ramp)[:, c]) for c in range(3)], -1)
-    # 8-bit sRGB steps near 0.02 linear are about 1.2e-3 apart: half a step, plus height rounding
-    np.testing.assert_allclose(albedo, want, atol=8e-4)
+    coded = np.round(srgb_encode(want) * 255).astype(np.int64)  # the 16-bit height's rounding: at most 1 level
+    assert np.abs(albedo - coded).max() <= 1
     with Image.open(out / "roughness.png") as im:
         rough = np.asarray(im)
     assert im.mode == "L" and np.all(rough == round(255 * (2 / 32) ** 0.25))
