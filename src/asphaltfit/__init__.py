@@ -27,9 +27,10 @@ from asphaltfit._src.height import (
     quantize,
     standardize,
 )
-from asphaltfit._src.images import read_image, resample
+from asphaltfit._src.images import guess_kind, read_image, resample
 from asphaltfit._src.noise import simplex2, simplex3, wrap_offset
 from asphaltfit._src.normals import STENCILS, decode_normals, encode_normals, normal_map
+from asphaltfit._src.photo import PHOTO_EFFECTS, Photo, PhotoParams, albedo_ramp, photo_params, render_photo
 from asphaltfit._src.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
 from asphaltfit._src.shading import blinn_phong, road_tangent_frame, tangent_to_world
 from asphaltfit._src.stats import (
@@ -47,6 +48,13 @@ __version__ = "0.1.0"
 
 __all__ = [
     "__version__",
+    "PHOTO_EFFECTS",
+    "Photo",
+    "PhotoParams",
+    "albedo_ramp",
+    "guess_kind",
+    "photo_params",
+    "render_photo",
     "AVAILABLE_STATS",
     "Camera",
     "Config",
