@@ -38,7 +38,9 @@ def test_shipped_fingerprints_are_valid_and_small(name):
     assert fp["tile_size_m"] == (3.0 if "_02_" in name else 4.04)
     assert "Poly Haven" in fp["source"] and fp["author"]
     assert sorted(fp["stats"], key=int) == ["256", "512", "1024"]
-    assert (SHIPPED / name).stat().st_size < 80_000  # statistics ~35 KB (Portilla-Simoncelli groups), the thumbnail
+    # statistics ~35 KB (Portilla-Simoncelli groups), the thumbnail; a photo's add its colour statistics
+    # (channel and chroma quantiles, 5 x 64 numbers per size) and an RGB thumbnail of noisy asphalt
+    assert (SHIPPED / name).stat().st_size < (100_000 if "photo" in name else 80_000)
     thumb = F.fingerprint_thumbnail(fp)
     assert thumb.dtype == np.uint8 and thumb.shape == ((128, 128) if "height" in name else (128, 128, 3))
 
@@ -54,7 +56,7 @@ def test_shipped_fingerprints_match_the_scans(references_dir):
     for image, kind, provenance, out_name in _script().jobs(references_dir):
         shipped = F.read_fingerprint(SHIPPED / out_name)
         assert shipped["kind"] == kind and shipped["source"] == provenance["source"]
-        picture = F.read_image(image, kind=kind)
+        picture = F.read_image(image, kind=kind, rgb=kind == "photo")  # a photo's colour statistics need RGB
         for size in (256, 512, 1024):
             fresh = F.measure(picture, kind, size)
             stored = F.stats_at(shipped, size)

@@ -24,6 +24,10 @@ from asphaltfit._src.photo import Photo, albedo_ramp, photo_params, render_photo
 from asphaltfit._src.texture import target_images, texture_params, texture_spec
 
 SIZE = 64
+# Jitted once per test module: eager calls dispatch (and compile) every primitive separately, which costs
+# more than one program under load.
+RENDER = jax.jit(render_photo, static_argnames="effects")
+NORMALS = jax.jit(normal_map, static_argnames=("stencil", "wrap"))
 
 
 # ----------------------------------------------------------------------------------- the render
@@ -64,10 +68,10 @@ LINEAR_RAMP = ((0.05, 0.04, 0.03), (0.10, 0.09, 0.07), (0.15, 0.14, 0.11))
 @pytest.mark.parametrize("effects", [("diffuse", "specular"), ("diffuse",), ()])
 def test_render_matches_the_world_space_formula(effects):
     h = _height()
-    n = normal_map(jnp.asarray(h), depth=12.0, stencil="4sample", wrap=True)
+    n = NORMALS(jnp.asarray(h), depth=12.0, stencil="4sample", wrap=True)
     photo = Photo(effects=effects, elevation_deg=35.0, azimuth_deg=200.0, specular=0.3, shininess=8.0)
     photo = dataclasses.replace(photo, albedo=LINEAR_RAMP)
-    got = render_photo(jnp.asarray(h), n, photo_params(photo), effects=effects)
+    got = RENDER(jnp.asarray(h), n, photo_params(photo), effects=effects)
     want = _numpy_render(h, n, photo)
     assert got.shape == (32, 32, 3) and got.dtype == jnp.float32
     np.testing.assert_allclose(np.asarray(got), want, rtol=2e-5, atol=2e-6)
@@ -80,12 +84,12 @@ def test_light_azimuth_convention_on_an_analytic_slope():
     the flat road (N.L = sin e cos t for both)."""
     cols = np.arange(16, dtype=np.float32)
     h = jnp.asarray(np.tile(cols / 15.0, (16, 1)))
-    n = normal_map(h, depth=15.0, stencil="4sample", wrap=False)
+    n = NORMALS(h, depth=15.0, stencil="4sample", wrap=False)
     white = ((1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
 
     def lum(az):
         p = Photo(effects=("diffuse",), elevation_deg=30.0, azimuth_deg=az, ambient=0.0, albedo=white)
-        return float(render_photo(h, n, photo_params(p), effects=("diffuse",))[8, 8, 0])
+        return float(RENDER(h, n, photo_params(p), effects=("diffuse",))[8, 8, 0])
 
     tilt = math.atan(1.0)  # slope 15 / 15 pixels: 45 degrees
     np.testing.assert_allclose(lum(180.0), math.sin(math.radians(30.0) + tilt), rtol=1e-5)
@@ -98,24 +102,25 @@ def test_gradients_finite_at_degenerate_inputs():
     """A flat height (every normal +z), a light at the zenith (L = V: H = L) and grazing, zero shininess
     floor, zero specular: finite values and finite gradients in every parameter."""
     h = jnp.zeros((8, 8))
-    n = normal_map(h, depth=4.0)
+
+    @jax.jit
+    def value_and_grads(p, h):
+        return jax.value_and_grad(lambda p, h: jnp.sum(render_photo(h, normal_map(h, depth=4.0), p)), (0, 1))(p, h)
+
     for elevation in (math.pi / 2, 1e-6):
         params = photo_params(Photo(specular=0.0, shininess=1e-6))._replace(elevation=jnp.float32(elevation))
-
-        def loss(p, h):
-            return jnp.sum(render_photo(h, normal_map(h, depth=4.0), p))
-
-        g = jax.grad(loss, argnums=(0, 1))(params, h)
-        assert finite(render_photo(h, n, params)) and finite(g), elevation
+        value, g = value_and_grads(params, h)
+        assert finite(value) and finite(g), elevation
 
 
 def test_albedo_ramp_is_monotone_and_vmaps():
     knots = jnp.asarray(((0.0, 0.1, 0.2), (0.3, 0.3, 0.2), (0.9, 0.5, 0.4)))
     h = jnp.linspace(0.0, 1.0, 101).reshape(1, 101)
-    out = np.asarray(albedo_ramp(h, knots))[0]
+    ramp = jax.jit(albedo_ramp)
+    out = np.asarray(ramp(h, knots))[0]
     assert np.all(np.diff(out, axis=0) >= -1e-7)
     np.testing.assert_allclose(out[[0, 50, 100]], np.asarray(knots), atol=1e-6)
-    batch = jax.vmap(lambda x: albedo_ramp(x, knots))(jnp.stack([h, 1 - h]))
+    batch = jax.jit(jax.vmap(lambda x: albedo_ramp(x, knots)))(jnp.stack([h, 1 - h]))
     np.testing.assert_allclose(np.asarray(batch[1, 0]), out[::-1], atol=1e-6)
 
 
