@@ -503,7 +503,10 @@ def run(
         "size": SIZE,
         "crop": CROP,
         "weights": dict(weights),
-        "configs": {n: {"steps": steps_of[n], "fit_size": c.fit.size, "weights": dict(c.fit.targets[0].weights)} for n, c in cfgs.items()},
+        "configs": {
+            n: {"steps": steps_of[n], "fit_size": c.fit.size, "weights": dict(c.fit.targets[0].weights)}
+            for n, c in cfgs.items()
+        },
         "ablated": ablate,
         "ablation_scans": list(ablation_scans),
         "jax": jax.__version__,

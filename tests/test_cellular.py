@@ -547,7 +547,9 @@ def test_cellular_kinds_match_their_definitions_on_the_oracle(periodic):
     for kind, formula in formulas.items():
         octs = [Octave(kind, cells / size, 1.0, periodic=periodic, jitter=jitter, width=width)]
         with jax.enable_x64():
-            got = np.asarray(height_field(height_params(octs, dtype=jnp.float64), height_spec(octs, base_size=size), size))
+            got = np.asarray(
+                height_field(height_params(octs, dtype=jnp.float64), height_spec(octs, base_size=size), size)
+            )
         want = formula(f1, f2, cell).reshape(size, size)
         keep = ~near_tie if kind == "plates" else np.ones_like(near_tie)
         np.testing.assert_allclose(got[keep], want[keep], atol=1e-9, err_msg=kind)

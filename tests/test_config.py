@@ -44,7 +44,8 @@ CASES = [
     # the document
     (
         'nme = "x"\n' + OCT,
-        'nme: unknown key; expected one of base, name, texture, octaves, tone, normal, scene, fit; try name = "x"',
+        "nme: unknown key; expected one of base, name, texture, octaves, tone, normal, scene, photo, fit;"
+        ' try name = "x"',
     ),
     ("name = 3\n" + OCT, "name: got 3; expected a string on one line, without control characters"),
     ('name = "a\\nb"\n' + OCT, 'name: got "a\\nb"; expected a string on one line, without control characters'),
@@ -76,7 +77,8 @@ CASES = [
     ),
     (
         OCT + "name = 3\n",
-        "octaves[0].name: got 3; expected a string (its name in derived configs) on one line, without control characters",
+        "octaves[0].name: got 3; expected a string (its name in derived configs) on one line,"
+        " without control characters",
     ),
     (
         OCT + 'name = "a"\n' + OCT + 'name = "a"\n',
@@ -275,8 +277,24 @@ CASES = [
         'fit.targets[0].kind: got "hieght"; expected one of "height", "normal", "photo"; try kind = "height"',
     ),
     (
-        TARGET + 'kind = "photo"\n' + OCT,
-        'fit.targets[0].kind: got "photo" (photo targets are not supported yet); expected one of "height", "normal"',
+        "[photo]\nelevation_deg = 0\n" + OCT,
+        "photo.elevation_deg: got 0; expected a number in (0, 90]",
+    ),
+    (
+        "[photo]\nalbedo = [[0.2, 0.2, 0.2], [0.1, 0.3, 0.3]]\n" + OCT,
+        "photo.albedo: got [[0.2, 0.2, 0.2], [0.1, 0.3, 0.3]]; expected a list of at least 2 [r, g, b] knots in"
+        " [0, 1], each channel non-decreasing (linear RGB at evenly spaced heights)",
+    ),
+    (
+        '[fit]\nfree = ["amplitudes", "albedo", "diffuse"]\n' + TARGET + 'kind = "photo"\n' + OCT,
+        'fit.free: got ["amplitudes", "albedo", "diffuse"] (both: a brighter albedo under a dimmer light is the'
+        ' same photo (confounded)); expected either "albedo" or "diffuse" free; try free = ["amplitudes", "albedo"]',
+    ),
+    (
+        '[fit]\nfree = ["amplitudes", "ambient"]\n' + TARGET + OCT,
+        'fit.free: got ["amplitudes", "ambient"] (["ambient"], but no target is a photo: they only change the photo'
+        ' render); expected a [[fit.targets]] table with kind = "photo" when light or material parameters are'
+        ' free; try free = ["amplitudes"]',
     ),
     (
         TARGET + "weights = 3\n" + OCT,
@@ -307,8 +325,8 @@ CASES = [
     ),
     (
         '[fit]\nfree = ["amplitudes", "depth"]\n' + TARGET + OCT,
-        'fit.free: got ["amplitudes", "depth"] ("depth", but no target is a normal map: the depth only changes'
-        ' normals); expected a [[fit.targets]] table with kind = "normal" when "depth" is free;'
+        'fit.free: got ["amplitudes", "depth"] ("depth", but no target is a normal map or photo: the depth only'
+        ' changes normals); expected a [[fit.targets]] table with kind = "normal" or "photo" when "depth" is free;'
         ' try free = ["amplitudes"]',
     ),
     # base (the files it names: test_base_*)
@@ -381,7 +399,7 @@ def test_each_hint_is_toml_that_fixes_the_problem(tmp_path, text, message):
 def test_several_problems_reported_together_in_document_order(tmp_path):
     text = (
         'nme = "x"\n[texture]\nsize = "big"\n[normal]\nstencil = "sobel4"\n[scene.camera]\nfov_deg = 0\n'
-        '[fit]\noptimizer = "adma"\nfree = ["amplitudes", "frequencies"]\n[[fit.targets]]\nkind = "photo"\n'
+        '[fit]\noptimizer = "adma"\nfree = ["amplitudes", "frequencies"]\n[[fit.targets]]\nkind = "foto"\n'
         '[[octaves]]\nkind = "2d"\nfrequency = 0.013\namplitude = -1\nperiodic = true\n'
         "[[octaves]]\nkind = 3\n"
     )

@@ -14,6 +14,7 @@ from asphaltfit._src import config as config_lib
 from asphaltfit._src import config_reference as ref
 from asphaltfit._src.cli import main
 from asphaltfit._src.errors import ConfigErrors
+from asphaltfit._src.photo import PHOTO_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,6 +43,7 @@ def test_every_allowed_key_of_every_table_is_documented():
     }
     assert keys["[scene.camera]"] == {"kind", "position", "look_at", "fov_deg"}
     assert keys["[[scene.lights]]"] == {"direction", "color"}
+    assert keys["[photo]"] == set(PHOTO_KEYS)
 
 
 def test_stated_defaults_are_what_a_missing_key_gives():

@@ -27,10 +27,11 @@ from asphaltfit._src.fit import FitState
 __all__ = ["check_overwrite", "fit_digest", "load_checkpoint", "read_digest", "save_checkpoint"]
 
 
-def fit_digest(cfg: config_lib.Config, size: int, reference: str | None) -> str:
-    """What a checkpoint must belong to: the config (its step count aside), the fitting size and reference."""
+def fit_digest(cfg: config_lib.Config, size: int, reference: str | None, kind: str | None = None) -> str:
+    """What a checkpoint must belong to: the config (its step count aside), the fitting size, reference and
+    the reference's kind when given on the command line."""
     doc = config_lib.config_document(dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, steps=1)))
-    blob = json.dumps([doc, size, reference], sort_keys=True).encode()
+    blob = json.dumps([doc, size, reference] + ([kind] if kind else []), sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 

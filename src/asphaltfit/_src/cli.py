@@ -76,6 +76,11 @@ def _parser() -> argparse.ArgumentParser:
         help="an image or fingerprint JSON (overrides the config's first target); a folder or glob fits each"
         " reference in it as one batch sharded over the devices, writing OUT/<name>/fitted.toml",
     )
+    f.add_argument(
+        "--kind",
+        choices=("height", "normal", "photo"),
+        help="what --reference is (default: a fingerprint's own kind; for an image, guessed from its colours)",
+    )
     f.add_argument("--steps", type=int, help="optimizer steps (default: fit.steps)")
     f.add_argument("--size", type=int, help="fitting resolution in pixels (default: fit.size)")
     f.add_argument("--out", default="out/fit", help="output folder (default: out/fit)")
@@ -130,6 +135,8 @@ def _parser() -> argparse.ArgumentParser:
 def _cmd_fit(a, interrupt) -> int:
     from asphaltfit._src.config import load_config
     from asphaltfit._src.fit_loop import run_fit
+    from asphaltfit._src.images import guess_kind
+    from asphaltfit._src.references import is_fingerprint
 
     cfg = load_config(a.config)
     if a.steps is not None and a.steps < 1:
@@ -140,6 +147,12 @@ def _cmd_fit(a, interrupt) -> int:
         return _batch_fit(cfg, a, interrupt)
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
+    kind = a.kind
+    if a.reference is not None and kind is None and not is_fingerprint(a.reference):
+        kind, why = guess_kind(a.reference)
+        print(f"asphaltfit: {a.reference}: taken as a {kind} ({why}); --kind overrides", file=sys.stderr)
+    if a.reference is None and kind is not None:
+        raise UserError("--kind", "says what --reference is; give --reference too")
     with files.output_folder(a.out):
         result = run_fit(
             cfg,
@@ -147,6 +160,7 @@ def _cmd_fit(a, interrupt) -> int:
             steps=a.steps,
             size=a.size,
             reference=a.reference,
+            kind=kind,
             resume=a.resume,
             force=a.force,
             progress=not a.quiet,
@@ -159,6 +173,8 @@ def _cmd_fit(a, interrupt) -> int:
         if result.write_error:
             return _report_failed_write(result, out)
         written = [out / "fitted.toml", out / "history.csv", out / "checkpoint.npz"]
+        if result.photo is not None:
+            written.append(result.photo)
         if not a.no_export and not result.interrupted:
             try:
                 written += _export_after_fit(out, a.config, a.reference, a.quiet, interrupt)

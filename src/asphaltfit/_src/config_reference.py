@@ -67,6 +67,15 @@ MEANINGS: dict[str, str] = {
     "scene.camera.fov_deg": "vertical field of view in degrees",
     "scene.lights[].direction": "world direction toward the light (any length)",
     "scene.lights[].color": "linear RGB intensity",
+    "photo.effects": "shading terms of the photo render (photo targets; none: ambient only)",
+    "photo.elevation_deg": "light elevation above the road plane, degrees",
+    "photo.azimuth_deg": "light azimuth: 0 toward image right, 90 toward image top (counter-clockwise)",
+    "photo.diffuse": "white directional light intensity (confounded with the albedo's scale)",
+    "photo.ambient": "white ambient intensity, times the albedo",
+    "photo.specular": "Blinn-Phong highlight strength (white)",
+    "photo.shininess": "Blinn-Phong exponent (export: roughness = (2 / (n + 2))^(1/4))",
+    "photo.albedo": "albedo ramp: linear RGB knots at evenly spaced heights, monotone cubic between"
+    " (none: a grey ramp, and a fit freeing it starts from the photo's colours)",
     "fit.steps": "optimizer steps",
     "fit.size": "fitting resolution in pixels; references are area-resampled to it",
     "fit.optimizer": "optax optimizer",
@@ -99,6 +108,7 @@ _PROBE = {
     "tone": {},
     "normal": {},
     "scene": {"camera": {"kind": "pinhole"}, "lights": [{}]},  # an empty camera table is not walked
+    "photo": {},
     "fit": {"targets": [{"reference": "probe.png"}]},
 }
 

@@ -2,7 +2,9 @@
 
 ``run_fit(cfg, out_dir)`` steps ``fit.make_fit``'s pure ``step`` to completion and writes, in
 ``out_dir``: ``fitted.toml`` (a complete config that reproduces the result), ``history.csv`` (loss and
-every statistic's distance per step) and ``checkpoint.npz`` (the whole ``FitState``, written every
+every statistic's distance per step), for a photo target ``photo.png`` (the fitted texture rendered
+exactly as it was compared with the photo, at the fit size, in the config's own noise realization:
+linear RGB clipped to [0, 1], sRGB encoded) and ``checkpoint.npz`` (the whole ``FitState``, written every
 ``fit.checkpoint_seconds``, so ``resume=True`` continues where a killed fit stopped and reproduces the
 uninterrupted fit exactly; ``checkpoint.py``). SIGINT and SIGTERM stop after the current step, keeping
 what was reached (``interrupts.py``). A failed write (full disk) stops the fit after that step with its
@@ -22,9 +24,11 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 from asphaltfit._src import checkpoint, files, interrupts
 from asphaltfit._src import config as config_lib
+from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import fit_targets, make_fit
 from asphaltfit._src.progress import Progress
@@ -43,6 +47,7 @@ class FitResult:
     stopped: str | None  # a message when the fit stopped early (non-finite step)
     write_error: str | None = None  # "PATH: reason" when a write failed (the fit stopped; fitted is in memory)
     checkpoint_step: int = 0  # the step of the last checkpoint written to disk (0: none)
+    photo: Path | None = None  # photo.png, written for a photo target
 
 
 def replacement_target(cfg: config_lib.Config, reference, kind: str) -> config_lib.Target:
@@ -70,8 +75,19 @@ def fitted_config(cfg: config_lib.Config, values: dict, targets=None) -> config_
         for k, o in enumerate(cfg.octaves)
     )
     fit = cfg.fit if targets is None else dataclasses.replace(cfg.fit, targets=tuple(targets))
+    photo = cfg.photo
+    if "photo" in values:
+        v = values["photo"]
+        photo = dataclasses.replace(
+            photo,
+            elevation_deg=round(v["elevation_deg"], 6),
+            azimuth_deg=round(v["azimuth_deg"], 6),
+            **{k: round(v[k], 8) for k in ("ambient", "diffuse", "specular", "shininess")},
+            albedo=tuple(tuple(knot) for knot in v["albedo"]) if "albedo" in cfg.fit.free else photo.albedo,
+        )
     return dataclasses.replace(
         cfg,
+        photo=photo,
         octaves=octaves,
         tone=tuple(values["tone"]) if "tone" in values else cfg.tone,
         depth=round(values["depth"], 6) if "depth" in values else cfg.depth,
@@ -106,6 +122,7 @@ def run_fit(
     steps: int | None = None,
     size: int | None = None,
     reference: str | None = None,
+    kind: str | None = None,
     resume: bool = False,
     force: bool = False,
     progress: bool = True,
@@ -128,10 +145,10 @@ def run_fit(
     with contextlib.ExitStack() as stack:
         if interrupt is None:
             interrupt = stack.enter_context(interrupts.deferred())
-        return _run_fit(cfg, Path(out_dir), steps, size, reference, resume, force, progress, interrupt)
+        return _run_fit(cfg, Path(out_dir), steps, size, reference, kind, resume, force, progress, interrupt)
 
 
-def _run_fit(cfg, out, steps, size, reference, resume, force, progress, interrupt) -> FitResult:
+def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, interrupt) -> FitResult:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -144,10 +161,10 @@ def _run_fit(cfg, out, steps, size, reference, resume, force, progress, interrup
     ckpt = out / "checkpoint.npz"
     try:
         bar.phase("measuring the reference, noise")
-        fit = make_fit(cfg, size=size, steps=total_steps, reference=reference)
+        fit = make_fit(cfg, size=size, steps=total_steps, reference=reference, kind=kind)
         state = fit.init()
         interrupt.check()  # a signal before the first step: nothing to keep yet
-        digest = checkpoint.fit_digest(cfg, fit.size, reference)
+        digest = checkpoint.fit_digest(cfg, fit.size, reference, kind)
         checkpoint.check_overwrite(ckpt, digest, resume=resume, force=force)
         history: list[dict] = []
         if resume and ckpt.exists():
@@ -199,6 +216,13 @@ def _run_fit(cfg, out, steps, size, reference, resume, force, progress, interrup
             files.write_text(out / "fitted.toml", config_lib.dump_config(doc))
         except OSError as e:
             write_error = _write_error(e, out)
+    photo = None
+    if write_error is None and any(t.kind == "photo" for t in fit.targets):
+        try:
+            photo = out / "photo.png"
+            write_png_rgb(photo, srgb_encode_u8(fit.images(state.params)["photo"]))
+        except OSError as e:
+            photo, write_error = None, _write_error(e, out)
     seconds = history[-1]["seconds"] if history else 0.0
     return FitResult(
         fitted=doc,
@@ -209,4 +233,14 @@ def _run_fit(cfg, out, steps, size, reference, resume, force, progress, interrup
         stopped=stopped,
         write_error=write_error,
         checkpoint_step=checkpoint_step,
+        photo=photo,
     )
+
+
+def write_png_rgb(path: Path, rgb8: np.ndarray) -> None:
+    """Writes an [H, W, 3] uint8 array as an RGB PNG, atomically."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb8, dtype=np.uint8), mode="RGB").save(buf, format="PNG")
+    files.write_bytes(path, buf.getvalue())

@@ -191,7 +191,9 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
         if b not in BLENDS:
             raise ValueError(f"octave {k}: blend must be one of {', '.join(BLENDS)}, got {b!r}")
     if supersample > 1 and any(b != "add" for b in blends):
-        raise ValueError("a max or min blend needs supersample = 1 (the box average of a max is not the max of box averages)")
+        raise ValueError(
+            "a max or min blend needs supersample = 1 (the box average of a max is not the max of box averages)"
+        )
     warped = tuple(bool(o.warp != 0) for o in octaves)
     return HeightSpec(tuple(kinds), tuple(periods), int(base_size), variant, int(supersample), warped, blends)
 

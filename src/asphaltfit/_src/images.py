@@ -19,7 +19,8 @@ Conventions, stated once for the module:
 * ``kind="photo"`` -> float32 ``[H, W]`` linear luminance: coded values are decoded from sRGB (``c /
   12.92`` for ``c <= 0.04045``, else ``((c + 0.055) / 1.055)^2.4``) and weighted with the Rec.709 /
   sRGB weights ``0.2126, 0.7152, 0.0722`` (grey files: the decoded grey). Float data is taken as
-  already linear.
+  already linear. With ``rgb=True``: float32 ``[H, W, 3]`` linear RGB instead (a grey file's grey in
+  all three channels), what photo targets compare colour with.
 * Alpha is ignored everywhere; palette, CMYK and other colour modes are converted to RGB;
   multi-frame files give their first frame.
 * Images smaller than ``MIN_SIDE`` x ``MIN_SIDE`` = 16 x 16 are refused: the multi-scale statistics
@@ -117,35 +118,8 @@ def _reason(e: BaseException) -> str:
     return text[0] if text else type(e).__name__
 
 
-# ------------------------------------------------------------------------------------------- public
-def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl") -> np.ndarray:
-    """Reads a height map, normal map or photo as float32 (module docstring for every convention).
-
-    Args:
-      path: PNG (8/16-bit grey, RGB, RGBA), JPEG, TIFF (8/16-bit or float mode F), or ``.npy``; the
-        format is found from the content, not the suffix.
-      kind: "height" -> [H, W] in [0, 1]; "normal" -> [H, W, 3] unit vectors (OpenGL); "photo" ->
-        [H, W] linear luminance.
-      convention: normal maps only: "opengl" (+Y green, default) or "directx" (green flipped on
-        reading).
-
-    Returns:
-      A C-contiguous float32 array.
-
-    Raises:
-      UserError: ``path: what`` for any problem with the file.
-      ValueError: for a ``kind`` or ``convention`` that is not one of the choices (a programming
-        error).
-
-    Example::
-
-        h = read_image("asphalt_02_disp_1k.jpg", kind="height")  # (1024, 1024) float32
-    """
-    if kind not in KINDS:
-        raise ValueError(f"read_image: kind must be one of {KINDS}, got {kind!r}")
-    if convention not in CONVENTIONS:
-        raise ValueError(f"read_image: convention must be one of {CONVENTIONS}, got {convention!r}")
-    path = Path(path)
+def _read_array(path: Path) -> tuple[np.ndarray, bool]:
+    """(float64 [H, W] or [H, W, 3] as stored, coded) of an image file; UserError for any problem."""
     where = str(path)
     try:
         if not path.exists():
@@ -167,6 +141,41 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
         array = array[..., :3]  # alpha ignored
     if not (array.ndim == 2 or (array.ndim == 3 and array.shape[-1] == 3)):
         raise UserError(where, f"array of shape {array.shape} is not an image ([H, W] or [H, W, 1|3|4])")
+    return array, coded
+
+
+# ------------------------------------------------------------------------------------------- public
+def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl", rgb: bool = False) -> np.ndarray:
+    """Reads a height map, normal map or photo as float32 (module docstring for every convention).
+
+    Args:
+      path: PNG (8/16-bit grey, RGB, RGBA), JPEG, TIFF (8/16-bit or float mode F), or ``.npy``; the
+        format is found from the content, not the suffix.
+      kind: "height" -> [H, W] in [0, 1]; "normal" -> [H, W, 3] unit vectors (OpenGL); "photo" ->
+        [H, W] linear luminance.
+      convention: normal maps only: "opengl" (+Y green, default) or "directx" (green flipped on
+        reading).
+      rgb: photos only: return [H, W, 3] linear RGB rather than its luminance.
+
+    Returns:
+      A C-contiguous float32 array.
+
+    Raises:
+      UserError: ``path: what`` for any problem with the file.
+      ValueError: for a ``kind`` or ``convention`` that is not one of the choices (a programming
+        error).
+
+    Example::
+
+        h = read_image("asphalt_02_disp_1k.jpg", kind="height")  # (1024, 1024) float32
+    """
+    if kind not in KINDS:
+        raise ValueError(f"read_image: kind must be one of {KINDS}, got {kind!r}")
+    if convention not in CONVENTIONS:
+        raise ValueError(f"read_image: convention must be one of {CONVENTIONS}, got {convention!r}")
+    path = Path(path)
+    where = str(path)
+    array, coded = _read_array(path)
     height, width = array.shape[:2]
     if min(height, width) < MIN_SIDE:
         raise UserError(
@@ -197,7 +206,10 @@ def read_image(path: str | os.PathLike, *, kind: str, convention: str = "opengl"
     elif kind == "photo":
         if coded:
             array = srgb_decode(array)
-        out = luminance(array) if array.ndim == 3 else array
+        if rgb:
+            out = array if array.ndim == 3 else np.repeat(array[..., None], 3, axis=-1)
+        else:
+            out = luminance(array) if array.ndim == 3 else array
     else:
         if array.ndim != 3:
             raise UserError(where, "a normal map needs 3 colour channels (RGB); this image has one")
@@ -286,3 +298,34 @@ def unit_normals(normals: np.ndarray) -> np.ndarray:
     """Renormalizes [H, W, 3] normals (area averaging shortens them); an exactly cancelled one becomes +z."""
     length = np.linalg.norm(normals, axis=-1, keepdims=True)
     return np.where(length > 0, normals / np.where(length > 0, length, 1), np.asarray([0.0, 0.0, 1.0]))
+
+
+#: ``guess_kind``'s thresholds on coded values: a normal map is bluish with mean near (0.5, 0.5, 1).
+_NORMAL_MEAN_RG = 0.1  # |mean R - 0.5|, |mean G - 0.5| at most this
+_NORMAL_MIN_B = 0.75  # mean B at least this
+_GREY_SPREAD = 2.5 / 255  # a grey file: 99% of pixels have max - min channel below this (JPEG noise)
+
+
+def guess_kind(path: str | os.PathLike) -> tuple[str, str]:
+    """Guesses what an image is: ``(kind, why)``, ``why`` a short phrase for a message.
+
+    On the stored (coded) values: one channel, or three equal ones (99% of pixels within 2.5/255) ->
+    "height"; three channels with mean R and G within 0.1 of 0.5 and mean B at least 0.75 (a tangent-space
+    normal map's (0.5, 0.5, 1)) -> "normal"; any other colour image -> "photo". A grey photo guesses
+    "height": say ``kind`` when it is one.
+
+    Raises:
+      UserError: the file cannot be read as an image.
+    """
+    path = Path(path)
+    array, _ = _read_array(path)
+    if array.ndim == 2:
+        return "height", "one channel"
+    spread = np.quantile(np.ptp(array[::4, ::4], axis=-1), 0.99)
+    if spread <= _GREY_SPREAD:
+        return "height", "grey (R = G = B)"
+    mean = array.reshape(-1, 3).mean(axis=0)
+    shown = "(" + ", ".join(f"{v:.2f}" for v in mean) + ")"
+    if abs(mean[0] - 0.5) <= _NORMAL_MEAN_RG and abs(mean[1] - 0.5) <= _NORMAL_MEAN_RG and mean[2] >= _NORMAL_MIN_B:
+        return "normal", f"bluish, mean RGB {shown} near a normal map's (0.5, 0.5, 1)"
+    return "photo", f"colour, mean RGB {shown}, not a normal map's (0.5, 0.5, 1)"
