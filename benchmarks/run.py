@@ -223,6 +223,36 @@ def bench_height(cfg, quick) -> list[Row]:
     return rows
 
 
+def bench_bases(cfg, quick) -> list[Row]:
+    """One 512² field of every octave kind (periodic, 16 cells, a warp of 0.3 on the cellular kinds), jitted:
+    its value, and value plus gradient with respect to the shape parameters (what ``free = ["shape"]`` pays
+    a step), against the 2D simplex value."""
+    from asphaltfit._src.bases import BASES
+    from asphaltfit._src.height import Octave, height_params, height_spec, noise_basis
+
+    n = 256 if quick else 512
+    rows = []
+    for kind in BASES:
+        o = Octave(
+            kind, 16 / n, 1.0, periodic=True, width=0.05, warp=0.3 if kind in ("cracks", "plates", "spots") else 0.0
+        )
+        spec = height_spec([o], base_size=n)
+        p0 = height_params([o])
+        value = jax.jit(lambda p, spec=spec: noise_basis(p, spec, n))
+
+        def loss(shape, spec=spec, p0=p0):
+            p = p0._replace(jitter=shape[0:1], width=shape[1:2], sharpness=shape[2:3], warp=shape[3:4])
+            return jnp.sum(noise_basis(p, spec, n) ** 2)
+
+        grad = jax.jit(jax.value_and_grad(loss))
+        shape0 = jnp.concatenate([p0.jitter, p0.width, p0.sharpness, p0.warp])
+        t_value, _ = timeit(lambda value=value, p0=p0: value(p0))
+        t_grad, _ = timeit(lambda grad=grad, shape0=shape0: grad(shape0))
+        rows.append(Row(f"basis @{n}²", f"{kind} value", t_value, "2d value", None, ""))
+        rows.append(Row(f"basis @{n}²", f"{kind} value+grad (shape)", t_grad, "2d value", None, ""))
+    return rows
+
+
 @contextlib.contextmanager
 def warnings_off():
     import warnings
@@ -717,7 +747,7 @@ def main(argv=None) -> int:
     ]
 
     rows: list[Row] = []
-    for part in (bench_height, bench_normals, bench_scene):
+    for part in (bench_height, bench_normals, bench_scene, bench_bases):
         rows += part(cfg, a.quick)
         print(f"[bench] {part.__name__} done at {time.perf_counter() - t_start:.0f}s", file=sys.stderr)
     fit_rows, fit_notes = bench_fit(cfg, a.quick)
