@@ -122,49 +122,6 @@ def test_height_and_normal_match_export(gl, path):
     assert np.allclose(np.linalg.norm(normals, axis=-1), 1.0, atol=1e-5)
 
 
-_BLENDED = """
-name = "blended"
-[texture]
-size = 128
-[[octaves]]
-kind = "3d"
-frequency = 0.0625
-amplitude = 1.0
-z = 0.3
-periodic = true
-[[octaves]]
-kind = "2d"
-frequency = 0.03125
-amplitude = 0.6
-periodic = true
-blend = "max"
-[[octaves]]
-kind = "2d"
-frequency = 0.125
-amplitude = 0.8
-periodic = true
-blend = "min"
-[[octaves]]
-kind = "2d"
-frequency = 0.25
-amplitude = 0.1
-periodic = true
-"""
-
-
-def test_max_and_min_blends_match_export(gl):
-    import tomllib
-
-    size = 128
-    cfg = parse_config(tomllib.loads(_BLENDED), path="blended.toml")
-    assert cfg.spec.blends == ("add", "max", "min", "add")
-    source = glsl_source(cfg, size=size, raw_range=_raw_range(cfg, size))
-    assert "raw = max(raw, " in source and "raw = min(raw, " in source
-    got = _draw(gl, _height_shader(source, size, "height"), size, size, components=1)[..., 0]
-    want = np.asarray(texture_height(cfg, size))
-    assert np.abs(got.astype(np.float64) - want).max() <= 1e-6  # the periodic tolerance above
-
-
 _EVERY_KIND = """
 name = "every kind"
 [texture]
@@ -225,7 +182,9 @@ def test_every_octave_kind_and_blend_matches_export(gl):
     size = 64
     cfg = parse_config(tomllib.loads(_EVERY_KIND), path="every_kind.toml")
     assert {o.kind for o in cfg.octaves} == set(BASES)
+    assert set(cfg.spec.blends) == {"add", "max", "min"}
     source = glsl_source(cfg, size=size, raw_range=_raw_range(cfg, size))
+    assert "raw = max(raw, " in source and "raw = min(raw, " in source
     got = _draw(gl, _height_shader(source, size, "height"), size, size, components=1)[..., 0]
     want = np.asarray(texture_height(cfg, size))
     assert np.ptp(want) > 0.5
