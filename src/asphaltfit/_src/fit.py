@@ -451,6 +451,14 @@ def _own_realization(par: _Parametrization, p: dict) -> TextureParams:
     return tp._replace(height=par.octaves(p, jax.random.PRNGKey(0), offsets))
 
 
+def _start_height(cfg, par: _Parametrization, bases) -> np.ndarray:
+    """The start texture's min/max-normalized raw height (float64, host) from the first noise realization:
+    what the histogram-matched tone and albedo starts map."""
+    amps = np.asarray(par.amplitudes0)
+    raw = np.asarray(combine(jnp.asarray(amps / amps.sum()), bases[0], cfg.spec.blends), np.float64)
+    return (raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)
+
+
 def _matched_albedo(cfg, par: _Parametrization, targets, ref_stats, bases, tone0) -> np.ndarray | None:
     """Albedo knots whose render roughly histogram-matches the first photo reference's channels (module
     docstring); None when the albedo is not free, the config has a ramp, or no photo reference has
@@ -461,9 +469,7 @@ def _matched_albedo(cfg, par: _Parametrization, targets, ref_stats, bases, tone0
         return None
     for t, ref in zip(targets, ref_stats, strict=True):
         if t.kind == "photo" and "channel_quantiles" in ref:
-            amps = np.asarray(par.amplitudes0)
-            raw = np.asarray(combine(jnp.asarray(amps / amps.sum()), bases[0], cfg.spec.blends), np.float64)
-            h = (raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)
+            h = _start_height(cfg, par, bases)
             curve = tone0 if tone0 is not None else cfg.tone
             if curve is not None and len(curve) > 1:
                 h = np.interp(h, np.linspace(0, 1, len(curve)), np.asarray(curve, np.float64))  # ~ the cubic
@@ -492,9 +498,7 @@ def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: i
         return None
     for t, ref in zip(targets, ref_stats, strict=True):
         if t.kind == "height" and "quantiles" in ref:
-            amps = np.asarray(par.amplitudes0)
-            raw = np.asarray(combine(jnp.asarray(amps / amps.sum()), bases[0], cfg.spec.blends), np.float64)
-            h = np.sort(((raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)).ravel())
+            h = np.sort(_start_height(cfg, par, bases).ravel())
             knots = np.linspace(0, 1, TONE_KNOTS)
             cdf = np.searchsorted(h, knots, side="right") / h.size
             q = np.asarray(ref["quantiles"], np.float64)
