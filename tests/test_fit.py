@@ -65,6 +65,10 @@ def test_step_compiles_once():
         state, m = fit.step(state)
     assert fit.step._cache_size() == 1
     assert int(state.step) == 5 and bool(m["finite"])
+    # no host callback (the quantiles sort inside XLA): JAX's persistent cache refuses programs with one,
+    # and the fit step is the program a repeated command most needs to load rather than compile
+    hlo = fit.step.lower(fit.init()).as_text()
+    assert "callback" not in hlo
 
 
 def test_recovers_known_coefficients():

@@ -245,6 +245,51 @@ def test_quantiles_of_few_values_and_ties():
         S.quantiles(jnp.zeros((0,)))
 
 
+def ref_quantile_gradient(x, weights, count):
+    """d(sum_i weights_i q_i)/dx for distinct values, float64 numpy: quantile i interpolates the order
+    statistics at ranks lo and hi (numpy "hazen"), whose gradient is 1 at the element holding that rank."""
+    flat = np.ravel(x)
+    n = flat.size
+    order = np.argsort(flat, kind="stable")
+    t = np.clip((np.arange(count) + 0.5) / count * n - 0.5, 0, n - 1)
+    lo = np.floor(t).astype(int)
+    hi = np.minimum(lo + 1, n - 1)
+    grad = np.zeros(n)
+    np.add.at(grad, order[lo], weights * (1 - (t - lo)))
+    np.add.at(grad, order[hi], weights * (t - lo))
+    return grad.reshape(np.shape(x))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_quantile_gradient_is_the_order_statistics(dtype):
+    """Distinct values: the gradient goes to the elements at the selected ranks (the order statistics'
+    exact gradient); negative, positive and signed-zero values cover the integer sort keys' two halves."""
+    with x64(dtype):
+        rng = np.random.default_rng(11)
+        x = rng.permutation(np.linspace(-3.0, 2.0, 37 * 29)).reshape(37, 29)  # distinct in float32 too
+        x[0, 0] = -0.0
+        w = rng.normal(size=16)
+        xj = jnp.asarray(x, dtype)
+        got = jax.grad(lambda v: jnp.sum(S.quantiles(v, count=16) * jnp.asarray(w, dtype)))(xj)
+        assert got.dtype == dtype
+        np.testing.assert_allclose(got, ref_quantile_gradient(x, w, 16), rtol=TOL[dtype]["value"], atol=1e-7)
+        want = ref_quantiles(np.asarray(xj, np.float64), 16)
+        np.testing.assert_allclose(S.quantiles(xj, count=16), want, rtol=TOL[dtype]["value"])
+
+
+def test_quantile_gradient_on_ties_is_shared():
+    """Ties: each quantile's gradient is spread evenly over the elements equal to it, so shifting every
+    element by c shifts every quantile by c (gradient sums are exact), also on a flat image."""
+    x = jnp.asarray([[1.0, 2.0, 2.0, 2.0], [3.0, 3.0, 0.5, 2.0]])
+    for image in (x, jnp.zeros((16, 16)), jnp.full((5, 7), -2.5)):
+        for i in range(8):
+            g = jax.grad(lambda v, i=i: S.quantiles(v, count=8)[i])(image)
+            np.testing.assert_allclose(float(jnp.sum(g)), 1.0, rtol=1e-6)
+            q = float(S.quantiles(image, count=8)[i])
+            on = np.asarray(image) == q  # exactly representable values: ranks lo and hi hold q
+            assert np.all(np.asarray(g)[~on] == 0) and np.allclose(np.asarray(g)[on], 1.0 / on.sum())
+
+
 # ----------------------------------------------------------------------------------- analytic cases
 @pytest.mark.parametrize("window", [False, True])
 @pytest.mark.parametrize("cycles", [(0, 1 * 3), (5, 12), (40, 20), (64, 64), (0, 64)])

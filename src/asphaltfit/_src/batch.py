@@ -33,7 +33,6 @@ from asphaltfit._src.fit import make_fit
 from asphaltfit._src.fit_loop import fitted_document, replacement_target, write_history
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.references import reference_stats
-from asphaltfit._src.stats import device_sort
 
 __all__ = ["expand_references", "run_batch_fit", "batch_mesh"]
 
@@ -162,7 +161,6 @@ def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, d
     states = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *starts)
     states, refs = jax.device_put((states, refs), sharding)
     # shard_map: each device steps its own slice of references (vmapped); no cross-device collectives.
-    # (A plain jit over the sharded batch let XLA gather the statistics' host sort callback across devices.)
     spec = PartitionSpec("batch")
     local = jax.shard_map(jax.vmap(first.step_refs), mesh=mesh, in_specs=(spec, spec), out_specs=spec)
     step = jax.jit(local, in_shardings=(sharding, sharding), out_shardings=sharding)
@@ -182,9 +180,7 @@ def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, d
     write_error = None
     try:
         while int(np.min(np.asarray(jax.device_get(states.step))[:b])) < steps and not interrupt.requested:
-            # the first call traces: with several devices the statistics then sort on them, not on the host
-            with device_sort() if n_dev > 1 else contextlib.nullcontext():
-                new, m = step(states, refs)
+            new, m = step(states, refs)
             live = np.asarray(jax.device_get(states.step)) < steps
             states = _keep_finished(states, new, total)
             m = jax.device_get(m)

@@ -365,7 +365,8 @@ def make_fit(
     def images(p, key, fixed_bases, which=kinds):
         tp = par.texture(p, key)
         if fixed_bases is not None:
-            basis = fixed_bases[jax.random.randint(key, (), 0, count)] if count > 1 else fixed_bases[0]
+            r = jax.random.randint(key, (), 0, count) if count > 1 else 0
+            basis = jax.lax.dynamic_index_in_dim(fixed_bases, r, keepdims=False)  # fused into combine
         elif moves_noise:
             r = jax.random.randint(key, (), 0, count)
             off = jnp.stack([jnp.asarray(par.octaves(p, key, o).offset) for o in offsets])[r]

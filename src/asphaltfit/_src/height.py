@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import operator
 import warnings
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -333,8 +334,9 @@ def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int,
 def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()) -> jax.Array:
     """The height field from a precomputed noise basis ``(K, ...)``.
 
-    With every octave adding (``blends`` empty or all ``"add"``) this is ``sum_k amplitude[k] * basis[k]``
-    (one tensordot). Otherwise a fold in octave order, from ``h_0 = 0``::
+    With every octave adding (``blends`` empty or all ``"add"``) this is ``sum_k amplitude[k] * basis[k]``,
+    written as an unrolled sum so that XLA fuses it into one pass over the pixels (and fuses a dynamic
+    slice of a stack of bases into it: a tensordot copied the (K, H, W) operand twice). Otherwise a fold in octave order, from ``h_0 = 0``::
 
         h_{k+1} = h_k + a_k b_k          "add"
         h_{k+1} = max(h_k, a_k b_k)      "max"   (plates: raise the surface to a plate's level)
@@ -345,7 +347,7 @@ def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()
     """
     amplitude = amplitude.astype(basis.dtype)
     if all(b == "add" for b in blends):
-        return jnp.tensordot(amplitude, basis, axes=1)
+        return functools.reduce(operator.add, [amplitude[k] * basis[k] for k in range(basis.shape[0])])
     h = jnp.zeros(basis.shape[1:], basis.dtype)
     for k, b in enumerate(blends):
         term = amplitude[k] * basis[k]

@@ -8,7 +8,7 @@ Conventions, stated once for the whole module:
   Every scalar statistic of a photo (spectra, quantiles, pyramids) measures its Rec.709 luminance
   ``0.2126 R + 0.7152 G + 0.0722 B``; the colour statistics measure the RGB (a grey photo's is its
   luminance in all three channels). Rows are image y going down, as stored. Batch with ``jax.vmap``; every
-  function here is a kernel for one image and vmaps (the CPU sort callback included).
+  function here is a kernel for one image and vmaps.
 * **Pixel units.** Frequencies are in cycles per pixel, slopes in height units per pixel. Two images
   are comparable when they have the same pixel size (compare a 512 texture with the scan resampled
   to 512).
@@ -92,11 +92,15 @@ Distances (``stat_distance``), each in its statistic's own units: ``*_db``: RMS 
 the two are equal: the RMS through a nested-``where`` square root, the absolute value through a
 ``where``.
 
-Sorting: XLA's CPU sort of 262k float32 values takes about 60 ms (75 ms under grad), so on CPU the
-ranks are found by ``numpy.argsort`` in a ``pure_callback`` (about 5 ms, SIMD sort) and on other
-backends by ``jnp.argsort``; either way only the indices come from the sort (no gradient through it)
-and the values are gathered from the traced image, so the gradient is exactly the sort's: it flows
-to the pixels at the selected ranks.
+Sorting: quantiles sort the values as integers. A float's IEEE bits, with the non-sign bits flipped
+where the sign is set, are a signed integer in the floats' order (``_sortable``), and XLA's CPU sort of
+262k int32 keys takes about 13 ms where its float32 sort (a comparator call per comparison) takes about
+80 ms. Only values come out of the sort, so no gradient flows through it; the quantile ``q_j`` then
+takes its gradient from the pixels equal to it, averaged over ties (``_attach``: each pixel finds its
+candidate rank by ``searchsorted`` among the selected sorted values): where the values are distinct
+that is the exact gradient of the order statistic, the pixel at that rank; on ties (a flat image) every
+tied pixel shares it, the symmetric subgradient. There is no host callback, so every program that uses
+a statistic can go to JAX's persistent compilation cache, and it runs unchanged on any backend.
 
 Example::
 
@@ -106,7 +110,6 @@ Example::
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import math
@@ -247,46 +250,35 @@ def chromaticity(rgb: jax.Array) -> jax.Array:
     return jnp.stack([safe_ratio(rgb[..., c], total, 0.0) + jnp.where(total > 0, 0.0, 1.0 / 3) for c in (0, 1)], -1)
 
 
-def _argsort_ranks_numpy(values: np.ndarray, ranks: np.ndarray) -> np.ndarray:
-    """Host side: indices (along the last axis) of the elements at ``ranks`` in sorted order."""
-    order = np.argsort(np.asarray(values), axis=-1)
-    return np.take(order, ranks, axis=-1).astype(np.int32)
+def _sortable(x: jax.Array) -> jax.Array:
+    """Integer keys in the order of the float values ``x`` (an involution on the bit patterns, so it also
+    maps sorted keys back): the IEEE bits, non-sign bits flipped where the sign bit is set."""
+    bits = lax.bitcast_convert_type(x, jnp.int32 if x.dtype == jnp.float32 else jnp.int64)
+    return jnp.where(bits < 0, bits ^ jnp.asarray(np.iinfo(bits.dtype).max, bits.dtype), bits)
 
 
-def _rank_indices(values: jax.Array, ranks: np.ndarray) -> jax.Array:
-    """Indices of the elements of 1-D ``values`` at the static ``ranks`` of its ascending order (no
-    gradient). NumPy's SIMD argsort via a callback on CPU, ``jnp.argsort`` elsewhere."""
-    values = lax.stop_gradient(values)
-    out = jax.ShapeDtypeStruct(ranks.shape, jnp.int32)
-
-    def on_cpu(v):
-        return jax.pure_callback(
-            functools.partial(_argsort_ranks_numpy, ranks=ranks), out, v, vmap_method="expand_dims"
-        )
-
-    def elsewhere(v):
-        return jnp.argsort(v)[ranks].astype(jnp.int32)
-
-    if not _HOST_SORT[0]:
-        return elsewhere(values)
-    return lax.platform_dependent(values, cpu=on_cpu, default=elsewhere)
+def _order_statistics(flat: jax.Array, ranks: np.ndarray) -> jax.Array:
+    """The elements of 1-D ``flat`` (float32 or float64) at the static ``ranks`` of its ascending order,
+    through an integer sort (module docstring); no gradient."""
+    keys = jnp.sort(_sortable(lax.stop_gradient(flat)))[ranks]
+    keys = jnp.where(keys < 0, keys ^ jnp.asarray(np.iinfo(keys.dtype).max, keys.dtype), keys)
+    return lax.bitcast_convert_type(keys, flat.dtype)
 
 
-# Whether CPU traces may sort through a host callback (read at trace time). Programs sharded over several
-# CPU devices turn it off (``device_sort``): host callbacks from several XLA CPU devices that share one
-# small thread pool were seen to deadlock.
-_HOST_SORT = [True]
-
-
-@contextlib.contextmanager
-def device_sort():
-    """Within this context, traced statistics sort with ``jnp.argsort`` (no host callback)."""
-    old = _HOST_SORT[0]
-    _HOST_SORT[0] = False
-    try:
-        yield
-    finally:
-        _HOST_SORT[0] = old
+def _attach(selected: jax.Array, flat: jax.Array) -> jax.Array:
+    """``selected`` (ascending values of ``flat``, no gradient) with each entry's gradient taken from the
+    elements of ``flat`` equal to it, averaged over them (module docstring). Equal entries of
+    ``selected`` share one group of elements (the first such entry's), so each gets the full gradient."""
+    x0 = lax.stop_gradient(flat)
+    m = selected.shape[0]
+    j = jnp.clip(jnp.searchsorted(selected, x0), 0, m - 1)  # the first selected entry >= each element
+    match = (x0 == selected[j]).astype(flat.dtype)
+    count = jax.ops.segment_sum(match, j, num_segments=m)
+    share = match / jnp.maximum(count, 1)[j]
+    zero = jnp.where(jnp.isfinite(x0), flat - x0, 0.0)  # value 0 (also at +-inf), gradient 1
+    delta = jax.ops.segment_sum(share * zero, j, num_segments=m)  # value 0, gradient the tie average
+    first = jnp.searchsorted(selected, selected)  # the entry whose group an equal entry shares
+    return selected + delta[first]
 
 
 # --------------------------------------------------------------------------------------- statistics
@@ -323,7 +315,8 @@ def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
     lo = np.floor(t).astype(np.int64)
     hi = np.minimum(lo + 1, n - 1)
     frac = jnp.asarray(t - lo, flat.dtype)
-    picked = flat[_rank_indices(flat, np.concatenate([lo, hi]))]
+    ranks, back = np.unique(np.concatenate([lo, hi]), return_inverse=True)
+    picked = _attach(_order_statistics(flat, ranks), flat)[back]
     return (1 - frac) * picked[:count] + frac * picked[count:]
 
 
