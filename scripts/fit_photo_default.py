@@ -5,7 +5,7 @@ Usage::
     python scripts/fit_photo_default.py [REFERENCES_DIR] [--steps 150] [--size 512] [--out configs/photo.toml]
 
 One fit with two photo targets (``asphalt_02_diff_1k.jpg`` and ``asphalt_04_diff_1k.jpg``, equal
-weights) from :data:`START` (``asphalt.toml``'s periodic octaves, a light at 45 degrees elevation):
+weights) from :data:`START` (``structured.toml``'s periodic layers (``--base``), a light at 45 degrees elevation):
 the octave amplitudes, tone, normal depth, light azimuth, ambient, specular, shininess and albedo ramp
 that suit both at once. The written config keeps those values and one target, asphalt_02's photo
 fingerprint (``references/asphalt_02_photo.json``), so that ``asphaltfit fit configs/photo.toml
@@ -37,7 +37,7 @@ WEIGHTS = (
 )
 
 START = """
-base = "{root}/configs/asphalt.toml"
+base = "{root}/configs/{base}"
 name = "photo"
 
 [photo]
@@ -69,10 +69,10 @@ weights = {weights}
 """
 
 HEADER = """\
-# The default for photo references (photo.py): asphalt.toml's periodic octaves rendered the way a photo
+# The default for photo references (photo.py): {base}'s periodic layers rendered the way a photo
 # of a road is taken (straight down, one directional light, an albedo ramp from height) and fitted, in one
 # fit with two targets, to Poly Haven's asphalt_02 and asphalt_04 photos (CC0): made by
-#   python scripts/fit_photo_default.py --steps {steps} --size {size}     ({seconds:.0f} s)
+#   python scripts/fit_photo_default.py --base {base} --steps {steps} --size {size}     ({seconds:.0f} s)
 # Its one target is asphalt_02's photo fingerprint; --reference replaces it:
 #   asphaltfit fit configs/photo.toml --reference ROAD.jpg --kind photo --out out/road
 # Free: the light's elevation and strength are fixed (they trade off with depth and with the albedo).
@@ -86,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=150)
     p.add_argument("--size", type=int, default=512)
     p.add_argument("--out", default=str(ROOT / "configs" / "photo.toml"))
+    p.add_argument("--base", default="structured.toml", help="the config in configs/ whose layers it starts from")
     a = p.parse_args(argv)
     refs = Path(a.references).resolve()
     if not (refs / "polyhaven_asphalt_02").is_dir():
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     with tempfile.TemporaryDirectory() as tmp:
         start = Path(tmp) / "start.toml"
-        start.write_text(START.format(root=ROOT, refs=refs, steps=a.steps, size=a.size, weights=WEIGHTS))
+        start.write_text(START.format(root=ROOT, base=a.base, refs=refs, steps=a.steps, size=a.size, weights=WEIGHTS))
         cfg = config_lib.load_config(start)
         t0 = time.perf_counter()
         result = run_fit(cfg, Path(tmp) / "fit", progress=True)
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     fit = dataclasses.replace(fitted.fit, targets=(one,), steps=60, size=512)
     doc = config_lib.config_document(dataclasses.replace(fitted, fit=fit), relative_to=Path(a.out).parent)
-    text = HEADER.format(steps=a.steps, size=a.size, seconds=seconds) + config_lib.dump_config(doc)
+    text = HEADER.format(base=a.base, steps=a.steps, size=a.size, seconds=seconds) + config_lib.dump_config(doc)
     write_text(a.out, text)
     print(f"wrote {a.out}")
     return 0
