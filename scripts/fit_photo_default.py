@@ -5,7 +5,7 @@ Usage::
     python scripts/fit_photo_default.py [REFERENCES_DIR] [--steps 150] [--size 512] [--out configs/photo.toml]
 
 One fit with two photo targets (``asphalt_02_diff_1k.jpg`` and ``asphalt_04_diff_1k.jpg``, equal
-weights) from :data:`START` (``structured.toml``'s periodic layers (``--base``), a light at 45 degrees elevation):
+weights) from :data:`START` (``asphalt.toml``'s periodic octaves, or ``--base``'s layers, a light at 45 degrees elevation):
 the octave amplitudes, tone, normal depth, light azimuth, ambient, specular, shininess and albedo ramp
 that suit both at once. The written config keeps those values and one target, asphalt_02's photo
 fingerprint (``references/asphalt_02_photo.json``), so that ``asphaltfit fit configs/photo.toml
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=150)
     p.add_argument("--size", type=int, default=512)
     p.add_argument("--out", default=str(ROOT / "configs" / "photo.toml"))
-    p.add_argument("--base", default="structured.toml", help="the config in configs/ whose layers it starts from")
+    p.add_argument("--base", default="asphalt.toml", help="the config in configs/ whose layers it starts from")
     a = p.parse_args(argv)
     refs = Path(a.references).resolve()
     if not (refs / "polyhaven_asphalt_02").is_dir():
