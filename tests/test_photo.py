@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import textwrap
+import warnings
 from pathlib import Path
 
 import jax
@@ -428,3 +429,19 @@ def test_export_of_a_photo_material_adds_albedo_roughness_and_their_material_slo
     plain = dataclasses.replace(cfg, photo=dataclasses.replace(cfg.photo, albedo=None), fit=None)
     assert "asphalt_albedo" not in glsl_source(plain, size=32)
     assert "albedo" not in export_textures(plain, tmp_path / "plain", size=16, progress=False)
+
+
+def test_photo_target_with_no_colour_parameter_free_warns():
+    """A height config (structured.toml frees amplitudes and tone) fitted to a photo cannot move the
+    render's colour or brightness: one warning says so and names the config that can; photo.toml is quiet."""
+    from asphaltfit._src.config import Target
+    from asphaltfit._src.fit import _check_free
+
+    root = Path(__file__).resolve().parents[1] / "configs"
+    photo_target = [Target("road.jpg", "photo", (("quantiles", 1.0),))]
+    with pytest.warns(UserWarning, match=r"none of albedo, diffuse or ambient.*configs/photo\.toml"):
+        _check_free(load_config(root / "structured.toml"), photo_target)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _check_free(load_config(root / "photo.toml"), photo_target)
+        _check_free(load_config(root / "structured.toml"), [Target("scan.png", "height", (("quantiles", 1.0),))])

@@ -151,6 +151,12 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
         raise UserError(
             cfg.path, "fit.free: 'albedo' and 'diffuse' are confounded (light strength vs albedo scale): fix one"
         )
+    if any(t.kind == "photo" for t in targets) and not free & {"albedo", "diffuse", "ambient"}:
+        warnings.warn(
+            f"{cfg.path}: a photo target, but fit.free has none of albedo, diffuse or ambient, so the"
+            " render's colour and brightness cannot move toward the photo's; configs/photo.toml frees them",
+            stacklevel=3,
+        )
 
 
 def _optimizer(fc: config_lib.FitConfig, steps: int) -> optax.GradientTransformation:

@@ -336,7 +336,8 @@ def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()
 
     With every octave adding (``blends`` empty or all ``"add"``) this is ``sum_k amplitude[k] * basis[k]``,
     written as an unrolled sum so that XLA fuses it into one pass over the pixels (and fuses a dynamic
-    slice of a stack of bases into it: a tensordot copied the (K, H, W) operand twice). Otherwise a fold in octave order, from ``h_0 = 0``::
+    slice of a stack of bases into it: a tensordot copied the (K, H, W) operand twice). Otherwise a fold
+    in octave order, from ``h_0 = 0``::
 
         h_{k+1} = h_k + a_k b_k          "add"
         h_{k+1} = max(h_k, a_k b_k)      "max"   (plates: raise the surface to a plate's level)
