@@ -6,8 +6,8 @@ Usage::
 
 One fit with two photo targets (``asphalt_02_diff_1k.jpg`` and ``asphalt_04_diff_1k.jpg``, equal
 weights) from :data:`START` (``asphalt.toml``'s periodic octaves, or ``--base``'s layers, a light at 45
-degrees elevation): the octave amplitudes, tone, normal depth, light azimuth, ambient, specular, shininess and albedo ramp
-that suit both at once. The written config keeps those values and one target, asphalt_02's photo
+degrees elevation): the octave amplitudes, tone, normal depth, light azimuth, ambient, specular, shininess
+and albedo ramp that suit both at once. The written config keeps those values and one target, asphalt_02's photo
 fingerprint (``references/asphalt_02_photo.json``), so that ``asphaltfit fit configs/photo.toml
 --reference ROAD.jpg --kind photo`` fits ROAD.jpg alone from this start.
 """
