@@ -56,6 +56,7 @@ import math
 import os
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from PIL import Image
@@ -72,6 +73,7 @@ from asphaltfit._src.normals import HALO, decode_normals, encode_normals, normal
 from asphaltfit._src.photo import albedo_ramp, is_photo_material
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.safe_text import comment_text
+from asphaltfit._src.scene import coarser_scene, finest_mip_level, mip_pyramid
 from asphaltfit._src.texture import finish_height, raw_height_tiled, texture_params, texture_render, texture_spec
 
 __all__ = ["export_textures", "DEFAULT_TILE"]
@@ -136,6 +138,24 @@ def _albedo_tiled(cfg: Config, height: np.ndarray, tile: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------- writing
+def _decoded_level(rgb: np.ndarray, level: int, convention: str, band_texels: int = 1 << 24) -> jax.Array:
+    """Mip level ``level`` of the normals that ``rgb`` (the normal.png pixels) decodes to, built in bands of
+    rows (about ``band_texels`` texels each) so that the full-size float texture never exists: a 16384²
+    export renders its 320 x 240 scene from level 5 (512²), which is all the scene reads
+    (``scene.finest_mip_level``). Each band's level is ``mip_pyramid``'s, the same means in the same
+    order, so the render equals one from the full texture."""
+    if level == 0:
+        return decode_normals(jnp.asarray(rgb), convention=convention, bits=8)
+    rows, cols = rgb.shape[:2]
+    step = 1 << level
+    band = max(step, (band_texels // max(cols, 1)) // step * step)
+    parts = []
+    for r0 in range(0, rows, band):
+        decoded = decode_normals(jnp.asarray(rgb[r0 : r0 + band]), convention=convention, bits=8)
+        parts.append(mip_pyramid(decoded, levels=level + 1)[level])
+    return jnp.concatenate(parts, axis=0)
+
+
 def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
     """Encodes ``array`` (uint8 ``L``/``RGB``, or uint16 ``I;16``) as a PNG into ``path`` (a
     temporary file)."""
@@ -319,9 +339,10 @@ def export_textures(
             del height
             # the scene, from what normal.png stores
             bar.phase("render")
-            normals = decode_normals(jnp.asarray(rgb), convention=normal_convention, bits=8)
+            level = finest_mip_level(cfg.scene, rgb.shape[:2])
+            normals = _decoded_level(rgb, level, normal_convention)
             del rgb
-            image = np.asarray(texture_render(cfg, normals))
+            image = np.asarray(texture_render(dataclasses.replace(cfg, scene=coarser_scene(cfg.scene, level)), normals))
             del normals
             bar.advance(n_tiles / 4)
             _write_png(tmp["render"], srgb_encode_u8(image), "RGB")

@@ -269,6 +269,42 @@ def _sample(texture, u, v, footprint, mip_levels):
     return near + frac * (level(k1) - near)
 
 
+def finest_mip_level(scene: Scene, texture_shape: tuple[int, int]) -> int:
+    """The finest mip level a render of ``scene`` reads from a ``(rows, cols)`` texture.
+
+    0 unless the scene is mip-mapped through a pinhole camera. Then every road pixel's level of detail
+    ``log2 rho`` is at least ``lod_min`` (``_sample``), so levels below ``floor(lod_min)`` get weight 0:
+    rendering from that level as the texture (with ``mip_levels`` reduced to match) reads the same texels
+    with the same weights. A margin of 1/64 of a level keeps float32 rounding of the level of detail on
+    the safe side; the result is capped at the pyramid's coarsest level. Host-side (not traced): an
+    exporter uses it to build only the levels a 16K texture's 320 x 240 render needs.
+    """
+    if scene.camera.kind != "pinhole" or "mipmap" not in scene.effects:
+        return 0
+    rows, cols = (int(v) for v in texture_shape)
+    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = jax.jit(_pinhole, static_argnums=1)(scene, jnp.float32)
+    hit = np.asarray(hit)
+    if not hit.any():
+        return 0
+    d = [np.asarray(a, np.float64)[hit] for a in (dudx, dvdx, dudy, dvdy)]
+    rho2 = np.maximum((d[0] * cols) ** 2 + (d[1] * rows) ** 2, (d[2] * cols) ** 2 + (d[3] * rows) ** 2)
+    lod_min = 0.5 * np.log2(max(float(rho2.min()), np.finfo(np.float32).tiny))
+    levels = 1
+    while scene.mip_levels is None or levels < scene.mip_levels:
+        h, w = rows >> (levels - 1), cols >> (levels - 1)
+        if h % 2 or w % 2 or h < 2 or w < 2:
+            break
+        levels += 1
+    return int(min(max(np.floor(lod_min - 1.0 / 64), 0), levels - 1))
+
+
+def coarser_scene(scene: Scene, level: int) -> Scene:
+    """``scene`` for rendering from mip level ``level`` as its texture (``finest_mip_level``)."""
+    if level == 0 or scene.mip_levels is None:
+        return scene
+    return dataclasses.replace(scene, mip_levels=scene.mip_levels - level)
+
+
 # --------------------------------------------------------------------------------------------------
 # Rendering
 

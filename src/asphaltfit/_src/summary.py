@@ -8,6 +8,7 @@ suffix. ``next_step(fitted)`` is the one-line command to run after a fit.
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -35,10 +36,17 @@ _BY_SUFFIX = {".glsl": "GLSL height and normal functions", ".json": "fingerprint
 
 
 def _pixels(path: Path) -> str:
+    """``W x H`` from the file's header ("" when it is not an image). A PNG's is read directly: Pillow
+    refuses to open images over 179M pixels (a 16384² export) as possible decompression bombs."""
     try:
+        with open(path, "rb") as f:
+            head = f.read(24)
+        if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+            width, height = struct.unpack(">II", head[16:24])
+            return f"{width} x {height}"
         with Image.open(path) as im:
             return f"{im.size[0]} x {im.size[1]}"
-    except (OSError, ValueError):  # not an image (or a format Pillow does not read)
+    except (OSError, ValueError, Image.DecompressionBombError):  # not an image, or one Pillow will not open
         return ""
 
 
