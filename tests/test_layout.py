@@ -5,6 +5,10 @@ that module's public surface or in a shared lower module)."""
 from __future__ import annotations
 
 import ast
+import importlib
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "asphaltfit"
@@ -109,3 +113,26 @@ def test_every_private_module_is_reached_from_the_public_face():
             todo.extend(graph.get(m, ()))
     orphans = sorted(m for m in graph if m not in seen and not m.endswith("__init__") and m != "asphaltfit._src")
     assert not orphans, f"modules nothing imports: {orphans}"
+
+
+def test_the_lazy_public_face_lists_what_it_imports_for_type_checkers():
+    """``asphaltfit/__init__.py`` loads its names on first use from ``_PUBLIC``; its ``TYPE_CHECKING`` imports
+    (what type checkers and the import graph above see) must name the same modules and names, and every
+    public name must resolve to the private module's object."""
+    import asphaltfit
+
+    imported: dict[str, tuple[str, ...]] = {}
+    for module, names, _ in _imports(SRC / "__init__.py"):
+        imported[module.removeprefix("asphaltfit._src.")] = names
+    assert imported == asphaltfit._PUBLIC
+    assert sorted(asphaltfit.__all__) == sorted([*asphaltfit._MODULE_OF, "__version__"])
+    for name, module in asphaltfit._MODULE_OF.items():
+        assert getattr(asphaltfit, name) is getattr(importlib.import_module(f"asphaltfit._src.{module}"), name)
+
+
+def test_the_command_line_imports_nothing_heavy_before_main():
+    """``python -m asphaltfit`` must reach ``cli.main`` (which takes Ctrl-C) before JAX, NumPy or Pillow load."""
+    code = "import sys, asphaltfit._src.cli; print(sorted(m for m in ('jax', 'numpy', 'PIL') if m in sys.modules))"
+    env = {**os.environ, "PYTHONPATH": str(SRC.parent)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.strip() == "[]", out.stdout

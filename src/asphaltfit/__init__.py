@@ -2,49 +2,121 @@
 
 Every step (noise, height field, normal map, shading, statistics) is a pure, jit-compiled,
 differentiable JAX function; ``asphaltfit fit CONFIG`` tunes octave coefficients with optax.
+
+The public names load on first use (PEP 562 module ``__getattr__``): ``import asphaltfit`` imports
+neither JAX nor NumPy, so the command line takes Ctrl-C before its heavy imports begin
+(``_src/cli.py``: Python's own handler, raising ``KeyboardInterrupt`` inside jaxlib's imports, crashed
+the interpreter). ``from asphaltfit import make_fit`` works as before; the imports under
+``TYPE_CHECKING`` are the same names for type checkers and must list what :data:`_PUBLIC` lists
+(``tests/test_layout.py`` checks it).
 """
 
-from asphaltfit._src.bases import BASES, NoiseBasis
-from asphaltfit._src.blender_script import blender_script
-from asphaltfit._src.config import Config, load_config
-from asphaltfit._src.errors import UserError
-from asphaltfit._src.fingerprint import fingerprint_from_image, read_fingerprint, stats_at, write_fingerprint
-from asphaltfit._src.fit import FitState, make_fit
-from asphaltfit._src.fit_loop import run_fit
-from asphaltfit._src.gltf import TEXTURE_ROLES, gltf_document
-from asphaltfit._src.height import (
-    ALIAS_FREQUENCY,
-    HeightParams,
-    HeightSpec,
-    Octave,
-    check_aliasing,
-    combine,
-    height_field,
-    height_params,
-    height_spec,
-    noise_basis,
-    normalize_minmax,
-    quantize,
-    standardize,
-)
-from asphaltfit._src.images import guess_kind, read_image, resample
-from asphaltfit._src.noise import simplex2, simplex3, wrap_offset
-from asphaltfit._src.normals import STENCILS, decode_normals, encode_normals, normal_map
-from asphaltfit._src.photo import PHOTO_EFFECTS, Photo, PhotoParams, albedo_ramp, photo_params, render_photo
-from asphaltfit._src.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
-from asphaltfit._src.shading import blinn_phong, road_tangent_frame, tangent_to_world
-from asphaltfit._src.stats import (
-    AVAILABLE_STATS,
-    DEFAULT_STATS,
-    STATISTICS,
-    Statistic,
-    image_stats,
-    register_statistic,
-    stat_distance,
-)
-from asphaltfit._src.texture import TextureParams, TextureSpec, target_images, texture_params, texture_spec
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from asphaltfit._src.bases import BASES, NoiseBasis
+    from asphaltfit._src.blender_script import blender_script
+    from asphaltfit._src.config import Config, load_config
+    from asphaltfit._src.errors import UserError
+    from asphaltfit._src.fingerprint import fingerprint_from_image, read_fingerprint, stats_at, write_fingerprint
+    from asphaltfit._src.fit import FitState, make_fit
+    from asphaltfit._src.fit_loop import run_fit
+    from asphaltfit._src.gltf import TEXTURE_ROLES, gltf_document
+    from asphaltfit._src.height import (
+        ALIAS_FREQUENCY,
+        HeightParams,
+        HeightSpec,
+        Octave,
+        check_aliasing,
+        combine,
+        height_field,
+        height_params,
+        height_spec,
+        noise_basis,
+        normalize_minmax,
+        quantize,
+        standardize,
+    )
+    from asphaltfit._src.images import guess_kind, read_image, resample
+    from asphaltfit._src.noise import simplex2, simplex3, wrap_offset
+    from asphaltfit._src.normals import STENCILS, decode_normals, encode_normals, normal_map
+    from asphaltfit._src.photo import PHOTO_EFFECTS, Photo, PhotoParams, albedo_ramp, photo_params, render_photo
+    from asphaltfit._src.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
+    from asphaltfit._src.shading import blinn_phong, road_tangent_frame, tangent_to_world
+    from asphaltfit._src.stats import (
+        AVAILABLE_STATS,
+        DEFAULT_STATS,
+        STATISTICS,
+        Statistic,
+        image_stats,
+        register_statistic,
+        stat_distance,
+    )
+    from asphaltfit._src.texture import TextureParams, TextureSpec, target_images, texture_params, texture_spec
 
 __version__ = "0.1.0"
+
+#: Private module (under ``asphaltfit._src``) -> the public names it defines.
+_PUBLIC: dict[str, tuple[str, ...]] = {
+    "bases": ("BASES", "NoiseBasis"),
+    "blender_script": ("blender_script",),
+    "config": ("Config", "load_config"),
+    "errors": ("UserError",),
+    "fingerprint": ("fingerprint_from_image", "read_fingerprint", "stats_at", "write_fingerprint"),
+    "fit": ("FitState", "make_fit"),
+    "fit_loop": ("run_fit",),
+    "gltf": ("TEXTURE_ROLES", "gltf_document"),
+    "height": (
+        "ALIAS_FREQUENCY",
+        "HeightParams",
+        "HeightSpec",
+        "Octave",
+        "check_aliasing",
+        "combine",
+        "height_field",
+        "height_params",
+        "height_spec",
+        "noise_basis",
+        "normalize_minmax",
+        "quantize",
+        "standardize",
+    ),
+    "images": ("guess_kind", "read_image", "resample"),
+    "noise": ("simplex2", "simplex3", "wrap_offset"),
+    "normals": ("STENCILS", "decode_normals", "encode_normals", "normal_map"),
+    "photo": ("PHOTO_EFFECTS", "Photo", "PhotoParams", "albedo_ramp", "photo_params", "render_photo"),
+    "scene": ("EFFECTS", "Camera", "Light", "Scene", "default_scene", "parse_scene", "render"),
+    "shading": ("blinn_phong", "road_tangent_frame", "tangent_to_world"),
+    "stats": (
+        "AVAILABLE_STATS",
+        "DEFAULT_STATS",
+        "STATISTICS",
+        "Statistic",
+        "image_stats",
+        "register_statistic",
+        "stat_distance",
+    ),
+    "texture": ("TextureParams", "TextureSpec", "target_images", "texture_params", "texture_spec"),
+}
+_MODULE_OF: dict[str, str] = {name: module for module, names in _PUBLIC.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    """Imports the private module defining public ``name`` on first use and keeps the value here."""
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module 'asphaltfit' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"asphaltfit._src.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_MODULE_OF))
+
 
 __all__ = [
     "__version__",

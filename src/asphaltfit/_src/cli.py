@@ -3,7 +3,11 @@
 User errors (a bad config key, a missing or corrupt image, NaN in a reference, a bad option value) and
 the operating system's refusals (a full disk, a read-only folder, a file where a folder is expected)
 print one line ``asphaltfit: error: WHERE: WHAT`` and exit with status 2, without a traceback. Ctrl-C
-and SIGTERM are taken at safe points (``interrupts.py``), leave the old outputs and exit with 130.
+and SIGTERM are taken at safe points (``interrupts.py``), leave the old outputs and exit with 130 (143),
+from the first line of ``main``: this module imports only the standard library and small modules of
+ours, and ``main`` imports JAX and the verb's modules inside ``interrupts.starting`` (the package's
+public face loads lazily, so nothing heavy runs before). The window left is Python's own start-up
+before ``main`` (about 0.1 s; there Python's handler prints ``KeyboardInterrupt``).
 Anything else is a bug in asphaltfit: its traceback is printed with how to report it, exit status 1.
 
 Every verb that writes into an output folder (``fit``, ``export``) holds its lock
@@ -15,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import importlib
 import os
 import sys
 import traceback
@@ -24,7 +29,6 @@ from pathlib import Path
 from asphaltfit import __version__
 from asphaltfit._src import files, interrupts
 from asphaltfit._src.errors import ConfigErrors, UserError
-from asphaltfit._src.summary import describe_outputs, next_step
 
 # Each verb's examples, run in this order in a fresh clone by tests/test_examples.py (exit 0, no
 # warning): every path they read is in the repository or written by an earlier example.
@@ -192,6 +196,8 @@ def _cmd_fit(a, interrupt) -> int:
                     file=sys.stderr,
                 )
                 return 2
+    from asphaltfit._src.summary import next_step
+
     _print_written(written, next_line=next_step(out / "fitted.toml") if not result.interrupted else "")
     if result.interrupted:
         print("asphaltfit: interrupted; kept what was reached (continue with --resume)", file=sys.stderr)
@@ -281,6 +287,8 @@ def _batch_fit(cfg, a, interrupt) -> int:
 
 def _print_written(paths, *, next_line: str = "") -> None:
     """The files a verb wrote (path, pixels, what), then the next step if there is one."""
+    from asphaltfit._src.summary import describe_outputs
+
     lines = describe_outputs(paths)
     print(f"wrote {len(lines)} file{'s' if len(lines) != 1 else ''}:")
     print("\n".join(lines))
@@ -459,21 +467,50 @@ COMMANDS = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
-    # Signals are taken at safe points from the start (``interrupts.py``); argparse's own exits pass through.
-    with interrupts.deferred() as stop:
-        args = _parser().parse_args(argv)
-        warnings.simplefilter("default")
-        if not args.no_cache and args.verb != "config-reference":
-            from asphaltfit._src.compile_cache import enable_compilation_cache
+# The modules each verb runs on, imported during start-up (``interrupts.starting``).
+_START_MODULES = {
+    "fit": ("asphaltfit._src.fit_loop", "asphaltfit._src.batch"),
+    "stats": ("asphaltfit._src.fingerprint",),
+    "export": ("asphaltfit._src.export",),
+    "preview": ("asphaltfit._src.preview",),
+    "bench": (),
+    "config-reference": ("asphaltfit._src.config_reference",),
+}
+_EXPORT_MODULES = ("asphaltfit._src.export", "asphaltfit._src.preview")  # a fit's textures and preview
+_STARTING = "asphaltfit: interrupted while starting; nothing was written"
 
-            enable_compilation_cache()  # a second run of the same command loads what the first compiled
+
+def main(argv: list[str] | None = None) -> int:
+    # Signals are taken at safe points from the first line (``interrupts.py``), start-up's imports included;
+    # argparse's own exits pass through.
+    with interrupts.deferred() as stop:
+        try:
+            with interrupts.starting(stop, _STARTING):
+                args = _parser().parse_args(argv)
+                _start(args)
+        except KeyboardInterrupt:
+            print(_STARTING, file=sys.stderr)
+            return 128 + (stop.signum or 2)
         with _own_warnings():
             code = _run(args, stop)
         if stop.requested and code == 0:  # the signal came after the last safe point: the outputs are complete
             print("asphaltfit: interrupted after the outputs were complete; they are written", file=sys.stderr)
             return 128 + stop.signum
         return code
+
+
+def _start(args) -> None:
+    """The compilation cache and the imports of the verb's modules (JAX among them)."""
+    warnings.simplefilter("default")
+    if not args.no_cache and args.verb != "config-reference":
+        from asphaltfit._src.compile_cache import enable_compilation_cache
+
+        enable_compilation_cache()  # a second run of the same command loads what the first compiled
+    modules = _START_MODULES[args.verb]
+    if args.verb == "fit" and not args.no_export:
+        modules += _EXPORT_MODULES
+    for module in modules:
+        importlib.import_module(module)
 
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # src/asphaltfit

@@ -15,6 +15,12 @@ records the signal in an :class:`Interrupt` the caller owns. Long loops ask it a
 ``KeyboardInterrupt`` there, or ``interrupt.requested`` lets a loop stop and keep what it reached. A
 second signal raises ``KeyboardInterrupt`` at once (the user insists), as Python's own handler would.
 
+Start-up (``starting()``: the command line's argument parsing and its imports of JAX and the verb's
+modules, before anything is written) takes signals the same way, so none is raised inside an import: the
+first is acted on when start-up ends; a second ends the process at once (``os._exit`` with the exit
+status ``128 + signal``, after one line on stderr), because there is nothing to keep or clean up yet
+and raising would cut an import short.
+
 Signals are delivered to the main thread only: in another thread ``deferred()`` yields an
 ``Interrupt`` that nothing sets, and leaves the handlers alone.
 """
@@ -22,11 +28,12 @@ Signals are delivered to the main thread only: in another thread ``deferred()`` 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Interrupt", "deferred", "immediate"]
+__all__ = ["Interrupt", "deferred", "immediate", "starting"]
 
 #: The signals ``deferred`` takes: Ctrl-C and the polite kill (``kill PID``, ``timeout``, systemd).
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -41,6 +48,7 @@ class Interrupt:
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        self._exit_line: bytes | None = None  # inside ``starting()``: a second signal prints it and exits
 
     @property
     def requested(self) -> bool:
@@ -54,6 +62,9 @@ class Interrupt:
 
     def _handle(self, signum, frame) -> None:
         if self.signum is not None:  # a second signal: stop now
+            if self._exit_line is not None:  # start-up: nothing written, and raising could cut an import short
+                os.write(2, self._exit_line)
+                os._exit(128 + signum)
             raise KeyboardInterrupt
         self.signum = signum
 
@@ -95,3 +106,24 @@ def immediate() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
+def starting(interrupt: Interrupt, line: str) -> Iterator[None]:
+    """Start-up, inside a ``deferred(interrupt)`` block: nothing written yet, imports under way.
+
+    A signal during the block is recorded and raises ``KeyboardInterrupt`` when the block ends (not
+    inside the import it arrived in); a second one writes ``line`` to stderr and ends the process at
+    once with status ``128 + signal`` (module docstring).
+
+    Example:
+      >>> with deferred() as interrupt:
+      ...     with starting(interrupt, "interrupted while starting"):
+      ...         import jax   # a Ctrl-C here: KeyboardInterrupt once the import is done
+    """
+    interrupt._exit_line = (line.rstrip("\n") + "\n").encode()
+    try:
+        yield
+    finally:
+        interrupt._exit_line = None
+    interrupt.check()
