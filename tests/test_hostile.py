@@ -8,6 +8,7 @@ pixels and fits a few steps, so the file runs in well under a minute on 2 cores.
 
 from __future__ import annotations
 
+import concurrent.futures
 import errno
 import json
 import os
@@ -79,6 +80,9 @@ def work(tmp_path_factory) -> Path:
     _write(d / "ok.toml", _doc())
     _write(d / "other.toml", _doc(amplitudes=(0.3, 1.0)))
     _write(d / "long.toml", _doc(steps=100000, seconds=0.05))
+    # The in-process stress fits' loss sorts nothing: a sort (quantiles) is a host callback, and a program with
+    # one is never reused from the persistent compilation cache, so each fit would compile its step again.
+    _write(d / "stress.toml", _doc(steps=100000, seconds=0.05, weights={"band_power_db": 1.0, "level_histogram": 10.0}))
     return d
 
 
@@ -461,15 +465,16 @@ def test_glsl_into_a_new_folder_says_so_and_a_folder_names_glsl(work, capsys, tm
 class _CallCounter:
     """A profile hook (``sys.setprofile``, this thread) counting Python and C function calls; with ``at``, it
     sends this process SIGINT at that call: a random moment anywhere in the command, JAX's own Python code
-    included, and always inside the command."""
+    included, and always inside the command (``sent`` says it was sent)."""
 
     def __init__(self, at: int | None = None):
-        self.calls, self.at = 0, at
+        self.calls, self.at, self.sent = 0, at, False
 
     def __call__(self, frame, event, arg):
         if event in ("call", "c_call"):
             self.calls += 1
             if self.calls == self.at:
+                self.sent = True
                 os.kill(os.getpid(), signal.SIGINT)
 
     def run(self, fn):
@@ -487,9 +492,10 @@ def _interrupt_at(delay: float) -> threading.Timer:
 
 
 def test_sigint_at_random_moments_of_an_export_and_a_fit(work, capsys, tmp_path):
-    """20 SIGINTs (15 during an export, 5 during a fit: each fit compiles its own step), each at a random moment
-    of the command: exit 130 every time, every output either the old file or a complete new one, no temporary
-    left."""
+    """20 SIGINTs (15 during an export, 5 during a fit), each at a random call of the command (uniform over the
+    calls of an uninterrupted run: every phase in proportion to the Python it runs): exit 130 every time, every
+    output either the old file or a complete new one, no temporary left; an interrupted fit keeps a consistent
+    checkpoint, fitted.toml and history."""
     rng = random.Random(16)
     export = ["export", work / "ok.toml", "--size", 64, "--quiet", "--out"]
     # the new outputs an uninterrupted export writes (the same config: the same bytes), and its call count
@@ -511,19 +517,21 @@ def test_sigint_at_random_moments_of_an_export_and_a_fit(work, capsys, tmp_path)
         assert set(after) == set(before), after.keys()
         assert all(after[k] in (before[k], new[k]) for k in after)
         assert not _temporaries(out)
-    # a fit runs until stopped (100000 steps): a moment from its start to 1 s into its steps always lands in it
-    t0 = time.perf_counter()
-    timer = _interrupt_at(60.0)  # a safety net only; the loop below cancels it
-    result = _run(["fit", work / "long.toml", "--quiet", "--no-export", "--steps", 2, "--out", tmp_path / "t"], capsys)
-    timer.cancel()
-    assert result[0] == 0, result[2]
-    span = time.perf_counter() - t0 + 1.0
+    # A fit runs until stopped (100000 steps); the moments are calls of a 3-step fit (start-up, reference,
+    # tracing, steps, checkpoints), so each lands in the first steps at the latest. The first run compiles the
+    # step, the others load it from the compilation cache (the counts are of a loading run).
+    fit = ["fit", work / "stress.toml", "--quiet", "--no-export", "--out"]
+    assert _run([*fit, tmp_path / "fit-warm", "--steps", 3], capsys)[0] == 0
+    counter = _CallCounter()
+    assert counter.run(lambda: _run([*fit, tmp_path / "fit-counted", "--steps", 3], capsys))[0] == 0
     for i in range(5):
         out = tmp_path / f"f{i}"
-        timer = _interrupt_at(rng.uniform(0.0, span))
-        code, _, err = _run(["fit", work / "long.toml", "--quiet", "--no-export", "--out", out], capsys)
-        timer.join()
-        assert code == 130, err
+        at = rng.randrange(1, counter.calls)
+        hook, timer = _CallCounter(at), _interrupt_at(60.0)  # the timer: a safety net, should the hook not fire
+        code, _, err = hook.run(lambda out=out: _run([*fit, out], capsys))
+        timer.cancel()
+        assert hook.sent, (at, counter.calls)
+        assert code == 130, (at, counter.calls, err)
         assert "Traceback" not in err and "interrupted" in err
         assert not _temporaries(out)
         if (out / "checkpoint.npz").exists():  # stopped after a step: what was reached is kept
@@ -533,50 +541,125 @@ def test_sigint_at_random_moments_of_an_export_and_a_fit(work, capsys, tmp_path)
             assert len((out / "history.csv").read_text().splitlines()) == len(rows) + 1
 
 
-def _python(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "asphaltfit", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=dict(os.environ, PYTHONPATH=str(ROOT / "src"), PYTHONFAULTHANDLER="1"),
-        **kw,
-    )
+# A finished import of a third-party module: ``python -X importtime`` prints one such line per import as it ends.
+_HEAVY_IMPORT = re.compile(r"^import time:.*\|\s*(numpy|jax|jaxlib|ml_dtypes|scipy|opt_einsum|PIL)(\.\S+)?\s*$")
+
+
+class _Child:
+    """A real ``python -m asphaltfit`` process (faulthandler on: a crash prints its stack). Its stderr is read as
+    it comes, one thread per child; with ``at_import=k`` the reader sends SIGINT (``signals`` of them) right
+    after the k-th third-party import finished (``-X importtime``). ``imports`` counts those lines."""
+
+    def __init__(self, *args: str, at_import: int | None = None, signals: int = 1):
+        self.proc = subprocess.Popen(
+            [sys.executable, "-X", "importtime", "-m", "asphaltfit", *args],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=dict(os.environ, PYTHONPATH=str(ROOT / "src"), PYTHONFAULTHANDLER="1"),
+        )
+        self.lines: list[str] = []
+        self.imports, self.sent = 0, 0
+        self._at, self._signals = at_import, signals
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.lines.append(line)
+            if _HEAVY_IMPORT.match(line):
+                self.imports += 1
+                if self.imports == self._at:
+                    for _ in range(self._signals):
+                        self.send()
+
+    def send(self) -> None:
+        self.sent += 1
+        self.proc.send_signal(signal.SIGINT)
+
+    def finish(self, timeout: float = 120) -> tuple[int, str]:
+        """Exit status and stderr without the import-time lines."""
+        self.proc.wait(timeout=timeout)
+        self._reader.join(timeout=timeout)
+        return self.proc.returncode, "".join(ln for ln in self.lines if not ln.startswith("import time:"))
+
+
+def _interrupt_once_writing(out: Path, delay: float, *args: str) -> tuple[_Child, int, str]:
+    """An export into ``out``, sent SIGINT ``delay`` seconds after its first temporary appeared."""
+    child = _Child("export", *args, "--out", str(out))
+    deadline = time.time() + 120
+    while time.time() < deadline and not _temporaries(out) and child.proc.poll() is None:
+        time.sleep(0.02)
+    time.sleep(delay)
+    child.send()
+    return (child, *child.finish())
+
+
+def _interrupt_starting(at_import: int, signals: int, *args: str) -> tuple[_Child, int, str]:
+    child = _Child(*args, at_import=at_import, signals=signals)
+    return (child, *child.finish())
+
+
+def _interrupt_batch(out: Path, *args: str) -> tuple[_Child, int, str]:
+    """A batch fit, sent SIGINT once its second reference has a checkpoint."""
+    child = _Child("fit", *args, "--out", str(out))
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "ref2" / "checkpoint.npz").exists() and child.proc.poll() is None:
+        time.sleep(0.05)
+    child.send()
+    return (child, *child.finish())
 
 
 def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
-    """Ctrl-C once the export writes (its temporaries exist), at a random moment after: exit 130, never the
-    interpreter's crash (139), the old outputs intact; likewise a batch fit keeps every reference's fit."""
+    """Real processes, two at a time: Ctrl-C once a 1024-pixel export has begun (its temporaries exist), at a
+    random moment up to 1 s later; during start-up, right after a random one of the third-party imports (JAX's,
+    jaxlib's nanobind modules among them), once and twice; and a batch fit once both references have a
+    checkpoint. Every one exits 130 with one line and no traceback or crash (139), the old outputs intact, no
+    temporary left; the batch keeps every reference's fit. The second export starts after the first, so that it
+    loads the programs the first compiled."""
     rng = random.Random(130)
-    procs = []
+    ok = str(work / "ok.toml")
+    outs = []
     for i in range(2):
         out = tmp_path / f"p{i}"
         out.mkdir()
         (out / "height.png").write_bytes(b"old")
-        procs.append((out, _python("export", str(work / "ok.toml"), "--out", str(out), "--size", "1024")))
+        outs.append(out)
     refs = tmp_path / "refs"
     refs.mkdir()
     for name in ("ref.png", "ref2.png"):
         (refs / name).write_bytes((work / name).read_bytes())
     batch_out = tmp_path / "batch"
-    batch = _python("fit", str(work / "long.toml"), "--reference", str(refs), "--out", str(batch_out), "--no-export")
-    deadline = time.time() + 120
-    for out, proc in procs:
-        while time.time() < deadline and not _temporaries(out) and proc.poll() is None:
-            time.sleep(0.02)
-        time.sleep(rng.uniform(0.0, 1.0))
-        proc.send_signal(signal.SIGINT)
-    while time.time() < deadline and not (batch_out / "ref2" / "checkpoint.npz").exists() and batch.poll() is None:
-        time.sleep(0.1)
-    batch.send_signal(signal.SIGINT)
-    for out, proc in procs:
-        _, err = proc.communicate(timeout=120)
-        assert proc.returncode == 130, err
-        assert "Traceback" not in err and "Fatal Python error" not in err
-        assert (out / "height.png").read_bytes() == b"old" and not _temporaries(out)
-    _, err = batch.communicate(timeout=120)
-    assert batch.returncode == 130, err
+    batch_args = (str(work / "long.toml"), "--reference", str(refs), "--no-export")
+    big = (ok, "--size", "1024")
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:  # the machine's two cores
+        writing = [pool.submit(_interrupt_once_writing, outs[0], rng.uniform(0.0, 1.0), *big)]
+        batch = pool.submit(_interrupt_batch, batch_out, *batch_args)
+        first = writing[0].result()
+        imports = first[0].imports  # third-party imports until the export's first write
+        assert imports > 100, imports  # JAX's alone are several hundred
+        writing.append(pool.submit(_interrupt_once_writing, outs[1], rng.uniform(0.0, 1.0), *big))
+        quick = ("export", ok, "--size", "64", "--quiet", "--out")
+        starting = [
+            pool.submit(_interrupt_starting, rng.randrange(1, imports), signals, *quick, str(tmp_path / f"s{i}"))
+            for i, signals in enumerate((1, 1, 1, 2))
+        ]
+        for out, future in zip(outs, writing, strict=True):
+            _, code, err = future.result()
+            assert code == 130, err
+            assert "Traceback" not in err and "Fatal Python error" not in err
+            assert (out / "height.png").read_bytes() == b"old" and not _temporaries(out)
+        for future in starting:
+            child, code, err = future.result()
+            assert child.sent, child.imports  # the moment was reached
+            assert code == 130, err
+            lines = err.strip().splitlines()
+            assert "Traceback" not in err and len(lines) == 1 and "interrupted" in lines[0], err
+        _, code, err = batch.result()
+    assert code == 130, err
     assert "Traceback" not in err and "--resume" in err
     for n in ("ref", "ref2"):
         assert {"fitted.toml", "history.csv", "checkpoint.npz"} <= {p.name for p in (batch_out / n).iterdir()}
     assert not _temporaries(batch_out)
+    for i in range(4):
+        assert not _temporaries(tmp_path / f"s{i}")
