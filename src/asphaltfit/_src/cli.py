@@ -7,7 +7,7 @@ and SIGTERM are taken at safe points (``interrupts.py``), leave the old outputs 
 from the first line of ``main``: this module imports only the standard library and small modules of
 ours, and ``main`` imports JAX and the verb's modules inside ``interrupts.starting`` (the package's
 public face loads lazily, so nothing heavy runs before). The window left is Python's own start-up
-before ``main`` (about 0.1 s; there Python's handler prints ``KeyboardInterrupt``).
+before ``main`` (under 0.1 s; there Python's handler prints ``KeyboardInterrupt``).
 Anything else is a bug in asphaltfit: its traceback is printed with how to report it, exit status 1.
 
 Every verb that writes into an output folder (``fit``, ``export``) holds its lock
@@ -103,6 +103,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--material", default="unknown")
     s.add_argument("--tile-size-m", type=float, help="real-world size of the image, metres")
     s.add_argument("--convention", choices=("opengl", "directx"), default="opengl", help="normal maps only")
+    s.add_argument(
+        "--no-image",
+        action="store_true",
+        help="do not record the image's path and SHA-256 (recorded, a fit at an unmeasured size measures the"
+        " image there while it is at hand; left out, it derives the statistics)",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress output")
 
     e = verb("export", "write a config's height, normal and rendered textures")
@@ -357,6 +363,7 @@ def _cmd_stats(a, interrupt) -> int:
         sizes=sizes,
         provenance=prov,
         convention=a.convention,
+        image=not a.no_image,
         progress=not a.quiet,
         interrupt=interrupt,
     )

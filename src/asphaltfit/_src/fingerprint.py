@@ -15,6 +15,7 @@ Format (version 1)::
      "tile_size_m": 3.0,       # only when known
      "window": false,          # the band-power window the stats were taken with
      "thumbnail": {"size": [h, w], "png": "<base64>"},   # optional
+     "image": {"path": "<the scan>", "sha256": "<hex>", "convention": "opengl"},   # optional
      "stats": {"256": {name: [numbers]}, "512": {...}, "1024": {...}}}
 
 Conventions: numbers are rounded to ``SIGNIFICANT_DIGITS = 6`` significant digits (relative error
@@ -29,12 +30,22 @@ area-downsampled (``images.resample``, the centred square of a non-square scan) 
 renormalized OpenGL normals (``normals.encode_normals``); photos: sRGB-coded RGB8 of the colours
 averaged in linear light (grey, from the luminance, when the file has no colour). Fingerprints
 without one still read; ``fingerprint_thumbnail`` decodes it.
+
+The optional ``image`` records the scan the statistics were measured on, so that a fit at a size the
+fingerprint lacks can measure the scan at that size while it is at hand (``references.fingerprint_stats``;
+otherwise the statistics are derived, ``derive.py``): its ``path`` (in the file relative to the
+fingerprint's folder, as ``write_fingerprint`` writes it; in memory absolute, as ``read_fingerprint`` and
+``fingerprint_from_image`` return it), the ``sha256`` of its bytes (a file changed since is not used) and,
+for a normal map, the ``convention`` it was read with. The relative path is the one trace of where the scan
+lay on the measuring machine: leave it out (``image=False``, ``asphaltfit stats --no-image``) where that
+should not travel.
 """
 
 from __future__ import annotations
 
 import base64
 import binascii
+import hashlib
 import io
 import json
 import math
@@ -61,7 +72,8 @@ VERSION = 1
 SIGNIFICANT_DIGITS = 6
 _TEXT_FIELDS = ("source", "licence", "author", "material")
 _REQUIRED = ("format", "version", "kind", "image_size", "stats", *_TEXT_FIELDS)
-_OPTIONAL = ("tile_size_m", "window", "thumbnail")
+_OPTIONAL = ("tile_size_m", "window", "thumbnail", "image")
+_CONVENTIONS = ("opengl", "directx")
 THUMBNAIL_SIZE = 128
 # A thumbnail is a preview picture: refuse to decode anything larger than a 1024-pixel scan.
 _THUMBNAIL_MAX_SIDE = 1024
@@ -109,6 +121,8 @@ def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
             _decode_thumbnail(fp["thumbnail"], kind)
         except ValueError as e:
             problems.append(str(e))
+    if "image" in fp:
+        problems += _image_problems(fp["image"], kind)
     table = fp["stats"]
     if not isinstance(table, dict) or not table:
         return problems + ["'stats' must be a non-empty object {size: {name: [numbers]}}"]
@@ -131,6 +145,29 @@ def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
             elif name in shapes and (len(values),) != shapes[name]:
                 problems.append(f"stats[{key!r}][{name!r}] has {len(values)} values, expected {shapes[name][0]}")
     return problems
+
+
+def _image_problems(entry: Any, kind: str) -> list[str]:
+    keys = {"path", "sha256", "convention"} if kind == "normal" else {"path", "sha256"}
+    if not (isinstance(entry, dict) and set(entry) == keys):
+        return [f"'image' must be an object with the keys {sorted(keys)}"]
+    problems = []
+    if not (isinstance(entry["path"], str) and entry["path"] and "\0" not in entry["path"]):
+        problems.append("'image' path must be a non-empty string")
+    if not (isinstance(entry["sha256"], str) and re.fullmatch(r"[0-9a-f]{64}", entry["sha256"])):
+        problems.append("'image' sha256 must be 64 lowercase hex digits")
+    if "convention" in entry and entry["convention"] not in _CONVENTIONS:
+        problems.append(f"'image' convention must be one of {list(_CONVENTIONS)}")
+    return problems
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file's bytes, as 64 lowercase hex digits (what a fingerprint's ``image`` records)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _is_int(v: Any) -> bool:
@@ -251,6 +288,8 @@ def read_fingerprint(path: str | os.PathLike, *, names: tuple[str, ...] | None =
     problems = _problems(fp, names)
     if problems:
         raise UserError(where, "; ".join(problems))
+    if "image" in fp:  # in memory: absolute (module docstring)
+        fp["image"]["path"] = str((Path(path).parent / fp["image"]["path"]).resolve())
     return fp
 
 
@@ -265,6 +304,12 @@ def write_fingerprint(path: str | os.PathLike, fp: Mapping) -> None:
     problems = _problems(fp)
     if problems:
         raise ValueError("write_fingerprint: " + "; ".join(problems))
+    if "image" in fp:  # in the file: relative to its folder (module docstring)
+        folder = Path(path).resolve().parent
+        try:
+            fp["image"]["path"] = os.path.relpath(Path(fp["image"]["path"]).resolve(), folder)
+        except ValueError:  # another drive (Windows): no relative path
+            fp["image"]["path"] = str(Path(fp["image"]["path"]).resolve())
     text = json.dumps(fp, indent=2, allow_nan=False)
     # Keep each list of numbers on one line: a few hundred short lines instead of thousands.
     text = re.sub(
@@ -306,6 +351,7 @@ def fingerprint_from_image(
     provenance: Mapping[str, Any] | None = None,
     convention: str = "opengl",
     thumbnail: int | None = THUMBNAIL_SIZE,
+    image: bool = True,
     progress: bool = False,
     interrupt=None,
 ) -> dict:
@@ -321,6 +367,8 @@ def fingerprint_from_image(
       convention: for normal maps, "opengl" or "directx".
       thumbnail: pixels a side of the stored thumbnail (at most the image's short side; module
         docstring), or None for none.
+      image: record the scan (its path and SHA-256, module docstring), so that a fit at another size
+        measures it while it is at hand.
       progress: show a bar on stderr, one step per size (``progress.Progress`` rules).
       interrupt: an ``interrupts.Interrupt``; after a signal, ``KeyboardInterrupt`` at the next size.
 
@@ -330,9 +378,14 @@ def fingerprint_from_image(
     bar = Progress(len(set(sizes)) + 1, f"stats {Path(path).name}", enabled=progress, interrupt=interrupt)
     bar.phase("reading")
     with bar:
-        image = read_image(path, kind=kind, convention=convention, rgb=kind == "photo")
+        pixels = read_image(path, kind=kind, convention=convention, rgb=kind == "photo")
         bar.advance()
-        return _fingerprint(path, image, kind, sizes, provenance, thumbnail, bar)
+        fp = _fingerprint(path, pixels, kind, sizes, provenance, thumbnail, bar)
+    if image:
+        fp["image"] = {"path": str(Path(path).resolve()), "sha256": file_sha256(path)}
+        if kind == "normal":
+            fp["image"]["convention"] = convention
+    return fp
 
 
 def _fingerprint(path, image, kind, sizes, provenance, thumbnail, bar) -> dict:

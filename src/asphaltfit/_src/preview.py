@@ -49,11 +49,11 @@ from asphaltfit._src import files
 from asphaltfit._src.color import srgb_encode
 from asphaltfit._src.config import Config
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.fingerprint import fingerprint_thumbnail, stats_at
+from asphaltfit._src.fingerprint import fingerprint_thumbnail
 from asphaltfit._src.images import resample, unit_normals
 from asphaltfit._src.normals import encode_normals, normal_map
 from asphaltfit._src.progress import Progress
-from asphaltfit._src.references import fingerprint_kind, is_fingerprint, read_reference
+from asphaltfit._src.references import fingerprint_kind, fingerprint_stats, is_fingerprint, read_reference
 from asphaltfit._src.stats import HISTOGRAM_LEVELS, QUANTILE_COUNT, image_stats, tilt
 from asphaltfit._src.texture import texture_height, texture_normals, texture_photo, texture_render
 
@@ -160,7 +160,7 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
         kind = fingerprint_kind(path, "height")
         # only the statistics the panels plot are checked (each check traces the statistic's shape)
         ref = read_reference(path, kind, _which(kind))
-        row: dict = {"stats": stats_at(ref.fingerprint, size, where=str(path)), "source": ref.source}
+        row: dict = {"stats": fingerprint_stats(ref, size, _which(kind), where=str(path)), "source": ref.source}
         thumb = fingerprint_thumbnail(ref.fingerprint)
         if thumb is not None:  # coded 8-bit values: grey heights, normal-map RGB, sRGB photo
             row["photo" if kind == "photo" else kind] = _panel_pixels(thumb.astype(np.float32) / 255, size)

@@ -5,6 +5,11 @@ A reference is a path and a kind (``"height"``, ``"normal"`` or ``"photo"``). An
 measured at the size asked for (area-resampled, ``fingerprint.measure``); a fingerprint carries the
 statistics at the sizes it was measured at and no pixels. The fit, the batch fit and the preview read
 references only through this module.
+
+At a size a fingerprint lacks (``fingerprint_stats``): where it records its scan and the file is at hand,
+unchanged (its SHA-256), the scan is measured at that size exactly as an image reference is; otherwise the
+statistics are derived from the measured sizes around it (``derive.py``, with a one-line warning saying
+so); what can be neither is refused in one line naming the sizes there are.
 """
 
 from __future__ import annotations
@@ -18,10 +23,18 @@ import numpy as np
 
 from asphaltfit._src import fingerprint as fp_lib
 from asphaltfit._src import images
+from asphaltfit._src.derive import derive_stats
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.stats import MIN_SIZE
 
-__all__ = ["Reference", "is_fingerprint", "fingerprint_kind", "read_reference", "reference_stats"]
+__all__ = [
+    "Reference",
+    "is_fingerprint",
+    "fingerprint_kind",
+    "fingerprint_stats",
+    "read_reference",
+    "reference_stats",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,20 +86,14 @@ def reference_stats(path: str | os.PathLike, kind: str, size: int, names: tuple[
     """The reference's statistics ``names`` at ``size`` pixels, from an image or a fingerprint JSON.
 
     Raises:
-      UserError: a bad reference, missing statistics at that size, or a non-finite statistic.
+      UserError: a bad reference, statistics that are neither measured nor derivable at that size, or a
+        non-finite statistic.
     """
     ref = read_reference(path, kind, names)
     if ref.fingerprint is not None:
-        stats = fp_lib.stats_at(ref.fingerprint, size)
+        stats = fingerprint_stats(ref, size, names, where=str(path))
     else:
-        if min(ref.image.shape[:2]) < size:
-            warnings.warn(
-                f"{path}: reference is {ref.image.shape[1]}x{ref.image.shape[0]}, smaller than the fitting size"
-                f" {size}; it is upsampled, which adds no detail",
-                stacklevel=2,
-            )
-        allowed = tuple(n for n in names if n in MIN_SIZE and size >= MIN_SIZE[n])  # the rest: refused below
-        stats = fp_lib.measure(ref.image, kind, size, allowed)  # only what the fit compares
+        stats = _measured(ref.image, path, kind, size, names)
     missing = [n for n in names if n not in stats]
     if missing:
         raise UserError(str(path), f"has no statistics {missing} at size {size}")
@@ -94,3 +101,89 @@ def reference_stats(path: str | os.PathLike, kind: str, size: int, names: tuple[
         if not np.all(np.isfinite(stats[n])):
             raise UserError(str(path), f"statistic {n!r} is not finite")
     return {n: np.asarray(stats[n]) for n in names}
+
+
+def _measured(image: np.ndarray, path, kind: str, size: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    if min(image.shape[:2]) < size:
+        warnings.warn(
+            f"{path}: reference is {image.shape[1]}x{image.shape[0]}, smaller than the fitting size"
+            f" {size}; it is upsampled, which adds no detail",
+            stacklevel=3,
+        )
+    allowed = tuple(n for n in names if n in MIN_SIZE and size >= MIN_SIZE[n])  # the rest: refused by the caller
+    return fp_lib.measure(image, kind, size, allowed)  # only what is compared
+
+
+def fingerprint_stats(
+    ref: Reference, size: int, names: tuple[str, ...], *, where: str | None = None
+) -> dict[str, np.ndarray]:
+    """A fingerprint reference's statistics ``names`` at ``size``: as stored; else measured on its scan where
+    it records one that is at hand and unchanged; else derived (``derive.py``), with a warning (module
+    docstring).
+
+    Args:
+      ref: a fingerprint reference (``read_reference``).
+      size: pixels.
+      names: the statistics wanted.
+      where: how errors and warnings name the fingerprint (default its path).
+
+    Raises:
+      UserError: one line naming the sizes the fingerprint has, when a statistic is not stored at ``size`` and
+        can be neither measured nor derived there.
+    """
+    fp = ref.fingerprint
+    where = where or str(ref.path)
+    table = fp["stats"]
+    if str(int(size)) in table:
+        return fp_lib.stats_at(fp, size, where=where)
+    scan, no_scan = _scan(fp)
+    if scan is not None:
+        image = images.read_image(
+            scan, kind=ref.kind, convention=fp["image"].get("convention", "opengl"), rgb=ref.kind == "photo"
+        )
+        return _measured(image, scan, ref.kind, size, names)
+    sizes = sorted(int(s) for s in table)
+    have = ", ".join(map(str, sizes))
+    measure_it = f"asphaltfit stats SCAN --kind {ref.kind} --sizes {','.join(map(str, sorted({*sizes, size})))}"
+    if not sizes[0] < size < sizes[-1]:
+        if size > sizes[-1]:
+            height, width = fp["image_size"]
+            why, fix = "above the largest", f" (its scan is {width}x{height}: a larger size adds no detail)"
+        else:
+            why, fix = "below the smallest", f", or measure the scan there: {measure_it}"
+        raise UserError(
+            where,
+            f"no statistics at size {size}; this fingerprint has sizes {have}, and none are derived {why}"
+            f" ({no_scan}): fit at one of those sizes{fix}",
+        )
+    derived = derive_stats({int(s): v for s, v in table.items()}, size, names)
+    if derived.refused:
+        name, why = next(iter(derived.refused.items()))
+        others = f" and {len(derived.refused) - 1} more" if len(derived.refused) > 1 else ""
+        raise UserError(
+            where,
+            f"no statistics at size {size}; this fingerprint has sizes {have}, and {name}{others} cannot be derived"
+            f" ({why}; {no_scan}): fit at one of those sizes, or measure the scan there: {measure_it}",
+        )
+    lo, hi = derived.sizes
+    warnings.warn(
+        f"{where}: statistics at size {size} derived from the measured sizes {lo} and {hi}, not measured"
+        f" ({no_scan}; how and how well: README, Fingerprints at other sizes)",
+        stacklevel=2,
+    )
+    return derived.stats
+
+
+def _scan(fp: dict) -> tuple[Path | None, str]:
+    """The scan a fingerprint records if it is at hand and unchanged, else None and why not (a phrase)."""
+    entry = fp.get("image")
+    if entry is None:
+        return None, "the fingerprint records no scan to measure"
+    path = Path(entry["path"])
+    try:
+        digest = fp_lib.file_sha256(path)
+    except OSError:
+        return None, f"its scan {path} is not at hand"
+    if digest != entry["sha256"]:
+        return None, f"its scan {path} has changed since (SHA-256 differs)"
+    return path, ""
