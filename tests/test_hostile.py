@@ -403,6 +403,34 @@ def test_degenerate_fits_warn(work, tmp_path, case, needles):
     assert all(n in text for n in needles), text
 
 
+def test_a_fingerprint_at_a_size_it_lacks_is_measured_on_its_scan_or_derived_or_refused(work, capsys, tmp_path):
+    """``fit --size`` between a fingerprint's sizes: with its scan at hand, the scan is measured (nothing said);
+    without, the statistics are derived and one warning line says so; outside its sizes, one error line names
+    them, exit 2 (before anything compiles)."""
+    from asphaltfit._src import fingerprint as fp_lib
+
+    fingerprints = {}
+    for image in (True, False):
+        fingerprints[image] = tmp_path / f"fp-{image}.json"
+        fp = fp_lib.fingerprint_from_image(work / "ref.png", kind="height", sizes=(32, 64), image=image)
+        fp_lib.write_fingerprint(fingerprints[image], fp)
+    fit = ["fit", work / "stress.toml", "--steps", 1, "--quiet", "--no-export", "--size"]
+    for image in (True, False):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            code, _, err = _run([*fit, 48, "--reference", fingerprints[image], "--out", tmp_path / f"o{image}"], capsys)
+        assert code == 0 and "Traceback" not in err, err
+        said = [str(w.message) for w in caught if "derived" in str(w.message)]
+        if image:
+            assert not said, said
+        else:
+            assert len(said) == 1 and "\n" not in said[0], said
+            assert "size 48 derived from the measured sizes 32 and 64" in said[0] and "records no scan" in said[0]
+    code, _, err = _run([*fit, 100, "--reference", fingerprints[False], "--out", tmp_path / "o100"], capsys)
+    assert code == 2
+    _one_error_line(err, str(fingerprints[False]), "no statistics at size 100", "sizes 32, 64", "above the largest")
+
+
 def test_all_weights_zero_is_refused(work, capsys, tmp_path):
     cfg = _write(
         tmp_path / "w.toml", _doc(weights={"band_power_db": 0.0, "quantiles": 0.0}, reference=str(work / "ref.png"))
