@@ -315,7 +315,8 @@ def test_batch_fit_checkpoints_resumes_and_honours_no_export(work, capsys, tmp_p
     for name in ("ref.png", "ref2.png"):
         (refs / name).write_bytes((work / name).read_bytes())
     out = tmp_path / "lib"
-    args = ["fit", work / "ok.toml", "--reference", refs, "--out", out, "--quiet", "--no-export"]
+    # stress.toml: its batch step is stored in the compilation cache (no host sort), so the --resume run loads it
+    args = ["fit", work / "stress.toml", "--reference", refs, "--out", out, "--quiet", "--no-export"]
     code, _, err = _run([*args, "--steps", 2], capsys)
     assert code == 0, err
     first = {n: (out / n / "history.csv").read_text().splitlines() for n in ("ref", "ref2")}
@@ -658,6 +659,8 @@ def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
     for name in ("ref.png", "ref2.png"):
         (refs / name).write_bytes((work / name).read_bytes())
     batch_out = tmp_path / "batch"
+    # long.toml's loss sorts (quantiles: a host callback, as in the default loss), so a fit with one is interrupted
+    # here; its step compiles afresh (a program with a host callback is never taken from the cache)
     batch_args = (str(work / "long.toml"), "--reference", str(refs), "--no-export")
     big = (ok, "--size", "1024")
     with concurrent.futures.ThreadPoolExecutor(2) as pool:  # the machine's two cores
