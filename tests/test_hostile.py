@@ -407,29 +407,32 @@ def test_degenerate_fits_warn(work, tmp_path, case, needles):
 def test_a_fingerprint_at_a_size_it_lacks_is_measured_on_its_scan_or_derived_or_refused(work, capsys, tmp_path):
     """``fit --size`` between a fingerprint's sizes: with its scan at hand, the scan is measured (nothing said);
     without, the statistics are derived and one warning line says so; outside its sizes, one error line names
-    them, exit 2 (before anything compiles)."""
+    them, exit 2 (before anything compiles). The fits are stress.toml's at its own size, 32: the signal test
+    below loads what they compile."""
     from asphaltfit._src import fingerprint as fp_lib
 
     fingerprints = {}
     for image in (True, False):
         fingerprints[image] = tmp_path / f"fp-{image}.json"
-        fp = fp_lib.fingerprint_from_image(work / "ref.png", kind="height", sizes=(32, 64), image=image)
+        fp = fp_lib.fingerprint_from_image(work / "ref.png", kind="height", sizes=(16, 64), image=image)
         fp_lib.write_fingerprint(fingerprints[image], fp)
     fit = ["fit", work / "stress.toml", "--steps", 1, "--quiet", "--no-export", "--size"]
     for image in (True, False):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            code, _, err = _run([*fit, 48, "--reference", fingerprints[image], "--out", tmp_path / f"o{image}"], capsys)
+            code, _, err = _run(
+                [*fit, SIZE, "--reference", fingerprints[image], "--out", tmp_path / f"o{image}"], capsys
+            )
         assert code == 0 and "Traceback" not in err, err
         said = [str(w.message) for w in caught if "derived" in str(w.message)]
         if image:
             assert not said, said
         else:
             assert len(said) == 1 and "\n" not in said[0], said
-            assert "size 48 derived from the measured sizes 32 and 64" in said[0] and "records no scan" in said[0]
+            assert f"size {SIZE} derived from the measured sizes 16 and 64" in said[0] and "records no scan" in said[0]
     code, _, err = _run([*fit, 100, "--reference", fingerprints[False], "--out", tmp_path / "o100"], capsys)
     assert code == 2
-    _one_error_line(err, str(fingerprints[False]), "no statistics at size 100", "sizes 32, 64", "above the largest")
+    _one_error_line(err, str(fingerprints[False]), "no statistics at size 100", "sizes 16, 64", "above the largest")
 
 
 def test_all_weights_zero_is_refused(work, capsys, tmp_path):
@@ -526,7 +529,7 @@ def test_sigint_at_random_moments_of_an_export_and_a_fit(work, capsys, tmp_path)
     output either the old file or a complete new one, no temporary left; an interrupted fit keeps a consistent
     checkpoint, fitted.toml and history."""
     rng = random.Random(16)
-    export = ["export", work / "ok.toml", "--size", 64, "--quiet", "--out"]
+    export = ["export", work / "ok.toml", "--size", SIZE, "--quiet", "--out"]  # the earlier tests' export
     # the new outputs an uninterrupted export writes (the same config: the same bytes), and its call count
     assert _run([*export, tmp_path / "warm"], capsys)[0] == 0
     counter = _CallCounter()
@@ -670,7 +673,7 @@ def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
         imports = first[0].imports  # third-party imports until the export's first write
         assert imports > 100, imports  # JAX's alone are several hundred
         writing.append(pool.submit(_interrupt_once_writing, outs[1], rng.uniform(0.0, 1.0), *big))
-        quick = ("export", ok, "--size", "64", "--quiet", "--out")
+        quick = ("export", ok, "--size", str(SIZE), "--quiet", "--out")
         starting = [
             pool.submit(_interrupt_starting, rng.randrange(1, imports), signals, *quick, str(tmp_path / f"s{i}"))
             for i, signals in enumerate((1, 1, 1, 2))
