@@ -674,9 +674,12 @@ def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
         assert imports > 100, imports  # JAX's alone are several hundred
         writing.append(pool.submit(_interrupt_once_writing, outs[1], rng.uniform(0.0, 1.0), *big))
         quick = ("export", ok, "--size", str(SIZE), "--quiet", "--out")
+        # once at any of the imports (the last few come after start-up, in the export: exit 130 there too); twice
+        # within the first half, surely start-up (JAX's imports), where the second must end the process at once
+        moments = [(rng.randrange(1, imports), 1) for _ in range(3)] + [(rng.randrange(1, imports // 2), 2)]
         starting = [
-            pool.submit(_interrupt_starting, rng.randrange(1, imports), signals, *quick, str(tmp_path / f"s{i}"))
-            for i, signals in enumerate((1, 1, 1, 2))
+            pool.submit(_interrupt_starting, at, signals, *quick, str(tmp_path / f"s{i}"))
+            for i, (at, signals) in enumerate(moments)
         ]
         for out, future in zip(outs, writing, strict=True):
             _, code, err = future.result()
