@@ -126,53 +126,6 @@ def test_gradients_match_finite_differences(stencil):
         check_grads(jax.jit(f), (h, jnp.asarray(2.5)), order=1, modes=["rev"], atol=1e-6, rtol=1e-6)
 
 
-def _degenerate_heights():
-    """Flat, a 0-to-1 cliff along x and a diagonal cliff: [3, 8, 8]."""
-    flat = np.zeros((8, 8))
-    cliff_x = np.zeros((8, 8))
-    cliff_x[:, 4:] = 1.0
-    cliff_diag = (np.add.outer(np.arange(8), np.arange(8)) > 7).astype(float)
-    return np.stack([flat, cliff_x, cliff_diag])
-
-
-# The two code paths: triangles8, and the separable kernels (which differ only in constant weights),
-# each with one edge mode (padding only changes which values the neighbours take). Every stencil's
-# values are checked on planes above; each case here costs ~1 s of XLA compilation per dtype.
-_DEGENERATE_CASES = [("triangles8", False), ("sobel5", True)]
-
-
-@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
-def test_finite_values_and_gradients_at_degenerate_inputs(dtype):
-    """Flat maps, cliffs (0 to 1 in one pixel), depth 0, 1 and 1e4: finite normals and gradients."""
-    rng = np.random.default_rng(5)
-    with jax.enable_x64(dtype == jnp.float64):
-        w = jnp.asarray(rng.standard_normal((8, 8, 3)), dtype)
-        heights = jnp.asarray(_degenerate_heights(), dtype)
-        depths = jnp.asarray([0.0, 1.0, 1e4], dtype)
-        up = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], dtype), (8, 8, 3))
-        for stencil, wrap in _DEGENERATE_CASES:
-
-            def f(hgt, dep, stencil=stencil, wrap=wrap):
-                n = normal_map(hgt, depth=dep, stencil=stencil, wrap=wrap)
-                return jnp.sum(n * w), n
-
-            run = jax.jit(jax.value_and_grad(f, argnums=(0, 1), has_aux=True))  # compiles once
-            outs = [[run(hgt, dep) for dep in depths] for hgt in heights]
-            n, gh, gd = (
-                jnp.stack([jnp.stack([pick(o) for o in row]) for row in outs])  # [height, depth, ...]
-                for pick in (lambda o: o[0][1], lambda o: o[1][0], lambda o: o[1][1])
-            )
-            where = f"{stencil} wrap={wrap}"
-            assert bool(jnp.all(jnp.isfinite(n))), where
-            np.testing.assert_allclose(jnp.linalg.norm(n, axis=-1), 1.0, atol=10 * ATOL[dtype], err_msg=where)
-            assert bool(jnp.all(jnp.isfinite(gh))) and bool(jnp.all(jnp.isfinite(gd))), where
-            np.testing.assert_allclose(n[0], jnp.broadcast_to(up, n[0].shape), atol=1e-12, err_msg=where)
-            np.testing.assert_allclose(n[:, 0], jnp.broadcast_to(up, n[:, 0].shape), atol=1e-12, err_msg=where)
-            # Depth 1e4: at the foot of the x cliff (column 3, the step rises toward +x) normals
-            # lean to -x.
-            assert float(jnp.max(n[1, 2, :, 3, 0])) < -0.5, where
-
-
 def test_safe_normalize_zero_and_huge():
     v = jnp.array([[0.0, 0.0, 0.0], [1e-30, 0.0, 0.0], [3e30, 4e30, 0.0], [3.0, 4.0, 0.0]], jnp.float32)
     n = safe_normalize(v, fallback=jnp.array([0.0, 0.0, 1.0]))
@@ -293,80 +246,134 @@ def test_matches_polyhaven_normal_map(references_dir):
 # ============================================================== degenerate inputs (from the hard-case catalogue)
 # |n| - 1: float32 3e-7 measured -> 2e-6; float64 -> 1e-12.
 UNIT_TOL = {"float32": 2e-6, "float64": 1e-12}
+# Where every slope is 0 (a flat map, or depth 0) the normal is (0, 0, 1) exactly: atol 1e-12 in both dtypes.
+UP_TOL = 1e-12
 # triangles8 against the float64 NumPy oracle above, on these maps (cliffs up to depth 1e4):
 # float32 measured 6.5e-8 -> 1e-6; float64 measured 3.3e-13 -> 1e-12.
 ORACLE_TOL = {"float32": 1e-6, "float64": 1e-12}
 NORMAL_DEPTHS = (0.0, 1.0, 1e4)
-SQUARE_CASES = ("flat", "cliff", "spike", "checker")  # 8x8: evaluated together under vmap, one compile
+# 8x8: evaluated together under vmap. "diagonal" is a 0-to-1 cliff along the anti-diagonal (r + c > 7).
+SQUARE_CASES = ("flat", "cliff", "spike", "checker", "diagonal")
+
+
+def _degenerate_height(case, dt):
+    if case == "diagonal":
+        return jnp.asarray(np.add.outer(np.arange(8), np.arange(8)) > 7, dt)
+    return height_image(case, dt)
 
 
 def _normal_groups(dtype):
     """``(stencil, cases)`` groups of one image shape each.
 
-    Every stencil on the four 8x8 maps; the tiny maps for triangles8 (the original's) and sobel5 (the widest
-    footprint), the 1x1 map for the others; float64 on triangles8 (suite-time budget: each tiny map costs a
-    compile per stencil and edge mode).
+    Every stencil on the 8x8 maps; the tiny maps for triangles8 (the original's) and sobel5 (the widest
+    footprint), the 1x1 map for the others; float64 on triangles8 and, on the 8x8 maps, sobel5 (the separable
+    kernels differ only in constant weights).
     """
     if dtype == "float64":
-        return [("triangles8", SQUARE_CASES), ("triangles8", ("1x1",)), ("triangles8", ("2x2",))]
+        return (
+            ("triangles8", SQUARE_CASES),
+            ("triangles8", ("1x1",)),
+            ("triangles8", ("2x2",)),
+            ("sobel5", SQUARE_CASES),
+        )
     out = []
     for stencil in STENCILS:
         out.append((stencil, SQUARE_CASES))
         tiny = ("1x1", "2x2", "3x3", "1x5") if stencil in ("triangles8", "sobel5") else ("1x1",)
         out.extend((stencil, (case,)) for case in tiny)
-    return out
+    return tuple(out)
 
 
 @functools.cache
-def _normals_and_grads(stencil, wrap):
-    """``[case, depth]`` normals and gradients of ``sum(w * n)`` w.r.t. height and depth, one jit per shape."""
+def _normals_and_grads(groups):
+    """One jitted program for the whole grid: per group and edge mode (wrap, clamp), the ``[case, depth]``
+    normals and gradients of ``sum(w * n)`` w.r.t. height and depth.
 
-    def one(h, depth, w):
-        n = normal_map(h, depth=depth, stencil=stencil, wrap=wrap)
-        return jnp.sum(w * n), n
+    Stencil and edge mode stay static (each group's pair is its own sub-computation); one program instead of
+    one per (stencil, shape, edge mode) saves XLA's per-program overhead (suite-time budget).
+    """
 
-    f = jax.value_and_grad(one, argnums=(0, 1), has_aux=True)
-    f = jax.vmap(jax.vmap(f, in_axes=(None, 0, None)), in_axes=(0, None, None))
-    return jax.jit(f)
+    def per_group(stencil, wrap):
+        def one(h, depth, w):
+            n = normal_map(h, depth=depth, stencil=stencil, wrap=wrap)
+            return jnp.sum(w * n), n
+
+        f = jax.value_and_grad(one, argnums=(0, 1), has_aux=True)
+        return jax.vmap(jax.vmap(f, in_axes=(None, 0, None)), in_axes=(0, None, None))
+
+    def grid(heights, weights_, depths):
+        return [
+            [per_group(stencil, wrap)(h, depths, w) for wrap in (True, False)]
+            for (stencil, _), h, w in zip(groups, heights, weights_, strict=True)
+        ]
+
+    return jax.jit(grid)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_normal_map_degenerate_heights_unit_length_with_finite_gradients(dtype):
-    """Flat, cliff, spike, checker and tiny (1x1 to 3x3, 1x5) maps, wrapped and clamped, depth 0, 1, 1e4."""
+    """Flat, cliff (along x and diagonal), spike, checker and tiny (1x1 to 3x3, 1x5) maps, wrapped and clamped,
+    depth 0, 1, 1e4: finite unit normals pointing out of the surface, finite gradients, exactly up where
+    every slope is 0, triangles8 equal to the float64 oracle, and at depth 1e4 the normals at the foot of
+    the x cliff lean to -x."""
+    groups = _normal_groups(dtype)
     with precision(dtype) as dt:
         depths = jnp.asarray(NORMAL_DEPTHS, dt)
-        for stencil, cases in _normal_groups(dtype):
-            heights = jnp.stack([height_image(c, dt) for c in cases])
-            w = weights(heights.shape[1:] + (3,), dt)
-            for wrap in (True, False):
-                (_, n), (gh, gd) = _normals_and_grads(stencil, wrap)(heights, depths, w)
-                group = f"{stencil} {'wrap' if wrap else 'clamp'} {cases}"
-                assert n.shape == (len(cases), len(depths)) + heights.shape[1:] + (3,), group
-                assert finite(gh) and finite(gd), group
-                n = np.asarray(n, np.float64)
-                for i, case in enumerate(cases):
-                    for j, depth in enumerate(NORMAL_DEPTHS):
-                        where = f"{stencil}-{case}-{'wrap' if wrap else 'clamp'}-depth{depth:g}"
-                        m = n[i, j]
-                        assert np.isfinite(m).all(), where
-                        np.testing.assert_allclose(np.linalg.norm(m, axis=-1), 1.0, atol=UNIT_TOL[dtype], err_msg=where)
-                        assert (m[..., 2] > 0).all(), where  # a height field's normal never points into the surface
-                        if depth == 0.0 or case == "flat":
-                            up = np.broadcast_to([0.0, 0.0, 1.0], m.shape)
-                            np.testing.assert_allclose(m, up, atol=UNIT_TOL[dtype], err_msg=where)
-                        if stencil == "triangles8":
-                            want = _reference_triangles8(np.asarray(heights[i]), depth, wrap)
-                            np.testing.assert_allclose(m, want, atol=ORACLE_TOL[dtype], err_msg=where)
+        heights = [jnp.stack([_degenerate_height(c, dt) for c in cases]) for _, cases in groups]
+        grid_weights = [weights(h.shape[1:] + (3,), dt) for h in heights]
+        results = _normals_and_grads(groups)(heights, grid_weights, depths)
+    for (stencil, cases), h, by_wrap in zip(groups, heights, results, strict=True):
+        for wrap, ((_, n), (gh, gd)) in zip((True, False), by_wrap, strict=True):
+            group = f"{stencil} {'wrap' if wrap else 'clamp'} {cases}"
+            assert n.dtype == np.dtype(dtype), group
+            assert n.shape == (len(cases), len(depths)) + h.shape[1:] + (3,), group
+            assert finite(gh) and finite(gd), group
+            n = np.asarray(n, np.float64)
+            for i, case in enumerate(cases):
+                for j, depth in enumerate(NORMAL_DEPTHS):
+                    where = f"{stencil}-{case}-{'wrap' if wrap else 'clamp'}-depth{depth:g}"
+                    m = n[i, j]
+                    assert np.isfinite(m).all(), where
+                    np.testing.assert_allclose(np.linalg.norm(m, axis=-1), 1.0, atol=UNIT_TOL[dtype], err_msg=where)
+                    assert (m[..., 2] > 0).all(), where  # a height field's normal never points into the surface
+                    if depth == 0.0 or case == "flat":
+                        up = np.broadcast_to([0.0, 0.0, 1.0], m.shape)
+                        np.testing.assert_allclose(m, up, atol=UP_TOL, err_msg=where)
+                    if case == "cliff" and depth == 1e4:  # column 3 is the foot of the step rising toward +x
+                        assert float(np.max(m[:, 3, 0])) < -0.5, where
+                    if stencil == "triangles8":
+                        want = _reference_triangles8(np.asarray(h[i]), depth, wrap)
+                        np.testing.assert_allclose(m, want, atol=ORACLE_TOL[dtype], err_msg=where)
+
+
+@functools.cache
+def _cliff_normals_every_stencil():
+    """Normals of the 0 -> 1 cliff at depth 1e4 for every stencil (default edge mode): one jit, compiled
+    once per dtype."""
+    return jax.jit(lambda h: [normal_map(h, depth=1e4, stencil=stencil) for stencil in STENCILS])
 
 
 def test_normal_map_cliff_depth_1e4_float32_matches_float64():
     """A 0 -> 1 step at depth 1e4, every stencil: normals nearly horizontal; float32 within 1e-5 of float64
     (measured 1e-7)."""
-    for stencil in STENCILS:
-        with jax.enable_x64():
-            ref = np.asarray(normal_map(height_image("cliff", jnp.float64), depth=1e4, stencil=stencil))
-        got = np.asarray(normal_map(height_image("cliff", jnp.float32), depth=1e4, stencil=stencil), np.float64)
-        np.testing.assert_allclose(got, ref, atol=1e-5, err_msg=stencil)
+    with jax.enable_x64():
+        ref = [np.asarray(n) for n in _cliff_normals_every_stencil()(height_image("cliff", jnp.float64))]
+    got = _cliff_normals_every_stencil()(height_image("cliff", jnp.float32))
+    for stencil, want, n in zip(STENCILS, ref, got, strict=True):
+        assert want.dtype == np.float64 and n.dtype == jnp.float32, stencil
+        np.testing.assert_allclose(np.asarray(n, np.float64), want, atol=1e-5, err_msg=stencil)
+
+
+@functools.cache
+def _normals_and_slope_grads(stencil, wrap):
+    """The normals and the gradients of the sum of their x and y components w.r.t. height and depth, in one
+    jitted program per (stencil, edge mode): the examples change only numbers."""
+
+    def slopes(h, depth):
+        n = normal_map(h, depth=depth, stencil=stencil, wrap=wrap)
+        return jnp.sum(n[..., :2]), n
+
+    return jax.jit(jax.value_and_grad(slopes, argnums=(0, 1), has_aux=True))
 
 
 @HYP
@@ -380,10 +387,7 @@ def test_normal_map_cliff_depth_1e4_float32_matches_float64():
 def test_property_normal_map_unit_length_and_finite_gradients(seed, log_depth, scale, stencil, wrap):
     h = jnp.asarray(np.random.default_rng(seed).random((5, 6)) * scale, jnp.float32)
     d = jnp.asarray(10.0**log_depth, jnp.float32)
-    n = normal_map(h, depth=d, stencil=stencil, wrap=wrap)
-    gh, gd = jax.grad(
-        lambda a, b: jnp.sum(normal_map(a, depth=b, stencil=stencil, wrap=wrap)[..., :2]), argnums=(0, 1)
-    )(h, d)
+    (_, n), (gh, gd) = _normals_and_slope_grads(stencil, wrap)(h, d)
     assert finite(n) and finite(gh) and finite(gd)
     np.testing.assert_allclose(np.linalg.norm(np.asarray(n, np.float64), axis=-1), 1.0, atol=2e-6)
 
