@@ -225,19 +225,26 @@ def _octaves(amps, *, periodic=False, base=16):
     ]
 
 
+NORMALIZERS = (af.normalize_minmax, af.standardize)
+
+
 @functools.partial(jax.jit, static_argnums=(1, 2))
 def _field_grads(params, spec, shape):
-    """Gradients of a fixed weighting of the normalized and of the standardized field; jitted (one compile per
-    spec, shape and dtype: amplitudes are traced). Values are computed eagerly, see ``_height_case``."""
+    """The raw field, and the parameter gradients of a fixed weighting of the normalized and of the
+    standardized field; jitted (one compile per spec, shape and dtype: amplitudes are traced).
+
+    Both gradients share one backward pass through the noise: the chain rule ``grad(L o field) = vjp(field)(
+    grad L)``, exactly what ``jax.grad`` of each loss computes, with the two cotangents ``grad L`` batched (the
+    noise's backward pass is most of the compile time). Normalized values are computed eagerly from the raw
+    field, see ``_height_case``."""
     w = weights(shape, params.amplitude.dtype)
-
-    def weighted(p, normalize):
-        return jnp.sum(w * normalize(af.height_field(p, spec, shape)))
-
-    return (
-        jax.grad(lambda p: weighted(p, af.normalize_minmax))(params),
-        jax.grad(lambda p: weighted(p, af.standardize))(params),
+    raw, pullback = jax.vjp(lambda p: af.height_field(p, spec, shape), params)
+    cotangents = jnp.stack(
+        [jax.grad(lambda h, normalize=normalize: jnp.sum(w * normalize(h)))(raw) for normalize in NORMALIZERS]
     )
+    g = jax.vmap(lambda c: pullback(c)[0])(cotangents)
+    g_minmax, g_std = (jax.tree_util.tree_map(lambda leaf, i=i: leaf[i], g) for i in range(len(NORMALIZERS)))
+    return raw, g_minmax, g_std
 
 
 def _height_case(amps, shape, dtype, *, periodic=False, base=16):
@@ -245,9 +252,7 @@ def _height_case(amps, shape, dtype, *, periodic=False, base=16):
     octs = _octaves(amps, periodic=periodic, base=base)
     spec = af.height_spec(octs, base_size=base)
     with precision(dtype) as dt:
-        params = af.height_params(octs, dtype=dt)
-        raw = af.height_field(params, spec, shape)
-        g, g_std = _field_grads(params, spec, shape)
+        raw, g, g_std = _field_grads(af.height_params(octs, dtype=dt), spec, tuple(shape))
         return np.asarray(af.normalize_minmax(raw)), g, np.asarray(af.standardize(raw)), g_std
 
 
@@ -261,9 +266,9 @@ def test_height_frequency_at_and_above_nyquist_finite_values_and_gradients():
                 octs = [Octave(kind, freq, 1.0, z=0.25, periodic=periodic)]
                 spec = af.height_spec(octs, base_size=size)
                 params = af.height_params(octs, dtype=jnp.float32)
-                v = af.height_field(params, spec, (size, size))
+                v, g, g_std = _field_grads(params, spec, (size, size))
                 std = af.standardize(v)
-                g, g_std = _field_grads(params, spec, (size, size))
+                assert v.dtype == jnp.float32 and v.shape == (size, size), where
                 assert finite(v) and np.abs(np.asarray(v)).max() <= 1.0 + 1e-5, where
                 if periodic:  # the period fixes the frequency: its gradient is not defined
                     g, g_std = g._replace(frequency=jnp.zeros(1)), g_std._replace(frequency=jnp.zeros(1))
