@@ -520,6 +520,26 @@ def _stat_input(case, kind, dt):
     return normal_map(img, depth=4.0) if kind == "normal" else img
 
 
+@functools.partial(jax.jit, static_argnames=("kind", "which"))
+def _stats_and_distance_grads(img, ref_img, *, kind, which):
+    """The statistics of ``img`` and the gradients w.r.t. ``img`` of the summed distances to those of ``ref_img``
+    and to its own (held constant): one compile per kind, shape and dtype.
+
+    Both gradients share one backward pass through the statistics: ``grad_x loss(x, t) = vjp(stats)(grad_s
+    loss(s, t))``, the chain rule ``jax.grad`` applies, with the two cotangents batched.
+    """
+
+    def loss_of_stats(s, target):
+        return sum(S.stat_distance(k, s[k], target[k]) for k in which)
+
+    ref = S.image_stats(ref_img, kind=kind, which=which)
+    stats, pullback = jax.vjp(lambda x: S.image_stats(x, kind=kind, which=which), img)
+    targets = (ref, jax.lax.stop_gradient(stats))
+    cotangents = jax.tree_util.tree_map(lambda *c: jnp.stack(c), *(jax.grad(loss_of_stats)(stats, t) for t in targets))
+    g_other, g_self = jax.vmap(lambda c: pullback(c)[0])(cotangents)
+    return stats, g_other, g_self
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
     """Every statistic of the kind: finite, of the input's dtype; distance gradients finite against another
@@ -531,18 +551,12 @@ def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
             img = _stat_input(case, kind, dt)
             other = "binary" if img.shape[:2] == _stat_image("binary", dt).shape else "non_square"
             ref_img = _stat_input(other, kind, dt) * (1.0 if other == "binary" else 0.5)
-            ref = S.image_stats(ref_img, kind=kind, which=which)
-            stats = S.image_stats(img, kind=kind, which=which)
-
-            def loss(x, target, kind=kind, which=which):
-                s = S.image_stats(x, kind=kind, which=which)
-                return sum(S.stat_distance(k, s[k], target[k]) for k in which)
-
-            g_other = jax.grad(loss)(img, ref)
-            g_self = jax.grad(loss)(img, stats)
+            stats, g_other, g_self = _stats_and_distance_grads(img, ref_img, kind=kind, which=which)
             self_distance = sum(float(S.stat_distance(k, stats[k], stats[k])) for k in which)
+        assert set(stats) == set(which), where
         assert finite(stats), where
         assert all(np.asarray(v).dtype == np.dtype(dtype) for v in stats.values()), where
+        assert g_other.shape == img.shape and g_self.shape == img.shape, where
         assert finite(g_other) and finite(g_self), where
         assert self_distance == 0.0, (where, self_distance)
 
