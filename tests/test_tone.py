@@ -97,14 +97,21 @@ def test_identity_curve_is_the_identity():
     np.testing.assert_allclose(np.asarray(out), np.asarray(h), atol=4e-7)
 
 
+@jax.jit
+def _values_and_slopes(h, curve):
+    """``apply_tone`` and its slope d/dh at each of ``h``, in one jitted program (eager and jitted values agree:
+    test_apply_tone_matches_the_float64_oracle)."""
+    return apply_tone(h, curve), jax.vmap(jax.grad(apply_tone), in_axes=(0, None))(h, curve)
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_monotone_with_a_slope_of_at_least_half_the_smallest_secant(dtype):
     rng = np.random.default_rng(3)
     curve = _random_curve(rng, 12)
     with precision(dtype) as dt:
         h = jnp.sort(jnp.asarray(np.concatenate([rng.random(5000), np.linspace(0, 1, 12)]), dt))
-        out = np.asarray(apply_tone(h, jnp.asarray(curve, dt)), np.float64)
-        slope = np.asarray(jax.vmap(jax.grad(apply_tone), in_axes=(0, None))(h[1:-1], jnp.asarray(curve, dt)))
+        out, slope = _values_and_slopes(h, jnp.asarray(curve, dt))
+        out, slope = np.asarray(out, np.float64), np.asarray(slope)[1:-1]
     assert np.diff(out).min() >= -4 * np.finfo(dtype).eps
     smallest = np.diff(curve).min() * 11
     assert slope.min() >= 0.5 * smallest * (1 - 1e-3), (slope.min(), smallest)
@@ -139,6 +146,17 @@ def test_logits_round_trip(knots):
     assert np.diff(raised).min() > 0 and abs(raised[0] - 0.2) < 1e-6 and abs(raised[-1] - 0.8) < 1e-6
 
 
+@jax.jit
+def _tone_derivatives(h, curve, logits):
+    """d/dh at each of ``h``, the jacobian w.r.t. the curve, and per row of ``logits`` the jacobian of
+    ``apply_tone(h, curve_from_logits(row))``: one jitted program per dtype (instead of one per primitive
+    op)."""
+    dh = jax.vmap(jax.grad(apply_tone), in_axes=(0, None))(h, curve)
+    dc = jax.jacrev(apply_tone, argnums=1)(h, curve)
+    d_logits = jax.vmap(jax.jacrev(lambda t: apply_tone(h, curve_from_logits(t))))(logits)
+    return dh, dc, d_logits
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_gradients_finite_at_knots_ends_outside_and_for_flat_user_curves(dtype):
     knots = 5
@@ -146,13 +164,19 @@ def test_gradients_finite_at_knots_ends_outside_and_for_flat_user_curves(dtype):
     h = np.concatenate([np.linspace(0.0, 1.0, knots), [-0.5, 1.5, 0.3]])
     with precision(dtype) as dt:
         hj, cj = jnp.asarray(h, dt), jnp.asarray(curve, dt)
-        dh = jax.vmap(jax.grad(apply_tone), in_axes=(0, None))(hj, cj)
-        dc = jax.jacrev(apply_tone, argnums=1)(hj, cj)
         logits = jnp.asarray([[0.0] * (knots + 1), [-1e3, 0.0, 1e3, 0.0, 0.0, -1e3], [50.0] * (knots + 1)], dt)
-        d_logits = jax.vmap(jax.jacrev(lambda t: apply_tone(hj, curve_from_logits(t))))(logits)
+        dh, dc, d_logits = _tone_derivatives(hj, cj, logits)
     assert finite(dh) and finite(dc) and finite(d_logits)
     np.testing.assert_array_equal(np.asarray(dh)[knots : knots + 2], 0.0)  # clamped outside [0, 1]
     assert np.asarray(dh).min() >= -1e-6  # a monotone curve never slopes down
+
+
+@jax.jit
+def _curve_and_tone(logits, h):
+    """The curve of ``logits`` and ``h`` through it: one jitted program per pair of lengths (instead of one
+    per primitive op and length)."""
+    curve = curve_from_logits(logits)
+    return curve, apply_tone(h, curve)
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
@@ -164,11 +188,11 @@ def test_gradients_finite_at_knots_ends_outside_and_for_flat_user_curves(dtype):
 )
 def test_property_every_logit_vector_is_a_valid_curve(logits, h):
     """Every parameter value is an increasing curve inside [0, 1] (up to K ulp of rounding), in float32."""
-    curve = np.asarray(curve_from_logits(jnp.asarray(logits, jnp.float32)), np.float64)
+    curve, out = _curve_and_tone(jnp.asarray(logits, jnp.float32), jnp.asarray(h, jnp.float32))
+    curve, out = np.asarray(curve, np.float64), np.asarray(out)
     assert curve.shape == (len(logits) - 1,)
     assert np.isfinite(curve).all()
     assert curve.min() >= 0.0 and curve.max() <= 1.0 + len(curve) * np.finfo(np.float32).eps, curve
     assert np.diff(curve).min(initial=0.0) >= 0.0, curve
-    out = np.asarray(apply_tone(jnp.asarray(h, jnp.float32), jnp.asarray(curve, jnp.float32)))
     ulp = 4 * np.finfo(np.float32).eps
     assert np.isfinite(out).all() and out.min() >= curve.min() - ulp and out.max() <= curve.max() + ulp
