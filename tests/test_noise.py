@@ -1,5 +1,7 @@
 """Simplex noise against PyGLM (the original project's GLM), its properties, and its degenerate inputs."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -239,6 +241,18 @@ NOISES = {
 }
 
 
+@functools.cache
+def _noise_and_grads(name):
+    """``NOISES[name]`` and the gradients of its sum w.r.t. x, y, z: one jitted program per noise, shape and
+    dtype (instead of a forward and a backward program)."""
+
+    def total(x, y, z):
+        v = NOISES[name](x, y, z)
+        return jnp.sum(v), v
+
+    return jax.jit(jax.value_and_grad(total, argnums=(0, 1, 2), has_aux=True))
+
+
 def _points(c, n=4096, seed=0):
     rng = np.random.default_rng(seed)
     return c + rng.uniform(0, 10, n), c + rng.uniform(0, 10, n), rng.uniform(0, 10, n)
@@ -262,9 +276,9 @@ def test_noise_far_from_origin_values_in_range_and_gradients_finite(dtype):
     x, y, z = _points(1e6, n=256)
     with precision(dtype) as dt:
         args = tuple(jnp.asarray(a, dt) for a in (x, y, z))
-        for name, f in NOISES.items():
-            v = np.asarray(f(*args))
-            grads = jax.grad(lambda *a, f=f: jnp.sum(f(*a)), argnums=(0, 1, 2))(*args)
+        for name in NOISES:
+            (_, v), grads = _noise_and_grads(name)(*args)
+            v = np.asarray(v)
             assert np.isfinite(v).all() and np.abs(v).max() <= 1.0 + 1e-5, name
             assert finite(grads), name
 
@@ -385,9 +399,7 @@ def test_simplex3_glm_tie_quirk_on_lattice_plane_is_finite(dtype):
 )
 def test_property_noise_values_in_range_and_gradients_finite_float32(mag, sign, frac, noise):
     x, y, z = (jnp.asarray([sign * mag + 7.0 * f], jnp.float32) for f in frac)
-    f = NOISES[noise]
-    v = f(x, y, z)
-    g = jax.grad(lambda *a: jnp.sum(f(*a)), argnums=(0, 1, 2))(x, y, z)
+    (_, v), g = _noise_and_grads(noise)(x, y, z)
     assert finite(v) and float(jnp.max(jnp.abs(v))) <= 1.0 + 1e-5
     assert finite(g)
 
