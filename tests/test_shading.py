@@ -344,10 +344,21 @@ def test_blinn_phong_grazing_and_below_horizon_finite_values_and_gradients(dtype
         np.testing.assert_allclose(out[list(GRAZING).index(light)], 0.2 * 0.1, rtol=1e-5, err_msg=light)
 
 
+@jax.jit
+def _specular_and_grads(n, v, ld, lc, s):
+    """``blinn_specular`` and the gradients of its sum w.r.t. every input, shininess included: one jitted
+    program per dtype (eagerly, one per primitive op)."""
+
+    def total(*a):
+        out = blinn_specular(*a[:4], shininess=a[4])
+        return jnp.sum(out), out
+
+    return jax.value_and_grad(total, argnums=(0, 1, 2, 3, 4), has_aux=True)(n, v, ld, lc, s)
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_blinn_specular_n_dot_h_zero_gives_zero_and_finite_gradients(dtype):
     """N = +z, L = (1, 0, 0.5), V = (1, 0, -0.5): H = +x is perpendicular to N while N.L > 0."""
-    f = lambda n, v, ld, lc, s: blinn_specular(n, v, ld, lc, shininess=s)  # noqa: E731
     for shininess in (1.0, 1e4):
         with precision(dtype) as dt:
             args = (
@@ -357,8 +368,7 @@ def test_blinn_specular_n_dot_h_zero_gives_zero_and_finite_gradients(dtype):
                 jnp.ones((1, 3), dt),
                 jnp.asarray(shininess, dt),
             )
-            out = f(*args)
-            grads = jax.grad(lambda *a: jnp.sum(f(*a)), argnums=(0, 1, 2, 3, 4))(*args)
+            (_, out), grads = _specular_and_grads(*args)
         assert np.all(np.asarray(out) == 0) and finite(grads), shininess
 
 
@@ -371,9 +381,7 @@ def test_blinn_specular_light_opposite_viewer_zero_half_vector_finite(dtype):
             jnp.asarray([[-1.0, 0.0, 0.0]], dt),
             jnp.ones((1, 3), dt),
         )
-        f = lambda n, v, ld, lc: blinn_specular(n, v, ld, lc, shininess=1e4)  # noqa: E731
-        out = f(*args)
-        grads = jax.grad(lambda *a: jnp.sum(f(*a)), argnums=(0, 1, 2, 3))(*args)
+        (_, out), grads = _specular_and_grads(*args, jnp.asarray(1e4, dt))
     assert np.all(np.asarray(out) == 0) and finite(grads)
 
 
