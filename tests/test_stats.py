@@ -635,10 +635,17 @@ def test_property_stat_distance_gradients_finite_for_quantized_images(seed, leve
     which = ALL["height"]
     img = jnp.asarray(rng.integers(0, levels, (size, size)) / max(levels - 1, 1), jnp.float32)
     ref = S.image_stats(jnp.asarray(rng.random((size, size)), jnp.float32), kind="height", which=which)
+    v, g = _height_distance_and_grad(img, ref)
+    assert finite(v) and finite(g)
+
+
+@jax.jit
+def _height_distance_and_grad(img, ref):
+    """The summed distances of every height statistic of ``img`` to ``ref`` and its gradient w.r.t. ``img``: one
+    jitted program per image size (the examples change only numbers)."""
 
     def loss(x):
-        s = S.image_stats(x, kind="height", which=which)
+        s = S.image_stats(x, kind="height", which=ALL["height"])
         return sum(S.stat_distance(k, s[k], ref[k]) for k in s)
 
-    v, g = jax.value_and_grad(loss)(img)
-    assert finite(v) and finite(g)
+    return jax.value_and_grad(loss)(img)
