@@ -80,8 +80,8 @@ def work(tmp_path_factory) -> Path:
     _write(d / "ok.toml", _doc())
     _write(d / "other.toml", _doc(amplitudes=(0.3, 1.0)))
     _write(d / "long.toml", _doc(steps=100000, seconds=0.05))
-    # The in-process stress fits' loss sorts nothing: a sort (quantiles) is a host callback, and a program with
-    # one is never reused from the persistent compilation cache, so each fit would compile its step again.
+    # The in-process stress fits' loss is cheap (no sort), so that each fit's step loads from the compilation
+    # cache and runs fast; the quantiles' sort is covered by long.toml in the real-process test.
     _write(d / "stress.toml", _doc(steps=100000, seconds=0.05, weights={"band_power_db": 1.0, "level_histogram": 10.0}))
     return d
 
@@ -662,8 +662,8 @@ def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
     for name in ("ref.png", "ref2.png"):
         (refs / name).write_bytes((work / name).read_bytes())
     batch_out = tmp_path / "batch"
-    # long.toml's loss sorts (quantiles: a host callback, as in the default loss), so a fit with one is interrupted
-    # here; its step compiles afresh (a program with a host callback is never taken from the cache)
+    # long.toml's loss sorts (quantiles, as in the default loss), so a fit with a sort in its step is
+    # interrupted here too
     batch_args = (str(work / "long.toml"), "--reference", str(refs), "--no-export")
     big = (ok, "--size", "1024")
     with concurrent.futures.ThreadPoolExecutor(2) as pool:  # the machine's two cores
