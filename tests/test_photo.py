@@ -319,15 +319,20 @@ def test_cli_fit_guesses_the_kind_in_one_line_and_kind_overrides(tmp_path, capsy
 
 # ------------------------------------------------------------------------------------ cross-domain
 CROSS_SIZE = 128
-CROSS_STEPS = 40
+CROSS_STEPS = 80
 
 
 def test_photo_fit_recovers_geometry_closer_to_the_scan_normal_map_than_seed(references_dir, tmp_path):
     """Fitting only asphalt_02's photo (from seed's octaves, photo.toml's light and free parameters) at
-    128 px, 40 steps: the fitted normal map's tilt quantiles and normal band power are closer to Poly
+    128 px, 80 steps: the fitted normal map's tilt quantiles and normal band power are closer to Poly
     Haven's own asphalt_02_nor_gl_1k.jpg (area-resampled to 128 px, renormalized) than seed's normal
     map (512 px, resampled the same way) is. The fit never sees a normal map or a height.
-    Slow: about 30 s of compilation on two idle cores (the whole photo step at 128 px)."""
+
+    Why 80 steps: the photo (Poly Haven's diffuse map) carries little shading, so the fit lowers the depth
+    steadily (6 -> 2.1 at step 40 -> 1.6 at step 80) and the tilt distance falls with it, but slowly: at
+    step 40 it ties seed's (0.092 against 0.092, which side depends on the CPU's rounding), by step 80 it
+    is 0.068 and still falling (measured; seed's and the fit's median tilt are both ~5x the scan's).
+    Slow: about 25 s on two idle cores, most of it compiling the photo step at 128 px."""
     from asphaltfit._src.fit import make_fit
     from asphaltfit._src.fit_loop import fitted_config
     from asphaltfit._src.images import read_image, resample, unit_normals
