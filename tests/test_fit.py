@@ -57,9 +57,17 @@ def _with_target(cfg):
     return dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, targets=(_target(),)))
 
 
-def test_step_compiles_once():
-    cfg = _with_target(_cfg())
-    fit = make_fit(cfg, ref_stats=[_stats_of(cfg)])
+@pytest.fixture(scope="module")
+def known_fit():
+    """The fit of DOC's structure from amplitudes (0.4, 1.0, 0.1, 0.5) toward DOC's own statistics. Fits are
+    pure (``init`` / ``step`` over an explicit state), so tests share one and its compiled step."""
+    start_doc = dict(DOC)
+    start_doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)]
+    return make_fit(_with_target(_cfg(start_doc)), ref_stats=[_stats_of(_cfg())])
+
+
+def test_step_compiles_once(known_fit):
+    fit = known_fit
     state = fit.init()
     for _ in range(5):
         state, m = fit.step(state)
@@ -71,13 +79,8 @@ def test_step_compiles_once():
     assert "callback" not in hlo
 
 
-def test_recovers_known_coefficients():
-    truth = _cfg()
-    ref = _stats_of(truth)
-    start_doc = dict(DOC)
-    start_doc["octaves"] = [dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)]
-    start = _with_target(_cfg(start_doc))
-    fit = make_fit(start, ref_stats=[ref])
+def test_recovers_known_coefficients(known_fit):
+    fit = known_fit
     state = fit.init()
     state, m0 = fit.step(state)
     for _ in range(250):
