@@ -300,12 +300,9 @@ def test_height_tiny_and_non_square_images_finite_values_and_param_gradients(dty
         assert finite(g) and finite(std) and finite(g_std), where
 
 
-@pytest.mark.xfail(
-    reason="normalize_minmax promises [0, 1]; under jit (as in the fit) the min pixel of this 3x3 field comes out "
-    "-1.5e-8 in float32 (eager: exactly 0)",
-    strict=False,  # depends on XLA's fusion and rounding on the backend
-)
 def test_normalize_minmax_under_jit_stays_in_the_unit_interval():
+    """Without the final clip, the min pixel of this 3x3 field came out -1.5e-8 under jit in float32 (eager:
+    exactly 0): XLA rounded h / peak differently for the min and for h - min."""
     octs = _octaves((1.0, 0.5))
     h = af.height_field(af.height_params(octs), af.height_spec(octs, base_size=16), (3, 3))
     n = np.asarray(jax.jit(af.normalize_minmax)(h))

@@ -373,7 +373,10 @@ def normalize_minmax(h: jax.Array) -> jax.Array:
     h = h / jnp.where(peak > 0, peak, 1.0)
     lo, hi = jnp.min(h), jnp.max(h)
     tiny = jnp.finfo(h.dtype).eps * 4  # relative to the peak now: a range below this is flat
-    return safe_ratio(h - lo, hi - lo, tiny)
+    # Under jit XLA may compute h/peak once for the min and again, rounded differently, for h - lo: the
+    # min pixel then came out -1.5e-8 in float32. The clip keeps the promise; it changes no gradient, as
+    # the min and max pixels' outputs are constant (0 and 1) whatever the parameters.
+    return jnp.clip(safe_ratio(h - lo, hi - lo, tiny), 0.0, 1.0)
 
 
 def standardize(h: jax.Array) -> jax.Array:
