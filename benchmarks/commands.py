@@ -36,12 +36,16 @@ class CommandTime:
 def _run(argv: list[str], env: dict) -> tuple[float, float]:
     exe = Path(sys.executable).with_name("asphaltfit")
     cmd = [str(exe) if exe.exists() else sys.executable, *([] if exe.exists() else ["-m", "asphaltfit"]), *argv]
-    t = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, cwd=ROOT)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+    # stderr goes to a file, not a pipe: the parent reads nothing until the child exits (wait4 gives the
+    # child's own CPU time), and a pipe would block a child writing more than its 64 KiB buffer
+    with tempfile.TemporaryFile() as err_file:
+        t = time.perf_counter()
+        with subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file, env=env, cwd=ROOT) as proc:
+            _, status, usage = os.wait4(proc.pid, 0)
+            wall = time.perf_counter() - t
+            proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen's wait() returns at once
+        err_file.seek(0)
+        err = err_file.read().decode(errors="replace")
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {proc.returncode}: {err[-2000:]}")
     return wall, usage.ru_utime + usage.ru_stime

@@ -79,6 +79,39 @@ def test_step_compiles_once(known_fit):
     assert "callback" not in hlo
 
 
+def _sort_lengths(fn, *args) -> list[int]:
+    """The lengths of the arrays that ``sort`` primitives in ``fn``'s jaxpr sort (nested jaxprs too)."""
+    out = []
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            if eqn.primitive.name == "sort":
+                out.append(int(eqn.invars[0].aval.shape[-1]))
+            for p in eqn.params.values():
+                for sub in p if isinstance(p, list | tuple) else [p]:
+                    if hasattr(sub, "eqns"):
+                        walk(sub)
+                    elif hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
+                        walk(sub.jaxpr)
+
+    walk(jax.make_jaxpr(fn)(*args).jaxpr)
+    return out
+
+
+def test_fit_sorts_every_second_row_and_column_from_256_px():
+    """From QUANTILE_STRIDE_MIN_SIZE on, the loss's quantile statistics sort 1/QUANTILE_STRIDE^2 of the
+    pixels (stats.image_stats(stride=...)); below it, every pixel. Read off the step's jaxpr, not timed."""
+    from asphaltfit._src.fit import QUANTILE_STRIDE, QUANTILE_STRIDE_MIN_SIZE
+
+    for size, stride in ((QUANTILE_STRIDE_MIN_SIZE, QUANTILE_STRIDE), (QUANTILE_STRIDE_MIN_SIZE // 2, 1)):
+        cfg = _with_target(_cfg())
+        shapes = {"band_power_db": int(np.log2(size)), "quantiles": 64, "slope_quantiles": 64}
+        zeros = {n: np.zeros(k) for n, k in shapes.items()}
+        fit = make_fit(cfg, size=size, ref_stats=[zeros])
+        lengths = _sort_lengths(fit.step_refs, fit.init(), fit.refs)
+        assert lengths and set(lengths) == {(size // stride) ** 2}, (size, lengths)
+
+
 def test_recovers_known_coefficients(known_fit):
     fit = known_fit
     state = fit.init()

@@ -290,6 +290,44 @@ def test_quantile_gradient_on_ties_is_shared():
             assert np.all(np.asarray(g)[~on] == 0) and np.allclose(np.asarray(g)[on], 1.0 / on.sum())
 
 
+def test_strided_quantile_statistics_are_those_of_the_pixel_lattice():
+    """``stride=s``: every quantile statistic equals the float64 NumPy quantiles of the values at every s-th
+    row and column (slopes and tilts computed on the whole image first), its gradient reaches only those
+    pixels, and the other statistics do not change."""
+    rng = np.random.default_rng(5)
+    h = rng.uniform(size=(24, 20))
+    hj = jnp.asarray(h, jnp.float32)
+    names = ("quantiles", "slope_quantiles", "band_power_db", "level_histogram")
+    full = S.image_stats(hj, kind="height", which=names)
+    for stride in (2, 3):
+        got = S.image_stats(hj, kind="height", which=names, stride=stride)
+        lattice = (slice(None, None, stride),) * 2
+        np.testing.assert_allclose(got["quantiles"], ref_quantiles(h[lattice]), rtol=1e-6)
+        np.testing.assert_allclose(got["slope_quantiles"], ref_quantiles(ref_slope(h)[lattice]), rtol=1e-5, atol=1e-7)
+        for n in ("band_power_db", "level_histogram"):
+            np.testing.assert_array_equal(got[n], full[n])
+
+        def total(v, s=stride):
+            return jnp.sum(S.image_stats(v, kind="height", which=("quantiles",), stride=s)["quantiles"])
+
+        g = jax.grad(total)(hj)
+        off = np.ones(h.shape, bool)
+        off[lattice] = False
+        assert np.all(np.asarray(g)[off] == 0) and float(jnp.sum(g)) == pytest.approx(64.0, rel=1e-6)
+    n = np.asarray(normal_map(hj, depth=3.0), np.float64)
+    tilt = np.arctan2(np.hypot(n[..., 0], n[..., 1]), n[..., 2])
+    got = S.image_stats(jnp.asarray(n, jnp.float32), kind="normal", which=("tilt_quantiles", "nx_quantiles"), stride=2)
+    np.testing.assert_allclose(got["tilt_quantiles"], ref_quantiles(tilt[::2, ::2]), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(got["nx_quantiles"], ref_quantiles(n[::2, ::2, 0]), rtol=1e-5, atol=1e-7)
+    rgb = rng.uniform(size=(16, 16, 3))
+    got = S.image_stats(jnp.asarray(rgb, jnp.float32), kind="photo", which=("channel_quantiles",), stride=2)
+    want = np.concatenate([ref_quantiles(rgb[::2, ::2, c]) for c in range(3)])
+    np.testing.assert_allclose(got["channel_quantiles"], want, rtol=1e-6)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="stride"):
+            S.image_stats(hj, kind="height", which=("quantiles",), stride=bad)
+
+
 # ----------------------------------------------------------------------------------- analytic cases
 @pytest.mark.parametrize("window", [False, True])
 @pytest.mark.parametrize("cycles", [(0, 1 * 3), (5, 12), (40, 20), (64, 64), (0, 64)])

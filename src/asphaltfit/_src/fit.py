@@ -68,13 +68,20 @@ from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
 from asphaltfit._src.texture import TextureParams, target_images, texture_spec
 
-__all__ = ["FitState", "Fit", "make_fit", "fit_targets", "TONE_KNOTS"]
+__all__ = ["FitState", "Fit", "make_fit", "fit_targets", "TONE_KNOTS", "QUANTILE_STRIDE", "QUANTILE_STRIDE_MIN_SIZE"]
 
 TONE_KNOTS = 17
 #: Weight of the tone curve's roughness (``tone.roughness``) in every loss that frees the tone.
 TONE_SMOOTHNESS = 1.0
 #: Freed shape parameters: name -> upper end of its range (the config's), the lower end 0 (open).
 SHAPE_BOUNDS = {"jitter": 1.0, "width": 1.0, "sharpness": 64.0, "warp": 4.0}
+#: The loss estimates its quantile statistics from every QUANTILE_STRIDE-th row and column of images at
+#: least QUANTILE_STRIDE_MIN_SIZE pixels on a side (``stats.image_stats(stride=...)``; smaller ones use
+#: every pixel). At 512 px a quantile's value and gradient take 4.7 ms instead of 19 ms (one sort of 65k
+#: keys, not 262k), and the estimate is within W1 2e-4 of every pixel's quantiles on the shipped scans
+#: (stats module docstring), 1/25 of what a fit leaves; the fingerprints it is compared with use every pixel.
+QUANTILE_STRIDE = 2
+QUANTILE_STRIDE_MIN_SIZE = 256
 _NONPERIODIC_OFFSET_RANGE = 256.0  # random offsets for GLM octaves: keeps float32 coordinates < 300
 
 
@@ -381,13 +388,15 @@ def make_fit(
             basis = jax.lax.stop_gradient(noise_basis(tp.height, spec.height, size))
         return target_images(spec, tp, which, size, basis=basis)
 
+    stride = QUANTILE_STRIDE if size >= QUANTILE_STRIDE_MIN_SIZE else 1
+
     def loss_refs(p, key, refs, fixed_bases=None):
         imgs = images(p, key, bases if fixed_bases is None else fixed_bases)
         dists, total = {}, jnp.zeros((), dtype)
         if "tone" in p:  # a smooth curve: no staircase of steep and flat segments (plateaus, speckled edges)
             total = total + TONE_SMOOTHNESS * tone.roughness(tone.curve_from_logits(p["tone"]))
         for t, ref in zip(targets, refs, strict=True):
-            ours = image_stats(imgs[t.kind], kind=t.kind, which=tuple(n for n, _ in t.weights))
+            ours = image_stats(imgs[t.kind], kind=t.kind, which=tuple(n for n, _ in t.weights), stride=stride)
             for n, w in t.weights:
                 d = stat_distance(n, ours[n], ref[n])
                 dists[f"{t.kind}.{n}"] = d

@@ -44,6 +44,14 @@ Statistics (``N = min(H, W)``):
     between neighbouring ranks (numpy's ``method="hazen"``). Then ``mean_i |qa_i - qb_i|`` is the
     midpoint-rule Wasserstein-1 distance ``integral_0^1 |Qa(p) - Qb(p)| dp`` between the two value
     distributions.
+
+    ``image_stats(..., stride=s)`` estimates every quantile statistic from every s-th row and column
+    only (``v[::s, ::s]``, 1/s^2 of the pixels, so the sort is s^2 times shorter): the fit's loss does
+    (``fit.QUANTILE_STRIDE``). For a stationary texture the lattice of pixels has the image's value
+    distribution, so the estimate is unbiased up to sampling noise; its W1 from the whole image's
+    quantiles, measured at 512 px with s = 2 on the two shipped height scans, is 0.3-2.1e-4 for the
+    heights and 2-9e-5 for the slopes (0.05% and 0.2% of their 5-95% spreads), against W1 of ~5e-3
+    left at the end of a fit. Fingerprints are measured on every pixel.
 ``level_histogram`` [256]
     The share of pixels at each 8-bit level ``j / 255``: a pixel of value ``v`` (clipped to [0, 1]) adds
     ``1 - frac`` to level ``floor(255 v)`` and ``frac`` to the next (linear binning, so the histogram is
@@ -363,10 +371,11 @@ def slope_magnitude(height: jax.Array) -> jax.Array:
     return safe_sqrt(gx**2 + gy**2)
 
 
-def slope_quantiles(height: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
-    """Quantiles of the gradient magnitude of one [H, W] height map (H, W >= 3), [count]."""
+def slope_quantiles(height: jax.Array, *, count: int = QUANTILE_COUNT, stride: int = 1) -> jax.Array:
+    """Quantiles of the gradient magnitude of one [H, W] height map (H, W >= 3), [count]; ``stride``
+    (static): of every ``stride``-th row and column of the slopes only (module docstring)."""
     _check_image(height, 2, "slope_quantiles")
-    return quantiles(slope_magnitude(height), count=count)
+    return quantiles(_lattice(slope_magnitude(height), stride), count=count)
 
 
 def tilt(normals: jax.Array) -> jax.Array:
@@ -462,6 +471,8 @@ class Statistic:
       compute: ``(image, *, window, shared) -> array``; ``shared`` is a dict, new for every call, in which
         statistics of one family store intermediates computed once for all of them (the pyramid).
       default_for: the kinds whose default loss includes it.
+      strided: ``compute`` also takes ``stride`` (static): estimate from every ``stride``-th row and column
+        (the quantile statistics, module docstring).
     """
 
     name: str
@@ -470,6 +481,7 @@ class Statistic:
     distance: Callable[[jax.Array, jax.Array], jax.Array]
     compute: Callable[..., jax.Array]
     default_for: tuple[str, ...] = ()
+    strided: bool = False
 
 
 #: Every statistic, by name, in a fixed order (fingerprints list them in this order).
@@ -504,13 +516,18 @@ def _rgb(image, shared):
     return jnp.stack([image, image, image], axis=-1)
 
 
-def _channel_quantiles(image, *, shared, **_):
-    rgb = _rgb(image, shared)
+def _lattice(values: jax.Array, stride: int) -> jax.Array:
+    """Every ``stride``-th row and column of [H, W, ...] ``values`` (static stride; 1: all of them)."""
+    return values if stride == 1 else values[::stride, ::stride]
+
+
+def _channel_quantiles(image, *, shared, stride, **_):
+    rgb = _lattice(_rgb(image, shared), stride)
     return jnp.concatenate([quantiles(rgb[..., c]) for c in range(3)])
 
 
-def _chroma_quantiles(image, *, shared, **_):
-    chroma = chromaticity(_rgb(image, shared))
+def _chroma_quantiles(image, *, shared, stride, **_):
+    chroma = chromaticity(_lattice(_rgb(image, shared), stride))
     return jnp.concatenate([quantiles(chroma[..., c]) for c in range(2)])
 
 
@@ -541,8 +558,9 @@ for _stat in (
         kinds=_SCALAR,
         min_size=1,
         distance=wasserstein1,
-        compute=lambda image, **_: quantiles(image),
+        compute=lambda image, *, stride, **_: quantiles(_lattice(image, stride)),
         default_for=_SCALAR,
+        strided=True,
     ),
     Statistic(
         name="level_histogram",
@@ -557,8 +575,9 @@ for _stat in (
         kinds=_SCALAR,
         min_size=3,  # a central difference needs distinct neighbours
         distance=wasserstein1,
-        compute=lambda image, **_: slope_quantiles(image),
+        compute=lambda image, *, stride, **_: slope_quantiles(image, stride=stride),
         default_for=("height",),
+        strided=True,
     ),
     # pyramid_var_db is left out of the defaults: it measures what band_power_db already does.
     *(
@@ -588,6 +607,7 @@ for _stat in (
         distance=wasserstein1,
         compute=_channel_quantiles,
         default_for=("photo",),
+        strided=True,
     ),
     Statistic(
         name="chroma_quantiles",
@@ -596,6 +616,7 @@ for _stat in (
         distance=wasserstein1,
         compute=_chroma_quantiles,
         default_for=("photo",),
+        strided=True,
     ),
     Statistic(
         name="normal_band_power_db",
@@ -606,11 +627,19 @@ for _stat in (
         default_for=("normal",),
     ),
     *(
-        Statistic(name=name, kinds=("normal",), min_size=1, distance=wasserstein1, compute=fn, default_for=("normal",))
+        Statistic(
+            name=name,
+            kinds=("normal",),
+            min_size=1,
+            distance=wasserstein1,
+            compute=fn,
+            default_for=("normal",),
+            strided=True,
+        )
         for name, fn in (
-            ("tilt_quantiles", lambda normals, **_: quantiles(tilt(normals))),
-            ("nx_quantiles", lambda normals, **_: quantiles(normals[..., 0])),
-            ("ny_quantiles", lambda normals, **_: quantiles(normals[..., 1])),
+            ("tilt_quantiles", lambda normals, *, stride, **_: quantiles(tilt(_lattice(normals, stride)))),
+            ("nx_quantiles", lambda normals, *, stride, **_: quantiles(_lattice(normals, stride)[..., 0])),
+            ("ny_quantiles", lambda normals, *, stride, **_: quantiles(_lattice(normals, stride)[..., 1])),
         )
     ),
 ):
@@ -672,13 +701,18 @@ def _validate(image, kind: str, which: tuple[str, ...]) -> None:
         _check_image(probe, ndim, name)
 
 
-@functools.partial(jax.jit, static_argnames=("which", "window", "rgb_photo"))
-def _image_stats(image, *, which, window, rgb_photo):
+@functools.partial(jax.jit, static_argnames=("which", "window", "rgb_photo", "stride"))
+def _image_stats(image, *, which, window, rgb_photo, stride):
     shared: dict = {}
     if rgb_photo:  # scalar statistics see the luminance, colour statistics the RGB
         shared["rgb"] = image
         image = luminance(image)
-    return {name: STATISTICS[name].compute(image, window=window, shared=shared) for name in which}
+
+    def one(stat: Statistic):
+        extra = {"stride": stride} if stat.strided else {}
+        return stat.compute(image, window=window, shared=shared, **extra)
+
+    return {name: one(STATISTICS[name]) for name in which}
 
 
 def image_stats(
@@ -687,6 +721,7 @@ def image_stats(
     kind: str,
     which: Sequence[str],
     window: bool = False,
+    stride: int = 1,
 ) -> dict[str, jax.Array]:
     """The named statistics of one image (module docstring for each definition).
 
@@ -699,6 +734,8 @@ def image_stats(
       which: static sequence of names from ``available_stats(kind)`` (``default_stats(kind)`` is a good
         start).
       window: static; Hann-taper the band-power FFTs (photos that do not tile).
+      stride: static positive int; the quantile statistics are estimated from every ``stride``-th row
+        and column (module docstring: the fit's estimator); 1, the default, uses every pixel.
 
     Returns:
       ``{name: Array}`` in the order of ``which``, same dtype as ``image``.
@@ -712,7 +749,9 @@ def image_stats(
     _validate(image, kind, which)
     # "photo" statistics are the "height" definitions on luminance (an RGB photo's taken inside).
     rgb_photo = kind == "photo" and image.ndim == 3
-    out = _image_stats(image, which=which, window=bool(window), rgb_photo=rgb_photo)
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise ValueError(f"image_stats: stride must be a positive int, got {stride!r}")
+    out = _image_stats(image, which=which, window=bool(window), rgb_photo=rgb_photo, stride=int(stride))
     return {name: out[name] for name in which}
 
 
