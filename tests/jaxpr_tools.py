@@ -1,23 +1,28 @@
-"""Test helper: the primitives a function's jaxpr holds, sub-jaxprs (jit, scan, cond, custom_jvp) included."""
+"""Test helper: the equations and primitives of a function's jaxpr, sub-jaxprs (jit, scan, cond, custom_jvp)
+included."""
 
 import collections
+from collections.abc import Iterator
 
 import jax
 
 
-def primitive_counts(fn, *args) -> collections.Counter:
-    """``Counter`` of primitive names in ``jax.make_jaxpr(fn)(*args)``, walking nested jaxprs."""
-    counts = collections.Counter()
+def equations(fn, *args) -> Iterator:
+    """Every equation of ``jax.make_jaxpr(fn)(*args)``, walking nested jaxprs (depth first)."""
 
     def walk(jaxpr):
         for eqn in jaxpr.eqns:
-            counts[eqn.primitive.name] += 1
+            yield eqn
             for p in eqn.params.values():
                 for sub in p if isinstance(p, list | tuple) else [p]:
                     if hasattr(sub, "eqns"):
-                        walk(sub)
+                        yield from walk(sub)
                     elif hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
-                        walk(sub.jaxpr)
+                        yield from walk(sub.jaxpr)
 
-    walk(jax.make_jaxpr(fn)(*args).jaxpr)
-    return counts
+    yield from walk(jax.make_jaxpr(fn)(*args).jaxpr)
+
+
+def primitive_counts(fn, *args) -> collections.Counter:
+    """``Counter`` of primitive names in ``jax.make_jaxpr(fn)(*args)``, walking nested jaxprs."""
+    return collections.Counter(eqn.primitive.name for eqn in equations(fn, *args))

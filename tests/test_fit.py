@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import finite
+from jaxpr_tools import equations
 
 from asphaltfit._src import config as config_lib
 from asphaltfit._src.fit import make_fit
@@ -81,21 +82,7 @@ def test_step_compiles_once(known_fit):
 
 def _sort_lengths(fn, *args) -> list[int]:
     """The lengths of the arrays that ``sort`` primitives in ``fn``'s jaxpr sort (nested jaxprs too)."""
-    out = []
-
-    def walk(jaxpr):
-        for eqn in jaxpr.eqns:
-            if eqn.primitive.name == "sort":
-                out.append(int(eqn.invars[0].aval.shape[-1]))
-            for p in eqn.params.values():
-                for sub in p if isinstance(p, list | tuple) else [p]:
-                    if hasattr(sub, "eqns"):
-                        walk(sub)
-                    elif hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
-                        walk(sub.jaxpr)
-
-    walk(jax.make_jaxpr(fn)(*args).jaxpr)
-    return out
+    return [int(e.invars[0].aval.shape[-1]) for e in equations(fn, *args) if e.primitive.name == "sort"]
 
 
 def test_fit_sorts_every_second_row_and_column_from_256_px():
