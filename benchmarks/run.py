@@ -568,10 +568,12 @@ def pareto_plot(rows: list[Row], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = []
+    groups = []  # the groups with an accuracy to plot (timing-only groups have error None throughout)
     for r in rows:
-        if r.group not in groups:
+        if r.group not in groups and r.error is not None:
             groups.append(r.group)
+    if not groups:
+        return
     fig, axes = plt.subplots(2, (len(groups) + 1) // 2, figsize=(4 * ((len(groups) + 1) // 2), 7.5))
     for ax, g in zip(axes.ravel(), groups, strict=False):
         pts = [r for r in rows if r.group == g and r.error is not None]
@@ -811,7 +813,7 @@ def main(argv=None) -> int:
 
         md += ["### 3b. Batch fits over devices", "", batch_bench.run(), ""]
         md.append(
-            "Forced CPU devices share the same 2 cores and sort through XLA instead of NumPy, so they test"
+            "Forced CPU devices share the same 2 cores, so they test"
             " the sharded layout, not a speed-up; on several GPUs each device steps its own references."
         )
         md.append("")
