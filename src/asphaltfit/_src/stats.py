@@ -516,6 +516,20 @@ def _rgb(image, shared):
     return jnp.stack([image, image, image], axis=-1)
 
 
+def _quantile_statistic(name, kinds, compute, *, min_size=1, default_for=None) -> Statistic:
+    """A registry entry of quantiles: W1 distance, estimable on a pixel lattice (``strided``), in the
+    default loss of ``default_for`` (default: every kind it measures)."""
+    return Statistic(
+        name=name,
+        kinds=kinds,
+        min_size=min_size,
+        distance=wasserstein1,
+        compute=compute,
+        default_for=kinds if default_for is None else default_for,
+        strided=True,
+    )
+
+
 def _lattice(values: jax.Array, stride: int) -> jax.Array:
     """Every ``stride``-th row and column of [H, W, ...] ``values`` (static stride; 1: all of them)."""
     return values if stride == 1 else values[::stride, ::stride]
@@ -553,15 +567,7 @@ for _stat in (
         compute=lambda image, *, window, shared: band_power_db(image, window=True),
         default_for=_SCALAR,
     ),
-    Statistic(
-        name="quantiles",
-        kinds=_SCALAR,
-        min_size=1,
-        distance=wasserstein1,
-        compute=lambda image, *, stride, **_: quantiles(_lattice(image, stride)),
-        default_for=_SCALAR,
-        strided=True,
-    ),
+    _quantile_statistic("quantiles", _SCALAR, lambda image, *, stride, **_: quantiles(_lattice(image, stride))),
     Statistic(
         name="level_histogram",
         kinds=_SCALAR,
@@ -570,14 +576,12 @@ for _stat in (
         compute=lambda image, **_: level_histogram(image),
         default_for=("height",),
     ),
-    Statistic(
-        name="slope_quantiles",
-        kinds=_SCALAR,
+    _quantile_statistic(
+        "slope_quantiles",
+        _SCALAR,
+        lambda image, *, stride, **_: slope_quantiles(image, stride=stride),
         min_size=3,  # a central difference needs distinct neighbours
-        distance=wasserstein1,
-        compute=lambda image, *, stride, **_: slope_quantiles(image, stride=stride),
         default_for=("height",),
-        strided=True,
     ),
     # pyramid_var_db is left out of the defaults: it measures what band_power_db already does.
     *(
@@ -600,24 +604,8 @@ for _stat in (
         compute=lambda image, **_: hann_orientation_db(image),
         default_for=("photo",),
     ),
-    Statistic(
-        name="channel_quantiles",
-        kinds=("photo",),
-        min_size=1,
-        distance=wasserstein1,
-        compute=_channel_quantiles,
-        default_for=("photo",),
-        strided=True,
-    ),
-    Statistic(
-        name="chroma_quantiles",
-        kinds=("photo",),
-        min_size=1,
-        distance=wasserstein1,
-        compute=_chroma_quantiles,
-        default_for=("photo",),
-        strided=True,
-    ),
+    _quantile_statistic("channel_quantiles", ("photo",), _channel_quantiles),
+    _quantile_statistic("chroma_quantiles", ("photo",), _chroma_quantiles),
     Statistic(
         name="normal_band_power_db",
         kinds=("normal",),
@@ -627,15 +615,7 @@ for _stat in (
         default_for=("normal",),
     ),
     *(
-        Statistic(
-            name=name,
-            kinds=("normal",),
-            min_size=1,
-            distance=wasserstein1,
-            compute=fn,
-            default_for=("normal",),
-            strided=True,
-        )
+        _quantile_statistic(name, ("normal",), fn)
         for name, fn in (
             ("tilt_quantiles", lambda normals, *, stride, **_: quantiles(tilt(_lattice(normals, stride)))),
             ("nx_quantiles", lambda normals, *, stride, **_: quantiles(_lattice(normals, stride)[..., 0])),
