@@ -304,8 +304,8 @@ def test_strided_quantile_statistics_are_those_of_the_pixel_lattice():
         lattice = (slice(None, None, stride),) * 2
         np.testing.assert_allclose(got["quantiles"], ref_quantiles(h[lattice]), rtol=1e-6)
         np.testing.assert_allclose(got["slope_quantiles"], ref_quantiles(ref_slope(h)[lattice]), rtol=1e-5, atol=1e-7)
-        for n in ("band_power_db", "level_histogram"):
-            np.testing.assert_array_equal(got[n], full[n])
+        for n in ("band_power_db", "level_histogram"):  # another program: XLA may fuse it differently
+            np.testing.assert_allclose(got[n], full[n], rtol=1e-6, atol=1e-9)
 
         def total(v, s=stride):
             return jnp.sum(S.image_stats(v, kind="height", which=("quantiles",), stride=s)["quantiles"])
