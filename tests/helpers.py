@@ -30,6 +30,17 @@ def finite(tree) -> bool:
     return all(bool(np.all(np.isfinite(np.asarray(v)))) for v in jax.tree_util.tree_leaves(tree))
 
 
+def values_and_sum_grads(fn, argnums):
+    """``jax.jit`` of ``(*args) -> ((sum(fn(*args)), fn(*args)), gradients of that sum w.r.t. argnums)``: the
+    values and their gradients from one compiled program (eagerly, each primitive op compiles on its own)."""
+
+    def total(*args):
+        out = fn(*args)
+        return jnp.sum(out), out
+
+    return jax.jit(jax.value_and_grad(total, argnums=argnums, has_aux=True))
+
+
 def weights(shape, dtype):
     """A fixed, non-symmetric weighting so ``sum(w * f)`` has a non-trivial gradient."""
     n = int(np.prod(shape))

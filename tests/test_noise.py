@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DTYPES, HYP, finite, precision
+from helpers import DTYPES, HYP, finite, precision, values_and_sum_grads
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -245,12 +245,7 @@ NOISES = {
 def _noise_and_grads(name):
     """``NOISES[name]`` and the gradients of its sum w.r.t. x, y, z: one jitted program per noise, shape and
     dtype (instead of a forward and a backward program)."""
-
-    def total(x, y, z):
-        v = NOISES[name](x, y, z)
-        return jnp.sum(v), v
-
-    return jax.jit(jax.value_and_grad(total, argnums=(0, 1, 2), has_aux=True))
+    return values_and_sum_grads(NOISES[name], (0, 1, 2))
 
 
 def _points(c, n=4096, seed=0):

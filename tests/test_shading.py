@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DTYPES, finite, height_image, precision, weights
+from helpers import DTYPES, finite, height_image, precision, values_and_sum_grads, weights
 from jaxpr_tools import primitive_counts
 
 from asphaltfit._src.normals import normal_map
@@ -344,16 +344,10 @@ def test_blinn_phong_grazing_and_below_horizon_finite_values_and_gradients(dtype
         np.testing.assert_allclose(out[list(GRAZING).index(light)], 0.2 * 0.1, rtol=1e-5, err_msg=light)
 
 
-@jax.jit
-def _specular_and_grads(n, v, ld, lc, s):
-    """``blinn_specular`` and the gradients of its sum w.r.t. every input, shininess included: one jitted
-    program per dtype (eagerly, one per primitive op)."""
-
-    def total(*a):
-        out = blinn_specular(*a[:4], shininess=a[4])
-        return jnp.sum(out), out
-
-    return jax.value_and_grad(total, argnums=(0, 1, 2, 3, 4), has_aux=True)(n, v, ld, lc, s)
+# blinn_specular and the gradients of its sum w.r.t. every input, shininess included: one program per dtype
+_specular_and_grads = values_and_sum_grads(
+    lambda n, v, ld, lc, s: blinn_specular(n, v, ld, lc, shininess=s), (0, 1, 2, 3, 4)
+)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

@@ -76,10 +76,8 @@ TONE_SMOOTHNESS = 1.0
 #: Freed shape parameters: name -> upper end of its range (the config's), the lower end 0 (open).
 SHAPE_BOUNDS = {"jitter": 1.0, "width": 1.0, "sharpness": 64.0, "warp": 4.0}
 #: The loss estimates its quantile statistics from every QUANTILE_STRIDE-th row and column of images at
-#: least QUANTILE_STRIDE_MIN_SIZE pixels on a side (``stats.image_stats(stride=...)``; smaller ones use
-#: every pixel). At 512 px a quantile's value and gradient take 4.7 ms instead of 19 ms (one sort of 65k
-#: keys, not 262k), and the estimate is within W1 2e-4 of every pixel's quantiles on the shipped scans
-#: (stats module docstring), 1/25 of what a fit leaves; the fingerprints it is compared with use every pixel.
+#: least QUANTILE_STRIDE_MIN_SIZE pixels on a side, smaller ones from every pixel: a sort 1/4 as long
+#: (``stats.image_stats(stride=...)``; its error is in the stats module docstring).
 QUANTILE_STRIDE = 2
 QUANTILE_STRIDE_MIN_SIZE = 256
 _NONPERIODIC_OFFSET_RANGE = 256.0  # random offsets for GLM octaves: keeps float32 coordinates < 300
