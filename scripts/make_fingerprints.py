@@ -68,7 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         for image, kind, provenance, out_name in jobs(args.references):
-            fp = fingerprint_from_image(image, kind=kind, sizes=SIZES, provenance=provenance, thumbnail=THUMBNAIL_SIZE)
+            # image=False: the scans stay in ../shared; a path into it would not resolve in a user's checkout
+            fp = fingerprint_from_image(
+                image, kind=kind, sizes=SIZES, provenance=provenance, thumbnail=THUMBNAIL_SIZE, image=False
+            )
             write_fingerprint(args.out / out_name, fp)
             print(f"wrote {args.out / out_name} ({(args.out / out_name).stat().st_size} bytes)")
     except UserError as e:

@@ -31,8 +31,8 @@ FIT_KEYS = (
 )
 HEIGHT_STATS = (
     "band_power_db, hann_band_power_db, quantiles, level_histogram, slope_quantiles, pyramid_var_db, pyramid_skew,"
-    " pyramid_kurt, ps_lowpass_autocorr, ps_magnitude_autocorr, ps_cross_orientation, ps_cross_scale_magnitude,"
-    " ps_cross_scale_phase, ps_band_energy_db"
+    " pyramid_kurt, hann_orientation_db, ps_lowpass_autocorr, ps_magnitude_autocorr, ps_cross_orientation,"
+    " ps_cross_scale_magnitude, ps_cross_scale_phase, ps_band_energy_db"
 )
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
 FREE = ", ".join(f'"{f}"' for f in config_lib.FREE)  # the message lists every parameter name
@@ -72,7 +72,7 @@ CASES = [
     (
         OCT + "amplitdue = 1.0\n",
         "octaves[0].amplitdue: unknown key; expected one of name, kind, frequency, amplitude, z, offset, periodic,"
-        " jitter, width, sharpness, warp, blend;"
+        " jitter, width, sharpness, warp, blend, stretch;"
         " try amplitude = 1.0",
     ),
     (
@@ -101,6 +101,15 @@ CASES = [
     (
         OCT.replace("amplitude = 1.0", "amplitude = 1.0\nwarp = 9"),
         "octaves[0].warp: got 9; expected a number in [0, 4]",
+    ),
+    (
+        OCT.replace("amplitude = 1.0", "amplitude = 1.0\nstretch = [0, 1]"),
+        "octaves[0].stretch: got [0, 1]; expected a list of 2 numbers in [1/64, 64]",
+    ),
+    (
+        OCT + "periodic = true\nstretch = [1.0, 3.0]\n",
+        f"octaves[0].frequency: got 0.0625 (10.6667 cells across texture.size = 512 along y (frequency / stretch"
+        f" 3)); expected {WHOLE_2D}; try frequency = 0.05859375",
     ),
     (
         OCT.replace("amplitude = 1.0", 'amplitude = 1.0\nblend = "sum"'),
@@ -487,9 +496,9 @@ def test_weights_default_to_the_kinds_default_statistics(tmp_path):
 
 def test_spec_is_built_once_and_rebuilt_by_replace():
     cfg = config_lib.load_config(ROOT / "configs" / "asphalt.toml")
-    assert cfg.spec is cfg.spec and cfg.spec.periods == (8, 2, 4, 16, 32, 64, 128)
+    assert cfg.spec is cfg.spec and cfg.spec.periods == tuple((p, p) for p in (8, 2, 4, 16, 32, 64, 128))
     double = dataclasses.replace(cfg, size=1024)
-    assert double.spec.base_size == 1024 and double.spec.periods == (16, 4, 8, 32, 64, 128, 256)
+    assert double.spec.base_size == 1024 and double.spec.periods == tuple((p, p) for p in (16, 4, 8, 32, 64, 128, 256))
     with pytest.raises(ValueError, match="amplitude"):  # height_spec still validates API-built configs
         dataclasses.replace(cfg, octaves=(dataclasses.replace(cfg.octaves[0], amplitude=-1.0),))
 
@@ -558,6 +567,7 @@ amplitude = 1.0
 z = 0.37
 offset = [1.5, -2.0]
 periodic = true
+stretch = [2.0, 1.0]
 [[octaves]]
 kind = "2d"
 frequency = 0.013

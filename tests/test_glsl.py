@@ -113,7 +113,7 @@ def test_height_and_normal_match_export(gl, path):
 
     normals = _draw(gl, _height_shader(source, size, "normal"), size, size, components=3)
     want_n = np.asarray(normal_map(want, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap))
-    if not all(p > 0 for p in cfg.spec.periods):  # the shader continues the noise past the edges; the
+    if not all(cfg.spec.periodic):  # the shader continues the noise past the edges; the
         normals, want_n = (
             normals[1:-1, 1:-1],
             want_n[1:-1, 1:-1],
@@ -132,6 +132,7 @@ frequency = 0.0625
 amplitude = 1.0
 z = 0.3
 periodic = true
+stretch = [2.0, 1.0]
 [[octaves]]
 kind = "cracks"
 frequency = 0.0625
@@ -139,6 +140,7 @@ amplitude = 0.5
 width = 0.1
 warp = 0.3
 periodic = true
+stretch = [1.0, 2.0]
 [[octaves]]
 kind = "plates"
 frequency = 0.0625
@@ -158,6 +160,7 @@ frequency = 0.125
 amplitude = 0.2
 sharpness = 3.0
 periodic = true
+stretch = [1.0, 0.5]
 [[octaves]]
 kind = "billow"
 frequency = 0.25
@@ -173,7 +176,7 @@ blend = "min"
 
 
 def test_every_octave_kind_and_blend_matches_export(gl):
-    """Each registry kind (cellular ones warped and blended too) through glsl_source, at 64 texels.
+    """Each registry kind (cellular ones warped, blended and stretched too) through glsl_source, at 64 texels.
     Measured max 2.3e-6 (Mesa llvmpipe): float32 ulps times 1 / range, no cell flipped at a near-tie."""
     import tomllib
 
@@ -183,6 +186,7 @@ def test_every_octave_kind_and_blend_matches_export(gl):
     cfg = parse_config(tomllib.loads(_EVERY_KIND), path="every_kind.toml")
     assert {o.kind for o in cfg.octaves} == set(BASES)
     assert set(cfg.spec.blends) == {"add", "max", "min"}
+    assert {(2, 4), (4, 2), (8, 16)} <= set(cfg.spec.periods)  # stretched: a period per axis
     source = glsl_source(cfg, size=size, raw_range=_raw_range(cfg, size))
     assert "raw = max(raw, " in source and "raw = min(raw, " in source
     got = _draw(gl, _height_shader(source, size, "height"), size, size, components=1)[..., 0]

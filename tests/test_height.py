@@ -29,16 +29,16 @@ def _oracle(octs, base, h, w):
         r = np.arange(h, dtype=np.float64)
         total = np.zeros((h, w))
         for o in octs:
-            f = o.frequency * scale
-            X, Y = np.meshgrid(c * f + o.offset[0], r * f + o.offset[1])
-            per = round(o.frequency * base) if o.periodic else None
+            fx, fy = (o.frequency * scale / s for s in o.stretch)
+            X, Y = np.meshgrid(c * fx + o.offset[0], r * fy + o.offset[1])
+            per = tuple(round(o.frequency * base / s) for s in o.stretch) if o.periodic else None
             if o.periodic:
-                X = X % per  # offsets are wrapped by the period (exact for periodic noise)
-                Y = Y % per
+                X = X % per[0]  # offsets are wrapped by the period (exact for periodic noise)
+                Y = Y % per[1]
             if o.kind == "2d":
-                n = af.simplex2(X, Y, period=None if per is None else (per, per))
+                n = af.simplex2(X, Y, period=per)
             else:
-                n = af.simplex3(X, Y, o.z, period=None if per is None else (per, per))
+                n = af.simplex3(X, Y, o.z, period=per)
             total += o.amplitude * np.asarray(n)
         return total
 
@@ -125,12 +125,57 @@ def test_periodic_field_tiles_exactly():
     np.testing.assert_allclose(total[64, :], total[0, :], atol=1e-9)
 
 
+STRETCHED = [
+    Octave("3d", 1 / 16, 1.0, z=0.37, periodic=True, stretch=(2.0, 1.0), offset=(0.5, 1.5)),
+    Octave("2d", 1 / 8, 0.5, periodic=True, stretch=(1.0, 4.0)),
+    Octave("2d", 1 / 16, 0.3, stretch=(0.5, 3.0), offset=(2.0, -1.0)),
+]
+
+
+def test_stretched_octaves_match_the_oracle_tile_per_axis_and_stretch_their_spectrum():
+    """``stretch = (sx, sy)``: the lattice runs at frequency / s along each axis (the float64 oracle),
+    the periods are whole cells per axis (the texture still tiles), and the power spectrum of an
+    octave stretched 4x along y has its features 4x longer along y: its mean |k| along each axis, in
+    the ratio of the stretches (1 for the unstretched octave)."""
+    spec = af.height_spec(STRETCHED, base_size=64)
+    assert spec.periods == ((2, 4), (8, 2), (0, 0)) and spec.stretch(1) == (1.0, 4.0)
+    field = np.asarray(af.height_field(af.height_params(STRETCHED), spec, 64))
+    # float32 against float64: measured max 2.3e-5, all from the periodic 3D kernel (unstretched too,
+    # test_noise's float32 bound for it is 1e-4); the 2D octaves alone are within 7e-7
+    np.testing.assert_allclose(field, _oracle(STRETCHED, 64, 64, 64), atol=1e-4)
+    flat = STRETCHED[1:]
+    flat_field = np.asarray(af.height_field(af.height_params(flat), af.height_spec(flat, base_size=64), 64))
+    np.testing.assert_allclose(flat_field, _oracle(flat, 64, 64, 64), atol=4e-6)
+    periodic = STRETCHED[:2]
+    pspec = af.height_spec(periodic, base_size=64)
+    tiled = np.asarray(af.noise_basis(af.height_params(periodic), pspec, (64, 64), origin=(64, 64), width=64))
+    np.testing.assert_array_equal(tiled, np.asarray(af.noise_basis(af.height_params(periodic), pspec, 64)))
+
+    def mean_k(stretch):
+        o = [Octave("2d", 1 / 8, 1.0, periodic=True, stretch=stretch)]
+        n = np.asarray(af.noise_basis(af.height_params(o), af.height_spec(o, base_size=256), 256))[0]
+        power = np.abs(np.fft.fft2(n - n.mean())) ** 2
+        k = np.abs(np.fft.fftfreq(256))
+        return (power.sum(0) @ k) / power.sum(), (power.sum(1) @ k) / power.sum()  # along x, along y
+
+    kx, ky = mean_k((1.0, 1.0))
+    assert kx / ky == pytest.approx(1.0, rel=0.1)
+    kx, ky = mean_k((1.0, 4.0))
+    assert kx / ky == pytest.approx(4.0, rel=0.1)
+
+
 def test_period_validation_names_the_octave():
     with pytest.raises(ValueError, match="octave 0.*whole number"):
         af.height_spec([Octave("2d", 0.013, 1.0, periodic=True)], base_size=64)
     with pytest.raises(ValueError, match="octave 0.*even"):
         af.height_spec([Octave("2d", 3 / 64, 1.0, periodic=True)], base_size=64)
     af.height_spec([Octave("3d", 3 / 64, 1.0, periodic=True)], base_size=64)  # any whole period in 3D
+    with pytest.raises(ValueError, match="octave 0.*3 cells along y.*frequency = 8/64"):
+        af.height_spec([Octave("2d", 6 / 64, 1.0, periodic=True, stretch=(1.0, 2.0))], base_size=64)
+    with pytest.raises(ValueError, match="octave 0.*stretch 3 \\(along x\\)"):
+        af.height_spec([Octave("3d", 4 / 64, 1.0, periodic=True, stretch=(3.0, 1.0))], base_size=64)
+    with pytest.raises(ValueError, match="octave 0: stretch must be two positive"):
+        af.height_spec([Octave("2d", 4 / 64, 1.0, stretch=(0.0, 1.0))], base_size=64)
 
 
 def test_jit_and_vmap_over_parameters():

@@ -18,8 +18,13 @@ from asphaltfit._src import stats as S
 from asphaltfit._src.normals import normal_map
 
 # Every statistic but the Portilla-Simoncelli groups, which need 128 pixels and are checked against
-# pyrtools in test_pyramid.py.
-ALL = {kind: tuple(n for n in names if not n.startswith("ps_")) for kind, names in S.AVAILABLE_STATS.items()}
+# pyrtools in test_pyramid.py. For heights, also but hann_orientation_db: it needs 32 pixels where the
+# height cases here go down to 16, and is the function the photo cases test (on their luminance);
+# test_height_orientation_is_measured_as_on_a_photo checks a height reaches it.
+ALL = {
+    kind: tuple(n for n in names if not n.startswith("ps_") and not (kind == "height" and n == "hann_orientation_db"))
+    for kind, names in S.AVAILABLE_STATS.items()
+}
 
 # Per-dtype tolerances for a comparison with the float64 NumPy oracle: (rtol, atol in the stat's
 # units).
@@ -163,6 +168,26 @@ def test_height_stats_match_numpy(dtype, shape, window):
         got = S.image_stats(jnp.asarray(h), kind="height", which=which, window=window)
     assert list(got) == list(which)  # the order of `which`
     assert_matches_reference(got, ref_stats(h, "height", window), dtype)
+
+
+@pytest.mark.parametrize("shape", [(64, 64), (48, 40)])
+def test_height_orientation_is_measured_as_on_a_photo(shape):
+    """A height's hann_orientation_db: the float64 oracle's, the grey photo's, finite gradients (a stretched
+    field: 4x longer along y, so its power sits at horizontal frequencies, sector 0)."""
+    rng = np.random.default_rng(5)
+    h = smooth_random(rng, (shape[0] // 4 + 1, shape[1]), np.float64)
+    h = np.repeat(h, 4, axis=0)[: shape[0]]  # features 4x longer along y
+    with jax.enable_x64():
+        got = np.asarray(
+            S.image_stats(jnp.asarray(h), kind="height", which=("hann_orientation_db",))["hann_orientation_db"]
+        )
+        photo = S.image_stats(jnp.asarray(h), kind="photo", which=("hann_orientation_db",))["hann_orientation_db"]
+        grad = jax.grad(lambda x: S.stat_distance("hann_orientation_db", S.hann_orientation_db(x), jnp.zeros(8)))(
+            jnp.asarray(h)
+        )
+    np.testing.assert_allclose(got, ref_orientation_db(h), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(got, np.asarray(photo))
+    assert got[0] == got.max() and got[0] > 3.0 and np.isfinite(np.asarray(grad)).all()
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -562,6 +587,7 @@ def test_shapes_and_defaults():
         "pyramid_var_db": (6,),
         "pyramid_skew": (6,),
         "pyramid_kurt": (6,),
+        "hann_orientation_db": (8,),
         "ps_lowpass_autocorr": (120,),
         "ps_magnitude_autocorr": (384,),
         "ps_cross_orientation": (24,),

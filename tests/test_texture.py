@@ -38,11 +38,11 @@ def _oracle_height(cfg, size: int) -> np.ndarray:
     raw = np.zeros((size, size))
     cols, rows = np.meshgrid(np.arange(size, dtype=np.float32), np.arange(size, dtype=np.float32))
     scale = cfg.size / size
-    for o, period in zip(cfg.octaves, cfg.spec.periods, strict=True):
+    for o, (px, py) in zip(cfg.octaves, cfg.spec.periods, strict=True):
         f = np.float32(o.frequency * scale)
-        ox, oy = (np.float32(v % period) if period else np.float32(v) for v in o.offset)
+        ox, oy = (np.float32(v % q) if q else np.float32(v) for v, q in zip(o.offset, (px, py), strict=True))
         x, y = cols * f + ox, rows * f + oy
-        p = (period, period) if period else None
+        p = (px, py) if px else None
         n = simplex2(x, y, period=p) if o.kind == "2d" else simplex3(x, y, np.float32(o.z), period=p)
         raw += o.amplitude * np.asarray(n, np.float64)
     h = (raw - raw.min()) / (raw.max() - raw.min())

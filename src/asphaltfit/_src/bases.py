@@ -10,8 +10,8 @@ Kernel signature (traced arrays, lattice units; ``variant`` and ``periodic`` are
 
     kernel(x, y, z, period, shape, *, periodic: bool, variant: str) -> field values
 
-``period`` is the octave's period in lattice cells along x and y (a traced scalar; ignored when
-``periodic`` is False); ``shape`` holds the octave's shape parameters (:class:`Shape`). 2D kinds ignore
+``period`` is the octave's period in lattice cells along x and y (a traced ``(2,)`` array; ignored
+when ``periodic`` is False); ``shape`` holds the octave's shape parameters (:class:`Shape`). 2D kinds ignore
 ``z``.
 
 The kinds, each combined into the height by ``amplitude * field`` (a sum; a field below 0 digs in):
@@ -89,7 +89,8 @@ class NoiseBasis:
       glsl_source: GLSL functions the calls need besides the simplex source, which is always written
         (several kinds may share one source).
       glsl_call: ``(xy, octave, period, variant) -> str``: the GLSL expression of the unit field at the
-        ``vec2`` expression ``xy`` for ``height.Octave`` ``octave`` (``period``: cells, 0 = not periodic).
+        ``vec2`` expression ``xy`` for ``height.Octave`` ``octave`` (``period``: ``(px, py)`` cells,
+        ``(0, 0)`` = not periodic).
     """
 
     kind: str
@@ -103,14 +104,14 @@ class NoiseBasis:
 def _simplex2_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
     del z, shape, variant  # a plane; GLM's 2D kernel has one variant
     if periodic:
-        return noise.periodic_simplex2(x, y, period, period)
+        return noise.periodic_simplex2(x, y, period[0], period[1])
     return noise.glm_simplex2(x, y)
 
 
 def _simplex3_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
     del shape
     if periodic:
-        return noise.periodic_simplex3(x, y, z, period, period, 0.0)
+        return noise.periodic_simplex3(x, y, z, period[0], period[1], 0.0)
     if variant == "glm":
         return noise.glm_simplex3(x, y, z, radius2=0.6, scale=42.0)
     return noise.glm_simplex3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True)
@@ -330,42 +331,42 @@ float asphalt_psrd3(vec3 x, vec2 period) {
 """
 
 
-def _period_vec2(period: int) -> str:
-    return f"vec2({glsl_float(period)})"
+def _period_vec2(period: tuple[int, int]) -> str:
+    return f"vec2({glsl_float(period[0])}, {glsl_float(period[1])})"
 
 
-def _simplex2_glsl(xy: str, octave, period: int, variant: str) -> str:
-    return f"asphalt_psrd2({xy}, {_period_vec2(period)})" if period else f"asphalt_glm2({xy})"
+def _simplex2_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
+    return f"asphalt_psrd2({xy}, {_period_vec2(period)})" if period[0] else f"asphalt_glm2({xy})"
 
 
-def _simplex3_glsl(xy: str, octave, period: int, variant: str) -> str:
+def _simplex3_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     zs = glsl_float(octave.z)
-    if period:
+    if period[0]:
         return f"asphalt_psrd3(vec3({xy}, {zs}), {_period_vec2(period)})"
     if variant == "glm":
         return f"asphalt_glm3(vec3({xy}, {zs}), 0.6, 42.0, false)"
     return f"asphalt_glm3(vec3({xy}, {zs}), 0.5, 105.0, true)"
 
 
-def _ridged_glsl(xy: str, octave, period: int, variant: str) -> str:
+def _ridged_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     return f"asphalt_ridged({_simplex2_glsl(xy, octave, period, variant)}, {glsl_float(octave.sharpness)})"
 
 
-def _billow_glsl(xy: str, octave, period: int, variant: str) -> str:
+def _billow_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     return f"asphalt_billow({_simplex2_glsl(xy, octave, period, variant)})"
 
 
-def _cracks_glsl(xy: str, octave, period: int, variant: str) -> str:
+def _cracks_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     w = f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)})"
     return f"asphalt_cracks({w}, {glsl_float(octave.width)})"
 
 
-def _spots_glsl(xy: str, octave, period: int, variant: str) -> str:
+def _spots_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     w = f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)})"
     return f"asphalt_spots({w}, {glsl_float(octave.width)})"
 
 
-def _plates_glsl(xy: str, octave, period: int, variant: str) -> str:
+def _plates_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     return f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)}).z"
 
 

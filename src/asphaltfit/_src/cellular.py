@@ -332,11 +332,11 @@ def _cellular(coords, jitter, softness, period):
 
 def worley_kernel(coords: tuple[jax.Array, ...], period: jax.Array, *, jitter, periodic: bool) -> Worley:
     """The exact field for the noise-basis registry (``bases.py``): ``coords`` (2 or 3 arrays of one
-    float dtype), ``period`` a traced scalar (cells along x and y; z does not wrap), ``periodic`` static.
-    The caller validates (``jitter`` in [0, 1], whole periods)."""
+    float dtype), ``period`` a traced ``(2,)`` array (cells along x and y; z does not wrap), ``periodic``
+    static. The caller validates (``jitter`` in [0, 1], whole periods)."""
     dtype = coords[0].dtype
     zeros = (jnp.zeros((), dtype),) * (len(coords) - 2)
-    wrapped = jnp.stack([period, period, *zeros]).astype(dtype)[: len(coords)]
+    wrapped = jnp.stack([period[0], period[1], *zeros]).astype(dtype)[: len(coords)]
     return _worley(
         tuple(coords), jnp.asarray(jitter, dtype), jnp.zeros((), dtype), wrapped, wrap=periodic, relaxed=False
     )

@@ -18,6 +18,7 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     z = 0.37                      # 3D slice position
     offset = [0.0, 0.0]           # lattice units
     periodic = true               # tileable: frequency * size must be whole cells (even for 2D)
+    stretch = [1.0, 1.0]          # optional: features this many times longer along x, y (streaks)
 
     [tone]
     curve = [0.0, 0.5, 1.0]       # optional monotone tone curve: outputs at evenly spaced inputs
@@ -118,6 +119,7 @@ OCTAVE_KEYS = (
     "sharpness",
     "warp",
     "blend",
+    "stretch",
 )
 TONE_KEYS = ("curve",)
 NORMAL_KEYS = ("depth", "stencil", "wrap")
@@ -402,9 +404,22 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>", checker: va
     )
 
 
-def _check_period(c: validate.Checker, where: str, kind: str, frequency: float, size: int) -> None:
-    """Checks a periodic octave's frequency as ``height_spec`` does, hinting the closest period that works."""
-    cells = frequency * size
+def _stretch(x):
+    values = validate.vector(2)(x)  # raises Invalid for anything but two numbers
+    if not all(1 / 64 <= v <= 64 for v in values):
+        raise validate.Invalid()
+    return values
+
+
+_STRETCH = validate.Check("a list of 2 numbers in [1/64, 64]", _stretch)
+
+
+def _check_period(
+    c: validate.Checker, where: str, kind: str, frequency: float, size: int, stretch: float = 1.0, axis: str = "x"
+) -> None:
+    """Checks a periodic octave's frequency as ``height_spec`` does (along one axis, ``frequency / stretch``),
+    hinting the closest period that works."""
+    cells = frequency * size / stretch
     period = int(round(cells))
     whole = period >= 1 and abs(cells - period) <= 1e-6 * max(1.0, cells)
     if whole and (not BASES[kind].even_period or period % 2 == 0):
@@ -416,12 +431,13 @@ def _check_period(c: validate.Checker, where: str, kind: str, frequency: float, 
     else:
         fix = max(1, period)
         expected = "a whole number of cells across texture.size for a periodic octave"
+    along = "" if stretch == 1.0 else f" along {axis} (frequency / stretch {stretch:g})"
     c.got(
         f"{where}.frequency",
         frequency,
         expected,
-        why=f"{cells:.6g} cells across texture.size = {size}",
-        hint=f"frequency = {validate.toml_value(fix / size)}",
+        why=f"{cells:.6g} cells across texture.size = {size}{along}",
+        hint=f"frequency = {validate.toml_value(fix * stretch / size)}",
     )
 
 
@@ -452,8 +468,13 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> tuple[lis
             "warp": c.value(o, "warp", where, validate.number(lo=0, hi=4), default=d.warp),
             "blend": c.value(o, "blend", where, validate.one_of(BLENDS), default=d.blend),
         }
-        if periodic and frequency_ok and size is not None and kind in BASES:
-            _check_period(c, where, kind, frequency, size)
+        start = len(c.problems)
+        shape["stretch"] = c.value(o, "stretch", where, _STRETCH, default=d.stretch)
+        stretch_ok = len(c.problems) == start
+        if periodic and frequency_ok and stretch_ok and size is not None and kind in BASES:
+            stretches = dict(zip("xy", shape["stretch"], strict=True))
+            for axis in ("x", "y") if shape["stretch"][0] != shape["stretch"][1] else ("x",):
+                _check_period(c, where, kind, frequency, size, stretches[axis], axis)
         octaves.append(
             Octave(kind=kind, frequency=frequency, amplitude=amplitude, z=z, offset=offset, periodic=periodic, **shape)
         )
@@ -616,6 +637,7 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
             "periodic": bool(o.periodic),
             **{k: float(getattr(o, k)) for k in ("jitter", "width", "sharpness", "warp")},
             "blend": o.blend,
+            "stretch": [float(v) for v in o.stretch],
         }
         for o, name in zip(cfg.octaves, names, strict=True)
     ]

@@ -62,7 +62,7 @@ nx_quantiles           0.0023-0.0037 (0.014-0.040)          0.00020-0.0027 (0.00
 ny_quantiles           0.0010-0.0020 (0.016-0.044)          0.00063-0.0027 (0.0027-0.020)
 channel_quantiles      0.00037-0.0021 (0.0069-0.011)        0.00017-0.00081 (0.0014-0.0050)
 chroma_quantiles       0.00022-0.00029 (0.00028-0.0012)     0.000083-0.00024 (0.000042-0.00074)
-hann_orientation_db    0.017-0.040 dB (0.077-0.12)          0.14-0.28 dB (0.13-0.28)
+hann_orientation_db    0.017-0.062 dB (0.077-0.23)          0.14-0.28 dB (0.13-0.28) (photos)
 =====================  ===================================  ===================================
 
 At the other sizes the band powers err most in their lowest bands (a few DFT frequencies, module text above)

@@ -438,7 +438,7 @@ def measure(image: np.ndarray, kind: str, size: int, which: tuple[str, ...] | No
     if kind == "normal":
         small = unit_normals(small)
     if which is None:  # every statistic the size allows (what a fingerprint stores)
-        which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if size >= stats_lib.MIN_SIZE[n])
+        which = tuple(n for n in stats_lib.AVAILABLE_STATS[kind] if stats_lib.measurable(n, size))
     with jax.enable_x64():
         out = stats_lib.image_stats(small, kind=kind, which=which, window=False)
         out = {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}

@@ -136,7 +136,7 @@ def fit_targets(
 def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> None:
     """Free parameters that this fit cannot move (some depend on the targets, known only with --reference)."""
     free = set(cfg.fit.free)
-    if "frequencies" in free and all(p > 0 for p in cfg.spec.periods):
+    if "frequencies" in free and all(cfg.spec.periodic):
         raise UserError(
             cfg.path, "fit.free: 'frequencies' but every octave is periodic (periods are whole cells, fixed)"
         )
@@ -235,17 +235,17 @@ class _Parametrization:
     def octaves(self, p: dict, key: jax.Array, offsets=None) -> HeightParams:
         """Octave parameters; ``offsets`` (K, 2) replace the config's (another noise realization)."""
         cfg, dtype = self.cfg, self.dtype
-        periods = np.asarray(cfg.spec.periods, np.float64)
+        periods = np.asarray(cfg.spec.periods, np.float64)  # (K, 2)
         freq = jnp.asarray([o.frequency for o in cfg.octaves], dtype)
         if "log_freq" in p:
-            freq = jnp.where(jnp.asarray(periods > 0), freq, jnp.exp(p["log_freq"]))
+            freq = jnp.where(jnp.asarray(cfg.spec.periodic), freq, jnp.exp(p["log_freq"]))
         z = p["z"] if "z" in p else jnp.asarray([o.z for o in cfg.octaves], dtype)
         off = jnp.asarray(np.asarray([o.offset for o in cfg.octaves], np.float64).reshape(-1, 2), dtype)
         if offsets is not None:
             off = jnp.asarray(offsets, dtype)
         elif self.random_realization:
             span = jnp.asarray(np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE), dtype)
-            off = jax.random.uniform(key, off.shape, dtype) * span[:, None]
+            off = jax.random.uniform(key, off.shape, dtype) * span
         amp = float(self.amplitudes0.sum()) * jax.nn.softmax(p["log_amp"])
         shape = height_params(cfg.octaves, dtype=dtype)  # jitter, width, sharpness, warp: the config's
         if "shape_jitter" in p:  # freed: scaled sigmoids inside the config's ranges (module docstring)
@@ -258,8 +258,8 @@ class _Parametrization:
 
     def realization_offsets(self, count: int, seed: int) -> list[np.ndarray | None]:
         """``count`` noise realizations: the config's offsets, then offsets drawn within each octave's period."""
-        periods = np.asarray(self.cfg.spec.periods, np.float64)
-        span = np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE)[:, None]
+        periods = np.asarray(self.cfg.spec.periods, np.float64)  # (K, 2)
+        span = np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE)
         rng = np.random.default_rng(seed)
         return [None] + [rng.random((len(periods), 2)) * span for _ in range(count - 1)]
 

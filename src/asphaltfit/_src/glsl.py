@@ -53,24 +53,33 @@ _CONVENTION_NOTE = {
 }
 
 
-def _octave_call(o, k: int, size: int, base_size: int, variant: str, period: int) -> tuple[str, str]:
+def _octave_call(
+    o, k: int, size: int, base_size: int, variant: str, period: tuple[int, int], stretch: tuple[float, float]
+) -> tuple[str, str]:
     """(constant declarations, expression) of octave ``k``'s unit noise at lattice point ``p``."""
     freq = np.float32(np.float32(o.frequency) * np.float32(base_size / size))
+    fx, fy = (np.float32(freq / np.float32(s)) for s in stretch)  # height.py's float32 division
     ox, oy = np.float32(o.offset[0]), np.float32(o.offset[1])
-    if period:
-        p32 = np.float32(period)
-        ox = np.float32(ox - p32 * np.floor(ox / p32))
-        oy = np.float32(oy - p32 * np.floor(oy / p32))
+    if period[0]:
+        px, py = np.float32(period[0]), np.float32(period[1])
+        ox = np.float32(ox - px * np.floor(ox / px))
+        oy = np.float32(oy - py * np.floor(oy / py))
+    stretched = "" if tuple(stretch) == (1.0, 1.0) else f", stretch ({stretch[0]:g}, {stretch[1]:g})"
     decl = (
-        f"// octave {k}: {o.frequency:.9g} cells/pixel at {base_size} px, per texel here\n"
-        f"const float ASPHALT_FREQ{k} = {glsl_float(freq)};\n"
+        f"// octave {k}: {o.frequency:.9g} cells/pixel at {base_size} px{stretched}, per texel here\n"
+        f"const vec2 ASPHALT_FREQ{k} = vec2({glsl_float(fx)}, {glsl_float(fy)});\n"
         f"const vec2 ASPHALT_OFFSET{k} = vec2({glsl_float(ox)}, {glsl_float(oy)});\n"
     )
     xy = f"(px * ASPHALT_FREQ{k} + ASPHALT_OFFSET{k})"
     if o.warp:
-        xy = f"asphalt_warp({xy}, {glsl_float(o.warp)}, vec2({glsl_float(period)}))"
+        xy = f"asphalt_warp({xy}, {glsl_float(o.warp)}, vec2({glsl_float(period[0])}, {glsl_float(period[1])}))"
     expr = basis(o.kind).glsl_call(xy, o, period, variant)
     return decl, expr
+
+
+def _period_text(period: tuple[int, int]) -> str:
+    cells = f"{period[0]}" if period[0] == period[1] else f"{period[0]} x {period[1]}"
+    return f"periodic ({cells} cells)"
 
 
 def _normal_source(cfg: Config, size: int) -> str:
@@ -80,7 +89,7 @@ def _normal_source(cfg: Config, size: int) -> str:
         "// unit height) from heights at neighbouring texels: x = +u, y = toward v = 0 (texture\n"
         "// row 0), z = out (OpenGL). Neighbours are exact integer steps in texel coordinates.\n"
         "vec3 asphalt_normal(vec2 uv) {\n"
-        + ("    uv = fract(uv);\n" if all(p > 0 for p in cfg.spec.periods) else "")
+        + ("    uv = fract(uv);\n" if all(cfg.spec.periodic) else "")
         + "    vec2 p = uv * ASPHALT_SIZE - 0.5;\n"
         f"    const float DEPTH = {depth};\n"
     )
@@ -168,17 +177,17 @@ def glsl_source(
         measured = f"measured over the {size} x {size} texel grid of the export"
     lo, hi = (float(v) for v in raw_range)
     spec = cfg.spec
-    periodic = all(p > 0 for p in spec.periods)
+    periodic = all(spec.periodic)
     name = cfg.name
     octave_lines, decls, terms = [], [], []
     for k, (o, period) in enumerate(zip(cfg.octaves, spec.periods, strict=True)):
-        decl, expr = _octave_call(o, k, size, spec.base_size, spec.variant, period)
+        decl, expr = _octave_call(o, k, size, spec.base_size, spec.variant, period, spec.stretch(k))
         decls.append(decl)
         term = f"{glsl_float(o.amplitude)} * {expr}"
         terms.append(f"    raw += {term};" if o.blend == "add" else f"    raw = {o.blend}(raw, {term});")
         octave_lines.append(
             f"//   {k}: {o.kind} "
-            f"{f'periodic ({period} cells)' if period else 'GLM ' + spec.variant:<20s}"
+            f"{_period_text(period) if period[0] else 'GLM ' + spec.variant:<20s}"
             f" frequency {o.frequency:.6g}, amplitude {o.amplitude:.6g}"
             + (f", z {o.z:.6g}" if o.kind == "3d" else "")
             + (f", blend {o.blend}" if o.blend != "add" else "")

@@ -4,12 +4,15 @@ Conventions:
 
 * A height field is an (H, W) array; row ``r`` is image row ``r`` (row 0 at the top), column ``c`` is
   x. Pixel ``(r, c)`` of octave ``k`` samples noise at lattice coordinates
-  ``x = c * f_k * s + offset_x``, ``y = r * f_k * s + offset_y`` (and ``z = z_k`` for 3D octaves),
-  where ``f_k`` is the octave's **frequency in lattice cells per pixel at the base size** and
+  ``x = c * f_k * s / sx_k + offset_x``, ``y = r * f_k * s / sy_k + offset_y`` (and ``z = z_k`` for 3D
+  octaves), where ``f_k`` is the octave's **frequency in lattice cells per pixel at the base size**,
   ``s = base_size / W`` rescales it when the field is rendered at another width (an export at twice the
-  base size shows the same texture with twice the pixels).
-* A periodic octave has period ``f_k * base_size`` lattice cells across the texture: it must be an
-  integer (even for 2D octaves) so that the texture tiles. Square textures tile exactly.
+  base size shows the same texture with twice the pixels), and ``(sx_k, sy_k)`` is its ``stretch``
+  (default ``(1, 1)``): features ``sx`` times longer along x, ``sy`` times along y (streaks along a
+  lane, roller marks).
+* A periodic octave has period ``f_k * base_size / s`` lattice cells across the texture along each
+  axis: it must be an integer (even for 2D octaves) so that the texture tiles. Square textures tile
+  exactly.
 * Raw fields are un-normalized sums; :func:`normalize_minmax` maps them to [0, 1] as the original did.
 
 Octaves of the same kind (2D, 3D) and periodicity are evaluated together as one batched (``vmap``)
@@ -77,6 +80,8 @@ class Octave:
       width: ``"cracks"``: crack half-width in cells.
       sharpness: ``"ridged"``: the ridge exponent.
       warp: domain warp of the octave's coordinates, in lattice cells (0: none; ``bases.py``).
+      stretch: ``(sx, sy)``: the lattice runs at ``frequency / sx`` along x and ``frequency / sy``
+        along y, so features are ``sx`` / ``sy`` times longer along each axis (anisotropy).
       blend: how the octave joins the height so far (:data:`BLENDS`): ``"add"`` its weighted field,
         ``"max"`` / ``"min"`` the pointwise max / min of the height so far and the weighted field.
     """
@@ -92,6 +97,7 @@ class Octave:
     sharpness: float = 2.0
     warp: float = 0.0
     blend: str = "add"
+    stretch: tuple[float, float] = (1.0, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,33 +105,47 @@ class HeightSpec:
     """The static structure of a height field (hashable: it is closed over at trace time).
 
     Attributes:
-      kinds: per octave, ``"2d"`` or ``"3d"``.
-      periods: per octave, the period in lattice cells across the texture, or 0 (not periodic).
+      kinds: per octave, its basis kind (``bases.BASES``).
+      periods: per octave, ``(px, py)``: the period in lattice cells across the texture along x and
+        y, or ``(0, 0)`` (not periodic).
       base_size: the width in pixels at which frequencies are given.
       variant: the 3D kernel of non-periodic octaves, ``"glm"`` or ``"fixed"``.
       supersample: samples per pixel along each axis (box-averaged).
     """
 
     kinds: tuple[str, ...]
-    periods: tuple[int, ...]
+    periods: tuple[tuple[int, int], ...]
     base_size: int
     variant: str = "glm"
     supersample: int = 1
     warped: tuple[bool, ...] = ()  # per octave, whether it has a domain warp (empty: none has)
     blends: tuple[str, ...] = ()  # per octave, its :data:`BLENDS` entry (empty: every octave adds)
+    stretches: tuple[tuple[float, float], ...] = ()  # per octave, its (sx, sy) (empty: none is stretched)
 
     def __post_init__(self):
         if not self.warped:
             object.__setattr__(self, "warped", (False,) * len(self.kinds))
+        # one canonical form each: all-add, unstretched specs compare and hash alike
         if all(b == "add" for b in self.blends):
-            object.__setattr__(self, "blends", ())  # one canonical form: all-add specs compare and hash alike
+            object.__setattr__(self, "blends", ())
+        if all(tuple(st) == (1.0, 1.0) for st in self.stretches):
+            object.__setattr__(self, "stretches", ())
+
+    @property
+    def periodic(self) -> tuple[bool, ...]:
+        """Per octave, whether it is periodic."""
+        return tuple(p[0] > 0 for p in self.periods)
+
+    def stretch(self, k: int) -> tuple[float, float]:
+        """Octave ``k``'s ``(sx, sy)``."""
+        return self.stretches[k] if self.stretches else (1.0, 1.0)
 
     @property
     def groups(self) -> tuple[tuple[str, bool, tuple[int, ...]], ...]:
         """Octave indices grouped by (kind, periodic), in first-appearance order."""
         out: dict[tuple[str, bool], list[int]] = {}
-        for k, (kind, period) in enumerate(zip(self.kinds, self.periods, strict=True)):
-            out.setdefault((kind, period > 0), []).append(k)
+        for k, (kind, periodic) in enumerate(zip(self.kinds, self.periodic, strict=True)):
+            out.setdefault((kind, periodic), []).append(k)
         return tuple((kind, per, tuple(ix)) for (kind, per), ix in out.items())
 
 
@@ -146,8 +166,9 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
     """Validates octaves and returns their static structure.
 
     Raises:
-      ValueError: unknown kind or variant, non-positive frequency, negative amplitude, or a periodic
-        octave whose period ``frequency * base_size`` is not a whole number of cells (even for 2D).
+      ValueError: unknown kind or variant, non-positive frequency or stretch, negative amplitude, or a
+        periodic octave whose period ``frequency * base_size / stretch`` is not a whole number of cells
+        along each axis (even for 2D).
     """
     if not octaves:
         raise ValueError("a height field needs at least one octave")
@@ -157,7 +178,7 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
         raise ValueError(f"supersample must be a positive integer, got {supersample!r}")
     if int(base_size) != base_size or base_size < 1:
         raise ValueError(f"base_size must be a positive integer, got {base_size!r}")
-    kinds, periods = [], []
+    kinds, periods, stretches = [], [], []
     for k, o in enumerate(octaves):
         if o.kind not in bases.BASES:
             raise ValueError(f"octave {k}: kind must be one of {sorted(bases.BASES)}, got {o.kind!r}")
@@ -170,23 +191,15 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
             raise ValueError(f"octave {k}: frequency must be a positive number, got {o.frequency!r}")
         if not (np.isfinite(o.amplitude) and o.amplitude >= 0):
             raise ValueError(f"octave {k}: amplitude must be >= 0, got {o.amplitude!r}")
-        period = 0
+        stretch = tuple(float(v) for v in o.stretch)
+        if len(stretch) != 2 or not all(np.isfinite(v) and v > 0 for v in stretch):
+            raise ValueError(f"octave {k}: stretch must be two positive numbers (sx, sy), got {o.stretch!r}")
+        period = (0, 0)
         if o.periodic:
-            cells = o.frequency * base_size
-            period = int(round(cells))
-            if period < 1 or abs(cells - period) > 1e-6 * max(1.0, cells):
-                raise ValueError(
-                    f"octave {k}: a periodic octave needs frequency * base_size to be a whole number of"
-                    f" cells, got {o.frequency!r} * {base_size} = {cells:g};"
-                    f" try frequency = {max(1, period)}/{base_size}"
-                )
-            if bases.basis(o.kind).even_period and period % 2:
-                raise ValueError(
-                    f"octave {k}: a periodic 2D octave needs an even period (the hexagonal lattice"
-                    f" repeats every two rows), got {period} cells; try frequency = {period + 1}/{base_size}"
-                )
+            period = tuple(_whole_period(k, o, base_size, axis, sv) for axis, sv in zip("xy", stretch, strict=True))
         kinds.append(o.kind)
         periods.append(period)
+        stretches.append(stretch)
     blends = tuple(o.blend for o in octaves)
     for k, b in enumerate(blends):
         if b not in BLENDS:
@@ -196,7 +209,30 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
             "a max or min blend needs supersample = 1 (the box average of a max is not the max of box averages)"
         )
     warped = tuple(bool(o.warp != 0) for o in octaves)
-    return HeightSpec(tuple(kinds), tuple(periods), int(base_size), variant, int(supersample), warped, blends)
+    return HeightSpec(
+        tuple(kinds), tuple(periods), int(base_size), variant, int(supersample), warped, blends, tuple(stretches)
+    )
+
+
+def _whole_period(k: int, o: Octave, base_size: int, axis: str, stretch: float) -> int:
+    """Periodic octave ``k``'s period along ``axis``: ``frequency * base_size / stretch`` whole cells (even
+    for the hexagonal 2D lattice), or a ValueError that says which frequency would do."""
+    cells = o.frequency * base_size / stretch
+    period = int(round(cells))
+    along = "" if stretch == 1.0 else f" / stretch {stretch:g} (along {axis})"
+    if period < 1 or abs(cells - period) > 1e-6 * max(1.0, cells):
+        raise ValueError(
+            f"octave {k}: a periodic octave needs frequency * base_size{' / stretch' if along else ''} to be a"
+            f" whole number of cells, got {o.frequency!r} * {base_size}{along} = {cells:g};"
+            f" try frequency = {max(1, period) * stretch:g}/{base_size}"
+        )
+    if bases.basis(o.kind).even_period and period % 2:
+        raise ValueError(
+            f"octave {k}: a periodic 2D octave needs an even period (the hexagonal lattice repeats every"
+            f" two rows), got {period} cells{along and ' along ' + axis}; try frequency ="
+            f" {(period + 1) * stretch:g}/{base_size}"
+        )
+    return period
 
 
 def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightParams:
@@ -221,7 +257,7 @@ def check_aliasing(spec: HeightSpec, frequencies: Sequence[float], width: int) -
     scale = spec.base_size / width / spec.supersample
     bad = []
     for k, f in enumerate(frequencies):
-        eff = float(f) * scale
+        eff = float(f) * scale / min(spec.stretch(k))  # the finer axis
         if eff > ALIAS_FREQUENCY:
             bad.append(k)
             key = (k, spec.kinds[k], round(eff, 6))
@@ -253,17 +289,23 @@ def _noise_window(params: HeightParams, spec: HeightSpec, r0, c0, *, width: int,
     parts, order = [], []
     for kind, periodic, idx in spec.groups:
         ix = np.asarray(idx)
-        periods = jnp.asarray([spec.periods[k] for k in idx], dtype)
+        periods = jnp.asarray([spec.periods[k] for k in idx], dtype).reshape(len(idx), 2)
         shapes = bases.Shape(params.jitter[ix], params.width[ix], params.sharpness[ix], params.warp[ix])
-        xs = (params.frequency[ix] * scale, params.z[ix], params.offset[ix, 0], params.offset[ix, 1], periods, shapes)
+        freq = params.frequency[ix] * scale
+        if spec.stretches:  # per-axis lattice frequencies (dividing by 1.0 would be exact, but is skipped)
+            stretch = np.asarray([spec.stretch(k) for k in idx], np.float64)
+            fx, fy = freq / jnp.asarray(stretch[:, 0], dtype), freq / jnp.asarray(stretch[:, 1], dtype)
+        else:
+            fx = fy = freq
+        xs = (fx, fy, params.z[ix], params.offset[ix, 0], params.offset[ix, 1], periods, shapes)
         kernel = bases.basis(kind).kernel
         warped = any(spec.warped[k] for k in idx)
 
-        def one(freq, z, ox, oy, period, shape, kernel=kernel, periodic=periodic, warped=warped):
+        def one(fx, fy, z, ox, oy, period, shape, kernel=kernel, periodic=periodic, warped=warped):
             if periodic:  # offsets wrapped by the period keep float32 coordinates small and exact
-                ox, oy = noise.wrap_lattice(ox, period), noise.wrap_lattice(oy, period)
-            x = jnp.broadcast_to((cols * freq + ox)[None, :], grid_shape)
-            y = jnp.broadcast_to((rows * freq + oy)[:, None], grid_shape)
+                ox, oy = noise.wrap_lattice(ox, period[0]), noise.wrap_lattice(oy, period[1])
+            x = jnp.broadcast_to((cols * fx + ox)[None, :], grid_shape)
+            y = jnp.broadcast_to((rows * fy + oy)[:, None], grid_shape)
             if warped:
                 x, y = bases.warp(x, y, period, shape.warp, periodic=periodic)
             n = kernel(x, y, z, period, shape, periodic=periodic, variant=spec.variant)

@@ -129,6 +129,7 @@ import jax.numpy as jnp
 import numpy as np
 
 EPS = 1e-12
+SCALES = 4  # texture_statistics' default: images must be multiples of 2^SCALES = 16 pixels
 VAR_FLOOR = 1e-18
 
 STAT_NAMES = (
@@ -602,7 +603,7 @@ def _texture_statistics(image, *, scales, orientations, autocorr_size):
 
 
 def texture_statistics(
-    image: jax.Array, *, scales: int = 4, orientations: int = 4, autocorr_size: int = 7
+    image: jax.Array, *, scales: int = SCALES, orientations: int = 4, autocorr_size: int = 7
 ) -> dict[str, jax.Array]:
     """Portilla-Simoncelli joint statistics of one image, as correlation coefficients (module
     docstring for each group's definition and order).

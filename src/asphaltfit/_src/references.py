@@ -25,7 +25,7 @@ from asphaltfit._src import fingerprint as fp_lib
 from asphaltfit._src import images
 from asphaltfit._src.derive import derive_stats
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.stats import MIN_SIZE
+from asphaltfit._src.stats import STATISTICS, measurable
 
 __all__ = [
     "Reference",
@@ -96,7 +96,14 @@ def reference_stats(path: str | os.PathLike, kind: str, size: int, names: tuple[
         stats = _measured(ref.image, path, kind, size, names)
     missing = [n for n in names if n not in stats]
     if missing:
-        raise UserError(str(path), f"has no statistics {missing} at size {size}")
+        why = [
+            f"{n} needs a size of at least {STATISTICS[n].min_size}"
+            + (f" and a multiple of {STATISTICS[n].size_multiple}" if STATISTICS[n].size_multiple > 1 else "")
+            for n in missing
+            if n in STATISTICS and not measurable(n, size)
+        ]
+        because = f" ({'; '.join(why)})" if why else ""
+        raise UserError(str(path), f"has no statistics {missing} at size {size}{because}")
     for n in names:
         if not np.all(np.isfinite(stats[n])):
             raise UserError(str(path), f"statistic {n!r} is not finite")
@@ -110,7 +117,7 @@ def _measured(image: np.ndarray, path, kind: str, size: int, names: tuple[str, .
             f" {size}; it is upsampled, which adds no detail",
             stacklevel=3,
         )
-    allowed = tuple(n for n in names if n in MIN_SIZE and size >= MIN_SIZE[n])  # the rest: refused by the caller
+    allowed = tuple(n for n in names if n in STATISTICS and measurable(n, size))  # the rest: refused by the caller
     return fp_lib.measure(image, kind, size, allowed)  # only what is compared
 
 

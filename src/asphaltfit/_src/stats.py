@@ -76,7 +76,8 @@ Statistics (``N = min(H, W)``):
     (their sign, so their angle, is ambiguous); ``D_ks = 10 log10(mean_{band k, sector s} P +
     EPS)``; value ``mean_k (D_ks - mean_s D_ks)``: 0 in every sector for an isotropic image. A
     photo's shading under a directional light is a directional derivative of the height, whose
-    power lies along the light's azimuth: this sees the azimuth modulo pi.
+    power lies along the light's azimuth: this sees the azimuth modulo pi. Of a height: its
+    anisotropy (streaks along a lane; stretched octaves can match it).
 ``channel_quantiles`` [3 Q], ``chroma_quantiles`` [2 Q] (photos)
     The quantiles (as ``quantiles``) of R, of G and of B, concatenated; and of the chromaticities ``r
     = R / (R + G + B)`` and ``g = G / (R + G + B)`` (1/3 where the sum is 0): colour apart from
@@ -473,6 +474,7 @@ class Statistic:
       default_for: the kinds whose default loss includes it.
       strided: ``compute`` also takes ``stride`` (static): estimate from every ``stride``-th row and column
         (the quantile statistics, module docstring).
+      size_multiple: its sizes must be multiples of this (the steerable pyramid's: ``2^scales``).
     """
 
     name: str
@@ -482,6 +484,7 @@ class Statistic:
     compute: Callable[..., jax.Array]
     default_for: tuple[str, ...] = ()
     strided: bool = False
+    size_multiple: int = 1
 
 
 #: Every statistic, by name, in a fixed order (fingerprints list them in this order).
@@ -598,7 +601,7 @@ for _stat in (
     ),
     Statistic(
         name="hann_orientation_db",
-        kinds=("photo",),
+        kinds=_SCALAR,
         min_size=32,  # at least one band with 4 / N <= 2^-(k+1)
         distance=rms_distance,
         compute=lambda image, **_: hann_orientation_db(image),
@@ -641,7 +644,14 @@ def _texture_group(name: str):
 # to score a fit they did not drive.
 for _name in pyramid.STAT_NAMES:
     register_statistic(
-        Statistic(name=_name, kinds=_SCALAR, min_size=128, distance=rms_distance, compute=_texture_group(_name))
+        Statistic(
+            name=_name,
+            kinds=_SCALAR,
+            min_size=128,
+            distance=rms_distance,
+            compute=_texture_group(_name),
+            size_multiple=2**pyramid.SCALES,
+        )
     )
 
 KINDS = ("height", "normal", "photo")
@@ -661,6 +671,12 @@ def default_stats(kind: str) -> tuple[str, ...]:
 AVAILABLE_STATS: dict[str, tuple[str, ...]] = {k: available_stats(k) for k in KINDS}
 DEFAULT_STATS: dict[str, tuple[str, ...]] = {k: default_stats(k) for k in KINDS}
 MIN_SIZE: dict[str, int] = {n: s.min_size for n, s in STATISTICS.items()}
+
+
+def measurable(name: str, size: int) -> bool:
+    """Whether statistic ``name`` can be measured on a ``size`` x ``size`` image."""
+    stat = STATISTICS[name]
+    return size >= stat.min_size and size % stat.size_multiple == 0
 
 
 def _validate(image, kind: str, which: tuple[str, ...]) -> None:
