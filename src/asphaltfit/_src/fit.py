@@ -362,12 +362,13 @@ def make_fit(
     offsets = par.realization_offsets(count, fc.seed)
     key0 = jax.random.PRNGKey(0)
     bases = None  # (R, K, size, size): the noise of each fixed realization, computed once
+    octaves = jax.jit(par.octaves)  # eager, its few dozen small ops cost about 0.25 s a call (dispatch)
     if not moves_noise and not par.random_realization:
         start = par.start()
-        bases = jnp.stack([noise_basis(par.octaves(start, key0, o), spec.height, size) for o in offsets])
+        bases = jnp.stack([noise_basis(octaves(start, key0, o), spec.height, size) for o in offsets])
     start_bases = bases  # the start's noise, for the matched tone and albedo starts only
     if start_bases is None and (("tone" in free and not cfg.tone) or "albedo" in free):
-        start_bases = noise_basis(par.octaves(par.start(), key0), spec.height, size)[None]
+        start_bases = noise_basis(octaves(par.start(), key0), spec.height, size)[None]
     tone0 = _matched_tone(cfg, par, targets, ref_stats, start_bases, size) if start_bases is not None else None
     albedo0 = _matched_albedo(cfg, par, targets, ref_stats, start_bases, tone0) if start_bases is not None else None
     params0 = par.start(tone0, albedo0)
@@ -469,7 +470,8 @@ def _start_height(cfg, par: _Parametrization, bases) -> np.ndarray:
     """The start texture's min/max-normalized raw height (float64, host) from the first noise realization:
     what the histogram-matched tone and albedo starts map."""
     amps = np.asarray(par.amplitudes0)
-    raw = np.asarray(combine(jnp.asarray(amps / amps.sum()), bases[0], cfg.spec.blends), np.float64)
+    first = jax.jit(lambda a, b: combine(a, b[0], cfg.spec.blends))  # one program, not 2K eager ops
+    raw = np.asarray(first(jnp.asarray(amps / amps.sum()), bases), np.float64)
     return (raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)
 
 
