@@ -252,6 +252,16 @@ def test_read_rejects_malformed_fingerprints(tmp_path, small_fp, change, match):
         F.write_fingerprint(tmp_path / "out.json", _broken(small_fp, change))
 
 
+def test_a_reader_at_one_stored_size_checks_the_lengths_there(tmp_path, small_fp):
+    """A fit at 32 checks the lengths stored at 32 (each costs a trace), not at 16; a size the file lacks
+    checks every size (a derivation reads them all)."""
+    (tmp_path / "fp.json").write_text(json.dumps(_broken(small_fp, lambda fp: fp["stats"]["16"]["quantiles"].pop())))
+    F.read_fingerprint(tmp_path / "fp.json", sizes=(32,))
+    for sizes in (None, (16,), (24,)):
+        with pytest.raises(UserError, match=r"stats\['16'\]\['quantiles'\] has 63 values, expected 64"):
+            F.read_fingerprint(tmp_path / "fp.json", sizes=sizes)
+
+
 def test_nan_and_missing_file(tmp_path, small_fp):
     text = json.dumps(small_fp).replace(str(small_fp["stats"]["32"]["quantiles"][0]), "NaN", 1)
     (tmp_path / "nan.json").write_text(text)

@@ -29,6 +29,7 @@ from pathlib import Path
 from asphaltfit import __version__
 from asphaltfit._src import files, interrupts
 from asphaltfit._src.errors import ConfigErrors, UserError
+from asphaltfit._src.malloc import keep_freed_memory
 
 # Each verb's examples, run in this order in a fresh clone by tests/test_examples.py (exit 0, no
 # warning): every path they read is in the repository or written by an earlier example.
@@ -485,6 +486,7 @@ _START_MODULES = {
 }
 _EXPORT_MODULES = ("asphaltfit._src.export", "asphaltfit._src.preview")  # a fit's textures and preview
 _STARTING = "asphaltfit: interrupted while starting; nothing was written"
+_LOOPS = ("fit", "batch")  # verbs whose steps allocate the same temporaries again and again (malloc.py)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -509,6 +511,8 @@ def main(argv: list[str] | None = None) -> int:
 def _start(args) -> None:
     """The compilation cache and the imports of the verb's modules (JAX among them)."""
     warnings.simplefilter("default")
+    if args.verb in _LOOPS:
+        keep_freed_memory()  # before JAX starts its threads (malloc.py)
     if not args.no_cache and args.verb != "config-reference":
         from asphaltfit._src.compile_cache import enable_compilation_cache
 

@@ -88,11 +88,13 @@ def _reject_constant(name: str) -> float:
 
 
 # --------------------------------------------------------------------------------------- validation
-def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
+def _problems(fp: Any, names: tuple[str, ...] | None = None, sizes: tuple[int, ...] | None = None) -> list[str]:
     """Every problem with a fingerprint dict, as short phrases (empty when valid). The lengths of the
     statistics ``names`` are checked against ``stats.stat_shapes`` (default: every statistic; a
     reader passes the ones it will use, so that reading a fingerprint for its band powers does not
-    trace the steerable pyramid)."""
+    trace the steerable pyramid), at the ``sizes`` the table has (default, or when it has none of
+    them: every size; a reader at one stored size passes it: each length found costs a trace, about
+    50 ms)."""
     if not isinstance(fp, dict):
         return [f"expected a JSON object, got {type(fp).__name__}"]
     if fp.get("format") != FORMAT:
@@ -126,6 +128,7 @@ def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
     table = fp["stats"]
     if not isinstance(table, dict) or not table:
         return problems + ["'stats' must be a non-empty object {size: {name: [numbers]}}"]
+    measured = {str(s) for s in sizes or ()} & set(table)
     for key, entry in table.items():
         if not (isinstance(key, str) and key.isdigit() and int(key) > 0 and str(int(key)) == key):
             problems.append(f"stats size {key!r} is not a positive integer")
@@ -134,8 +137,11 @@ def _problems(fp: Any, names: tuple[str, ...] | None = None) -> list[str]:
             problems.append(f"stats[{key!r}] must be an object")
             continue
         known = stats_lib.AVAILABLE_STATS[kind]
+        checked = not measured or key in measured
         shapes = stats_lib.stat_shapes(
-            kind, (int(key), int(key)), tuple(n for n in entry if n in known and (names is None or n in names))
+            kind,
+            (int(key), int(key)),
+            tuple(n for n in entry if checked and n in known and (names is None or n in names)),
         )
         for name, values in entry.items():
             if name not in known or int(key) < stats_lib.MIN_SIZE[name]:
@@ -266,9 +272,11 @@ def _thumbnail(path: str | os.PathLike, image: np.ndarray, kind: str, size: int)
 
 
 # ------------------------------------------------------------------------------------------ reading
-def read_fingerprint(path: str | os.PathLike, *, names: tuple[str, ...] | None = None) -> dict:
+def read_fingerprint(
+    path: str | os.PathLike, *, names: tuple[str, ...] | None = None, sizes: tuple[int, ...] | None = None
+) -> dict:
     """Reads and validates a fingerprint JSON file (the lengths of the statistics ``names``, default
-    all of them: a reader passes the ones it uses).
+    all of them: a reader passes the ones it uses; at ``sizes``, where the file has them, else at all).
 
     Raises:
       UserError: ``path: what`` for a missing, unreadable, non-JSON, foreign, wrong-version or
@@ -285,7 +293,7 @@ def read_fingerprint(path: str | os.PathLike, *, names: tuple[str, ...] | None =
         fp = json.loads(text, parse_constant=_reject_constant)
     except ValueError as e:  # json.JSONDecodeError is a ValueError; so is our NaN rejection
         raise UserError(where, f"not valid fingerprint JSON ({str(e).splitlines()[0]})") from None
-    problems = _problems(fp, names)
+    problems = _problems(fp, names, sizes)
     if problems:
         raise UserError(where, "; ".join(problems))
     if "image" in fp:  # in memory: absolute (module docstring)

@@ -66,16 +66,18 @@ def fingerprint_kind(path: str | os.PathLike, default: str) -> str:
     return str(fp_lib.read_fingerprint(path, names=()).get("kind", default))
 
 
-def read_reference(path: str | os.PathLike, kind: str, names: tuple[str, ...] | None = None) -> Reference:
+def read_reference(
+    path: str | os.PathLike, kind: str, names: tuple[str, ...] | None = None, sizes: tuple[int, ...] | None = None
+) -> Reference:
     """Reads an image or fingerprint as a reference of ``kind`` (for a fingerprint, the lengths of the
-    statistics ``names`` are checked, default all).
+    statistics ``names`` are checked, default all, at ``sizes`` where it has them, else at every size).
 
     Raises:
       UserError: unreadable, corrupt or non-finite input, or a fingerprint of another kind.
     """
     path = Path(path)
     if is_fingerprint(path):
-        fp = fp_lib.read_fingerprint(path, names=names)
+        fp = fp_lib.read_fingerprint(path, names=names, sizes=sizes)
         if fp.get("kind") != kind:
             raise UserError(str(path), f"is a {fp.get('kind')} fingerprint, but the target's kind is {kind!r}")
         return Reference(path, kind, fingerprint=fp)
@@ -89,7 +91,7 @@ def reference_stats(path: str | os.PathLike, kind: str, size: int, names: tuple[
       UserError: a bad reference, statistics that are neither measured nor derivable at that size, or a
         non-finite statistic.
     """
-    ref = read_reference(path, kind, names)
+    ref = read_reference(path, kind, names, sizes=(int(size),))
     if ref.fingerprint is not None:
         stats = fingerprint_stats(ref, size, names, where=str(path))
     else:
