@@ -240,6 +240,8 @@ def test_read_rejects_foreign_and_corrupt_files(tmp_path, text, match):
         (lambda fp: fp.update(image_size=[64]), "image_size"),
         (lambda fp: fp["stats"]["32"]["quantiles"].pop(), "has 63 values, expected 64"),
         (lambda fp: fp["stats"]["32"].update(tilt_quantiles=[0.0] * 64), "not a height statistic"),
+        # 136 >= 128 but not a multiple of 16: the pyramid cannot halve it 4 times (it used to raise inside)
+        (lambda fp: fp["stats"].update({"136": {"ps_band_energy_db": [0.0] * 18}}), "height statistic at size 136"),
         (lambda fp: fp["stats"]["32"]["quantiles"].__setitem__(0, "x"), "list of finite numbers"),
         (lambda fp: fp["stats"].update({"abc": {}}), "not a positive integer"),
     ],

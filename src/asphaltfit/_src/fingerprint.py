@@ -144,7 +144,7 @@ def _problems(fp: Any, names: tuple[str, ...] | None = None, sizes: tuple[int, .
             tuple(n for n in entry if checked and n in known and (names is None or n in names)),
         )
         for name, values in entry.items():
-            if name not in known or int(key) < stats_lib.MIN_SIZE[name]:
+            if name not in known or not stats_lib.measurable(name, int(key)):
                 problems.append(f"stats[{key!r}]: {name!r} is not a {kind} statistic at size {key}")
             elif not (isinstance(values, list) and all(_is_number(v) for v in values)):
                 problems.append(f"stats[{key!r}][{name!r}] must be a list of finite numbers")

@@ -48,6 +48,7 @@ fingerprint, taken at that size (``references.reference_stats``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 from collections.abc import Callable
@@ -369,8 +370,11 @@ def make_fit(
     start_bases = bases  # the start's noise, for the matched tone and albedo starts only
     if start_bases is None and (("tone" in free and not cfg.tone) or "albedo" in free):
         start_bases = noise_basis(octaves(par.start(), key0), spec.height, size)[None]
-    tone0 = _matched_tone(cfg, par, targets, ref_stats, start_bases, size) if start_bases is not None else None
-    albedo0 = _matched_albedo(cfg, par, targets, ref_stats, start_bases, tone0) if start_bases is not None else None
+    tone0 = albedo0 = None
+    if start_bases is not None:  # both starts map the same start height: computed once, when one needs it
+        start_height = functools.cache(lambda: _start_height(cfg, par, start_bases))
+        tone0 = _matched_tone(cfg, par, targets, ref_stats, start_height)
+        albedo0 = _matched_albedo(cfg, par, targets, ref_stats, start_height, tone0)
     params0 = par.start(tone0, albedo0)
     tx = _optimizer(fc, steps)
 
@@ -475,7 +479,7 @@ def _start_height(cfg, par: _Parametrization, bases) -> np.ndarray:
     return (raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)
 
 
-def _matched_albedo(cfg, par: _Parametrization, targets, ref_stats, bases, tone0) -> np.ndarray | None:
+def _matched_albedo(cfg, par: _Parametrization, targets, ref_stats, start_height, tone0) -> np.ndarray | None:
     """Albedo knots whose render roughly histogram-matches the first photo reference's channels (module
     docstring); None when the albedo is not free, the config has a ramp, or no photo reference has
     channel quantiles. On the host, from the start height (the noise basis) and the shading of a flat
@@ -485,7 +489,7 @@ def _matched_albedo(cfg, par: _Parametrization, targets, ref_stats, bases, tone0
         return None
     for t, ref in zip(targets, ref_stats, strict=True):
         if t.kind == "photo" and "channel_quantiles" in ref:
-            h = _start_height(cfg, par, bases)
+            h = start_height()
             curve = tone0 if tone0 is not None else cfg.tone
             if curve is not None and len(curve) > 1:
                 h = np.interp(h, np.linspace(0, 1, len(curve)), np.asarray(curve, np.float64))  # ~ the cubic
@@ -507,14 +511,14 @@ def _matched_albedo(cfg, par: _Parametrization, targets, ref_stats, bases, tone0
     return None
 
 
-def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, bases, size: int) -> np.ndarray | None:
+def _matched_tone(cfg, par: _Parametrization, targets, ref_stats, start_height) -> np.ndarray | None:
     """Tone knots that histogram-match the start texture to the first height reference's quantiles:
     ``c_i = Q_ref(F_start(x_i))`` (Heeger and Bergen's histogram step, as a start); None without one."""
     if cfg.tone or "tone" not in par.free:
         return None
     for t, ref in zip(targets, ref_stats, strict=True):
         if t.kind == "height" and "quantiles" in ref:
-            h = np.sort(_start_height(cfg, par, bases).ravel())
+            h = np.sort(start_height().ravel())
             knots = np.linspace(0, 1, TONE_KNOTS)
             cdf = np.searchsorted(h, knots, side="right") / h.size
             q = np.asarray(ref["quantiles"], np.float64)

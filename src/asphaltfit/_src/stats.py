@@ -768,14 +768,16 @@ def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
 
 def stat_shapes(kind: str, size: tuple[int, int], which: tuple[str, ...] | None = None) -> dict[str, tuple[int, ...]]:
     """Shapes of the statistics ``which`` (default every one of ``AVAILABLE_STATS[kind]``) that an
-    image of ``size = (H, W)`` pixels allows (``MIN_SIZE``; the others are left out), found by
+    image of ``size = (H, W)`` pixels allows (:func:`measurable`; the others are left out), found by
     ``jax.eval_shape`` one statistic at a time (nothing is computed, and asking for the band powers
     does not trace the steerable pyramid)."""
     if kind not in KINDS:
         raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
     names = AVAILABLE_STATS[kind] if which is None else which
     return {
-        n: _stat_shape(kind, tuple(size), n) for n in names if n in AVAILABLE_STATS[kind] and min(size) >= MIN_SIZE[n]
+        n: _stat_shape(kind, tuple(size), n)
+        for n in names
+        if n in AVAILABLE_STATS[kind] and all(measurable(n, side) for side in size)
     }
 
 
