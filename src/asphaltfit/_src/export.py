@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -99,10 +100,32 @@ def _finish_tiled(spec, params, raw: np.ndarray, lo, hi, tile: int, on_tile=None
     row band."""
     lo_j, hi_j = jnp.float32(lo), jnp.float32(hi)
     for r0, r1 in _bands(raw.shape[0], tile):
-        raw[r0:r1] = np.asarray(finish_height(spec, params, jnp.asarray(raw[r0:r1]), lo_j, hi_j))
+        raw[r0:r1] = np.asarray(_finish_band(spec, params, jnp.asarray(raw[r0:r1]), lo_j, hi_j))
         if on_tile is not None:
             on_tile()
     return raw
+
+
+#: Each tiled pass runs one program per tile shape: eager, their few dozen operations were as many
+#: programs to trace and load on every export (about 3 s of a 512² export's 7.7 s).
+_finish_band = jax.jit(finish_height, static_argnums=0)
+
+
+@functools.partial(jax.jit, static_argnames=("stencil", "wrap", "halo", "convention"))
+def _encoded_normals(block, depth, *, stencil, wrap, halo, convention):
+    """RGB8 normals of the centre of ``block`` (a tile with a ``halo``-pixel border)."""
+    n = normal_map(block, depth=depth, stencil=stencil, wrap=wrap)[halo:-halo, halo:-halo]
+    return encode_normals(n, bits=8, convention=convention)
+
+
+@functools.partial(jax.jit, static_argnames=("level", "convention"))
+def _decoded_mip(rgb, *, level, convention):
+    """Mip level ``level`` of the float normals that RGB8 ``rgb`` decodes to."""
+    decoded = decode_normals(rgb, convention=convention, bits=8)
+    return decoded if level == 0 else mip_pyramid(decoded, levels=level + 1)[level]
+
+
+_albedo_band = jax.jit(albedo_ramp)
 
 
 def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, on_tile=None) -> np.ndarray:
@@ -110,6 +133,7 @@ def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, 
     halo."""
     n_rows, n_cols = height.shape
     halo = HALO[cfg.stencil]
+    depth = jnp.float32(cfg.depth)
     out = np.empty((n_rows, n_cols, 3), np.uint8)
 
     def index(a, b, n):
@@ -120,9 +144,9 @@ def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, 
         rows = index(r0, r1, n_rows)
         for c0, c1 in _bands(n_cols, tile):
             block = height[np.ix_(rows, index(c0, c1, n_cols))]
-            n = normal_map(jnp.asarray(block), depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
-            n = n[halo:-halo, halo:-halo]
-            out[r0:r1, c0:c1] = np.asarray(encode_normals(n, bits=8, convention=convention))
+            out[r0:r1, c0:c1] = np.asarray(
+                _encoded_normals(block, depth, stencil=cfg.stencil, wrap=cfg.wrap, halo=halo, convention=convention)
+            )
             if on_tile is not None:
                 on_tile()
     return out
@@ -133,7 +157,7 @@ def _albedo_tiled(cfg: Config, height: np.ndarray, tile: int) -> np.ndarray:
     knots = jnp.asarray(np.asarray(cfg.photo.ramp, np.float32))
     out = np.empty((*height.shape, 3), np.uint8)
     for r0, r1 in _bands(height.shape[0], max(1, tile // 4)):
-        out[r0:r1] = np.asarray(srgb_encode_u8(albedo_ramp(jnp.asarray(height[r0:r1]), knots)))
+        out[r0:r1] = srgb_encode_u8(_albedo_band(height[r0:r1], knots))
     return out
 
 
@@ -145,15 +169,12 @@ def _decoded_level(rgb: np.ndarray, level: int, convention: str, band_texels: in
     (``scene.finest_mip_level``). Each band's level is ``mip_pyramid``'s, the same means in the same
     order, so the render equals one from the full texture."""
     if level == 0:
-        return decode_normals(jnp.asarray(rgb), convention=convention, bits=8)
+        return _decoded_mip(rgb, level=0, convention=convention)
     rows, cols = rgb.shape[:2]
     step = 1 << level
     band = max(step, (band_texels // max(cols, 1)) // step * step)
-    parts = []
-    for r0 in range(0, rows, band):
-        decoded = decode_normals(jnp.asarray(rgb[r0 : r0 + band]), convention=convention, bits=8)
-        parts.append(mip_pyramid(decoded, levels=level + 1)[level])
-    return jnp.concatenate(parts, axis=0)
+    parts = [_decoded_mip(rgb[r0 : r0 + band], level=level, convention=convention) for r0 in range(0, rows, band)]
+    return parts[0] if len(parts) == 1 else jnp.concatenate(parts, axis=0)
 
 
 def _write_png(path: Path, array: np.ndarray, mode: str) -> None:

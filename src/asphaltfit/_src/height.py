@@ -237,15 +237,20 @@ def _whole_period(k: int, o: Octave, base_size: int, axis: str, stretch: float) 
 
 def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightParams:
     """Stacks octave values into traced parameter arrays."""
+    dtype = jnp.dtype(dtype)  # numpy first, then one transfer per field (no conversion program per field)
+
+    def stack(values, shape=(-1,)):
+        return jnp.asarray(np.asarray(values, np.float64).reshape(shape).astype(dtype))
+
     return HeightParams(
-        amplitude=jnp.asarray([o.amplitude for o in octaves], dtype),
-        frequency=jnp.asarray([o.frequency for o in octaves], dtype),
-        z=jnp.asarray([o.z for o in octaves], dtype),
-        offset=jnp.asarray([tuple(o.offset) for o in octaves], dtype).reshape(len(octaves), 2),
-        jitter=jnp.asarray([o.jitter for o in octaves], dtype),
-        width=jnp.asarray([o.width for o in octaves], dtype),
-        sharpness=jnp.asarray([o.sharpness for o in octaves], dtype),
-        warp=jnp.asarray([o.warp for o in octaves], dtype),
+        amplitude=stack([o.amplitude for o in octaves]),
+        frequency=stack([o.frequency for o in octaves]),
+        z=stack([o.z for o in octaves]),
+        offset=stack([tuple(o.offset) for o in octaves], (len(octaves), 2)),
+        jitter=stack([o.jitter for o in octaves]),
+        width=stack([o.width for o in octaves]),
+        sharpness=stack([o.sharpness for o in octaves]),
+        warp=stack([o.warp for o in octaves]),
     )
 
 
@@ -370,7 +375,18 @@ def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int,
       >>> octs = [Octave("3d", 1 / 64, 1.0, z=0.5), Octave("2d", 1 / 8, 0.3)]
       >>> h = height_field(height_params(octs), height_spec(octs, base_size=256), 256)
     """
-    return combine(params.amplitude, noise_basis(params, spec, shape, **window), spec.blends)
+    shape = _shape2(shape)
+    width = shape[1] if window.get("width") is None else int(window["width"])
+    r0, c0 = (jnp.int32(v) for v in window.get("origin", (0, 0)))
+    return _height_window(params, spec, r0, c0, width=width, window=shape)
+
+
+@functools.partial(jax.jit, static_argnames=("spec", "width", "window"))
+def _height_window(params: HeightParams, spec: HeightSpec, r0, c0, *, width: int, window: tuple[int, int]):
+    """``combine`` of ``_noise_window``: one program (eager, the sum of K octaves was K dispatches and
+    as many programs to load on every command)."""
+    basis = _noise_window(params, spec, r0, c0, width=width, window=window)
+    return combine(params.amplitude, basis, spec.blends)
 
 
 def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()) -> jax.Array:

@@ -23,6 +23,7 @@ windows join bit for bit.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -207,7 +208,14 @@ def texture_height(cfg, size: int | None = None, *, dtype=jnp.float32) -> jax.Ar
     """The config's [0, 1] height map at ``size`` pixels (default ``texture.size``)."""
     size = int(size or cfg.size)
     check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
-    return target_images(texture_spec(cfg), texture_params(cfg, dtype=dtype), ("height",), size)["height"]
+    return _height_image(texture_spec(cfg), texture_params(cfg, dtype=dtype), size=size)
+
+
+@functools.partial(jax.jit, static_argnames=("spec", "size"))
+def _height_image(spec: TextureSpec, params: TextureParams, *, size: int) -> jax.Array:
+    """``target_images``' height as one program (eager, its normalization and tone were some forty
+    dispatches, each a program to trace and load on every command)."""
+    return target_images(spec, params, ("height",), size)["height"]
 
 
 def texture_normals(cfg, height: jax.Array) -> jax.Array:
