@@ -162,3 +162,33 @@ def test_bad_render_size_is_one_line(tmp_path, capsys):
         code == 2
         and err.strip() == "asphaltfit: error: --render-size: expected WIDTHxHEIGHT in pixels, e.g. 640x480, got '640'"
     )
+
+
+def test_stats_guesses_the_kind_and_measures_at_the_default_sizes_the_image_holds(tmp_path, capsys):
+    """Without --kind and --sizes, stats says the kind it guessed and measures at those of 256, 512, 1024
+    the image's short side holds (a smaller image: its short side in whole 16s), saying which it left out
+    and what a fit there does; sizes given explicitly are still refused above the image, in one line."""
+    import json
+
+    import numpy as np
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    for shape, want in (((300, 280), [256]), ((40, 70), [32])):
+        path = tmp_path / f"grey_{shape[0]}.png"
+        Image.fromarray((rng.random(shape) * 255).astype(np.uint8)).save(path)
+        out = tmp_path / f"grey_{shape[0]}.json"
+        for extra, advice in (((), "measures the image upsampled"), (("--no-image",), f"--size {want[0]} or less")):
+            code, stdout, err = _run(["stats", str(path), "--out", str(out), "--quiet", *extra], capsys)
+            assert code == 0, err
+            assert sorted(int(s) for s in json.loads(out.read_text())["stats"]) == want
+            assert f"sizes {want[0]}" in stdout
+            lines = err.strip().splitlines()
+            assert len(lines) == 2 and "measured as a height (one channel)" in lines[0], err
+            left = [s for s in (256, 512, 1024) if s not in want]
+            assert lines[1].startswith(f"asphaltfit: {', '.join(map(str, left))} left out"), err
+            assert f"short side {min(shape)}" in lines[1] and advice in lines[1], err
+    code, _, err = _run(["stats", str(path), "--kind", "height", "--sizes", "64", "--out", str(out)], capsys)
+    assert code == 2 and "exceed the image's short side 40" in err and len(err.strip().splitlines()) == 1
+    code, _, err = _run(["stats", str(tmp_path / "none.png"), "--out", str(out)], capsys)
+    assert code == 2 and "image not found" in err and "Traceback" not in err

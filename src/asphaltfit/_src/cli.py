@@ -96,9 +96,17 @@ def _parser() -> argparse.ArgumentParser:
 
     s = verb("stats", "measure an image's statistics and write them as a fingerprint JSON")
     s.add_argument("image")
-    s.add_argument("--kind", choices=("height", "normal", "photo"), required=True)
+    s.add_argument(
+        "--kind",
+        choices=("height", "normal", "photo"),
+        help="what the image is (default: guessed from its colours, as fit guesses, and said in one line)",
+    )
     s.add_argument("--out", required=True, help="the fingerprint JSON to write")
-    s.add_argument("--sizes", default="256,512,1024", help="pixel sizes to measure at (default 256,512,1024)")
+    s.add_argument(
+        "--sizes",
+        help="pixel sizes to measure at (default: those of 256,512,1024 the image's short side holds, else"
+        " its short side rounded down to a multiple of 16)",
+    )
     s.add_argument("--licence", default="unknown")
     s.add_argument("--author", default="unknown")
     s.add_argument("--material", default="unknown")
@@ -347,10 +355,17 @@ def _output_file(path: str, flag: str, what: str) -> None:
 
 
 def _cmd_stats(a, interrupt) -> int:
-    from asphaltfit._src.fingerprint import fingerprint_from_image, write_fingerprint
+    from asphaltfit._src.fingerprint import DEFAULT_SIZES, fingerprint_from_image, write_fingerprint
+    from asphaltfit._src.images import guess_kind
 
-    sizes = _sizes(a.sizes)
+    sizes = None if a.sizes is None else _sizes(a.sizes)
     _output_file(a.out, "--out", "fingerprint JSON")
+    if not Path(a.image).is_file():
+        raise UserError(a.image, "image not found" if not Path(a.image).exists() else "is not a file")
+    kind = a.kind
+    if kind is None:
+        kind, why = guess_kind(a.image)
+        print(f"asphaltfit: {a.image}: measured as a {kind} ({why}); --kind overrides", file=sys.stderr)
     prov = {
         "source": os.path.basename(a.image),
         "licence": a.licence,
@@ -360,7 +375,7 @@ def _cmd_stats(a, interrupt) -> int:
     }
     fp = fingerprint_from_image(
         a.image,
-        kind=a.kind,
+        kind=kind,
         sizes=sizes,
         provenance=prov,
         convention=a.convention,
@@ -370,7 +385,20 @@ def _cmd_stats(a, interrupt) -> int:
     )
     interrupt.check()
     write_fingerprint(a.out, fp)
-    print(f"wrote {a.out} ({a.kind}, sizes {', '.join(map(str, sizes))})")
+    measured = sorted(int(k) for k in fp["stats"])
+    print(f"wrote {a.out} ({kind}, sizes {', '.join(map(str, measured))})")
+    left = [s for s in DEFAULT_SIZES if s not in measured] if sizes is None else []
+    if left:
+        print(
+            f"asphaltfit: {', '.join(map(str, left))} left out: larger than the image's short side"
+            f" {min(fp['image_size'])} (no upsampling); "
+            + (
+                f"fit with --size {max(measured)} or less (--no-image: no scan to measure)"
+                if a.no_image
+                else "a fit at such a size measures the image upsampled, which adds no detail"
+            ),
+            file=sys.stderr,
+        )
     return 0
 
 

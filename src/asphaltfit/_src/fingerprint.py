@@ -75,6 +75,8 @@ _REQUIRED = ("format", "version", "kind", "image_size", "stats", *_TEXT_FIELDS)
 _OPTIONAL = ("tile_size_m", "window", "thumbnail", "image")
 _CONVENTIONS = ("opengl", "directx")
 THUMBNAIL_SIZE = 128
+#: The sizes ``asphaltfit stats`` measures by default (those the image holds: :func:`default_sizes`).
+DEFAULT_SIZES = (256, 512, 1024)
 # A thumbnail is a preview picture: refuse to decode anything larger than a 1024-pixel scan.
 _THUMBNAIL_MAX_SIDE = 1024
 
@@ -355,7 +357,7 @@ def fingerprint_from_image(
     path: str | os.PathLike,
     *,
     kind: str,
-    sizes: Sequence[int] = (256, 512, 1024),
+    sizes: Sequence[int] | None = DEFAULT_SIZES,
     provenance: Mapping[str, Any] | None = None,
     convention: str = "opengl",
     thumbnail: int | None = THUMBNAIL_SIZE,
@@ -369,7 +371,7 @@ def fingerprint_from_image(
       path: the scan (any format ``read_image`` reads).
       kind: "height", "normal" or "photo".
       sizes: square pixel sizes, each at most the image's short side (no upsampling: it adds no
-        detail).
+        detail); ``None`` for :func:`default_sizes` of the image.
       provenance: ``source``, ``licence``, ``author``, ``material`` (strings) and optionally
         ``tile_size_m``; ``source`` defaults to the file name, the others to "unknown".
       convention: for normal maps, "opengl" or "directx".
@@ -383,7 +385,8 @@ def fingerprint_from_image(
     Returns:
       A fingerprint dict (module docstring), ready for ``write_fingerprint``.
     """
-    bar = Progress(len(set(sizes)) + 1, f"stats {Path(path).name}", enabled=progress, interrupt=interrupt)
+    count = len(set(DEFAULT_SIZES if sizes is None else sizes))  # at most, for default sizes
+    bar = Progress(count + 1, f"stats {Path(path).name}", enabled=progress, interrupt=interrupt)
     bar.phase("reading")
     with bar:
         pixels = read_image(path, kind=kind, convention=convention, rgb=kind == "photo")
@@ -396,8 +399,18 @@ def fingerprint_from_image(
     return fp
 
 
+def default_sizes(height: int, width: int) -> tuple[int, ...]:
+    """The sizes of :data:`DEFAULT_SIZES` an ``height`` x ``width`` image holds without upsampling; for a
+    smaller image, its short side rounded down to a multiple of 16 (the statistics' smallest step)."""
+    side = min(int(height), int(width))
+    fits = tuple(s for s in DEFAULT_SIZES if s <= side)
+    return fits or (max(16, side // 16 * 16),)
+
+
 def _fingerprint(path, image, kind, sizes, provenance, thumbnail, bar) -> dict:
     height, width = image.shape[:2]
+    if sizes is None:
+        sizes = default_sizes(height, width)
     too_big = [s for s in sizes if s > min(height, width)]
     if too_big:
         raise UserError(
