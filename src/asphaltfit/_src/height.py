@@ -375,18 +375,7 @@ def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int,
       >>> octs = [Octave("3d", 1 / 64, 1.0, z=0.5), Octave("2d", 1 / 8, 0.3)]
       >>> h = height_field(height_params(octs), height_spec(octs, base_size=256), 256)
     """
-    shape = _shape2(shape)
-    width = shape[1] if window.get("width") is None else int(window["width"])
-    r0, c0 = (jnp.int32(v) for v in window.get("origin", (0, 0)))
-    return _height_window(params, spec, r0, c0, width=width, window=shape)
-
-
-@functools.partial(jax.jit, static_argnames=("spec", "width", "window"))
-def _height_window(params: HeightParams, spec: HeightSpec, r0, c0, *, width: int, window: tuple[int, int]):
-    """``combine`` of ``_noise_window``: one program (eager, the sum of K octaves was K dispatches and
-    as many programs to load on every command)."""
-    basis = _noise_window(params, spec, r0, c0, width=width, window=window)
-    return combine(params.amplitude, basis, spec.blends)
+    return _combine_jit(params.amplitude, noise_basis(params, spec, shape, **window), spec.blends)
 
 
 def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()) -> jax.Array:
@@ -412,6 +401,12 @@ def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()
         term = amplitude[k] * basis[k]
         h = h + term if b == "add" else jnp.maximum(h, term) if b == "max" else jnp.minimum(h, term)
     return h
+
+
+#: ``combine`` as one program (``blends`` static), for callers outside a trace: eager, its sum of K
+#: octaves was 2K dispatches and as many programs to load on every command. The noise stays its own
+#: program (``noise_basis``), shared with the fit's.
+_combine_jit = jax.jit(combine, static_argnums=2)
 
 
 def normalize_minmax(h: jax.Array) -> jax.Array:

@@ -208,14 +208,16 @@ def texture_height(cfg, size: int | None = None, *, dtype=jnp.float32) -> jax.Ar
     """The config's [0, 1] height map at ``size`` pixels (default ``texture.size``)."""
     size = int(size or cfg.size)
     check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
-    return _height_image(texture_spec(cfg), texture_params(cfg, dtype=dtype), size=size)
+    spec, params = texture_spec(cfg), texture_params(cfg, dtype=dtype)
+    return _finished_height(spec, params, noise_basis(params.height, spec.height, size))
 
 
-@functools.partial(jax.jit, static_argnames=("spec", "size"))
-def _height_image(spec: TextureSpec, params: TextureParams, *, size: int) -> jax.Array:
-    """``target_images``' height as one program (eager, its normalization and tone were some forty
-    dispatches, each a program to trace and load on every command)."""
-    return target_images(spec, params, ("height",), size)["height"]
+@functools.partial(jax.jit, static_argnums=0)
+def _finished_height(spec: TextureSpec, params: TextureParams, basis: jax.Array) -> jax.Array:
+    """``target_images``' height from a noise basis, as one program: eager, its sum, normalization and
+    tone were some forty dispatches, each a program to trace and load on every command. The noise is
+    its own program (``noise_basis``), the one a fit of the same config compiled."""
+    return target_images(spec, params, ("height",), basis.shape[-1], basis=basis)["height"]
 
 
 def texture_normals(cfg, height: jax.Array) -> jax.Array:
