@@ -228,11 +228,16 @@ def _bilinear(flat, u, v, rows, cols, offset):
     x0, x1 = jnp.mod(x0, cols), jnp.mod(x0 + 1, cols)
     y0, y1 = jnp.mod(y0, rows), jnp.mod(y0 + 1, rows)
     base0, base1 = offset + y0 * cols, offset + y1 * cols
-    idx = jnp.stack([base0 + x0, base0 + x1, base1 + x0, base1 + x1], axis=-1)  # [h, w, 4]
-    wts = jnp.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=-1)
-    # Every index was wrapped into range above.
-    taps = flat.at[idx].get(mode="promise_in_bounds")  # [h, w, 4, C]
-    return jnp.sum(wts[..., None] * taps, axis=-2)  # not einsum: no TF32 on GPUs
+    fx, fy = fx[..., None], fy[..., None]
+    taps = [(base0 + x0, (1 - fx) * (1 - fy)), (base0 + x1, fx * (1 - fy)), (base1 + x0, (1 - fx) * fy)]
+    taps.append((base1 + x1, fx * fy))
+    # Four gathers of [h, w] rows, not one of [h, w, 4]: on XLA CPU that one took 4.6-6.6 ms for a
+    # 320 x 240 view, these 0.6 ms. Every index was wrapped into range above. Not einsum: no TF32 on GPUs.
+    out = None
+    for idx, w in taps:
+        term = w * flat.at[idx].get(mode="promise_in_bounds")  # [h, w, C]
+        out = term if out is None else out + term
+    return out
 
 
 def _sample(texture, u, v, footprint, mip_levels):
