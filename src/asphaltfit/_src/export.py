@@ -128,6 +128,16 @@ def _decoded_mip(rgb, *, level, convention):
 _albedo_band = jax.jit(albedo_ramp)
 
 
+def _coded_height(height: np.ndarray, bits: int, tile: int) -> np.ndarray:
+    """``round(clip(h, 0, 1) * (2^bits - 1))`` as uint8/uint16, row band by row band: in one piece its
+    float temporaries were two more copies of a 16384² height (2 GiB) at the export's peak."""
+    levels = float(2**bits - 1)
+    coded = np.empty(height.shape, np.uint8 if bits == 8 else np.uint16)
+    for r0, r1 in _bands(height.shape[0], tile):
+        coded[r0:r1] = np.round(np.clip(height[r0:r1], 0.0, 1.0) * levels)  # whole numbers in range: exact
+    return coded
+
+
 def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, on_tile=None) -> np.ndarray:
     """RGB8 ``encode_normals(normal_map(height))``, tile by tile with a wrapped or replicated
     halo."""
@@ -331,9 +341,7 @@ def export_textures(
             bar.phase("height")
             height = _finish_tiled(spec, params, raw, lo, hi, tile, on_tile=bar.advance)
             del raw  # normalized in place
-            levels = float(2**height_bits - 1)
-            coded = np.round(np.clip(height, 0.0, 1.0) * levels)
-            coded = coded.astype(np.uint8 if height_bits == 8 else np.uint16)
+            coded = _coded_height(height, height_bits, tile)
             bar.phase("height.png")
             _write_png(tmp["height"], coded, "L" if height_bits == 8 else "I;16")
             del coded
@@ -343,21 +351,21 @@ def export_textures(
             per = (tile / n_tile) ** 2 if tile > n_tile else 1.0  # progress units: noise tiles' worth
             bar.phase("normals")
             rgb = _normals_tiled(cfg, height, n_tile, normal_convention, on_tile=lambda: bar.advance(1 / per))
-            bar.phase("normal.png")
-            _write_png(tmp["normal"], rgb, "RGB")
-            bar.advance(n_tiles / 4)
-            if "albedo" in tmp:
+            if "albedo" in tmp:  # the last use of the float height
                 bar.phase("albedo.png")
                 _write_png(tmp["albedo"], _albedo_tiled(cfg, height, tile), "RGB")
                 level = round(255 * roughness_from_shininess(cfg.photo.shininess))
                 _write_png(tmp["roughness"], np.full((size, size), level, np.uint8), "L")
+            del height  # before encoding normal.png: at 16384², 1 GiB of the export's peak (3.1 -> 2.1 GiB)
+            bar.phase("normal.png")
+            _write_png(tmp["normal"], rgb, "RGB")
+            bar.advance(n_tiles / 4)
             if "glsl" in tmp:
                 bar.phase("glsl")
                 _write_text(
                     tmp["glsl"],
                     glsl_source(cfg, size=size, raw_range=(lo, hi), normal_convention=normal_convention),
                 )
-            del height
             # the scene, from what normal.png stores
             bar.phase("render")
             level = finest_mip_level(cfg.scene, rgb.shape[:2])
