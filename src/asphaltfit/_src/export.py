@@ -37,10 +37,11 @@ coordinates, in the same float32 arithmetic, as the full grid, so tiles join bit
 size is a multiple of 8; elsewhere a tile's last column may differ by one float32 ulp); the global
 min/max come from that first pass; the normal map is computed per tile from the finished height with a
 halo of 1 pixel (2 for the 5 x 5 stencils) taken with wrap-around (``normal.wrap = true``) or edge
-replication, so it equals ``normal_map`` of the full height. Host memory is then at most about 4 + 2 + 3
-bytes per pixel (raw/height float32, the 16-bit height PNG's pixels, normal RGB8): the height is coded to
-8/16 bits band by band and freed before ``normal.png`` is encoded; the render decodes ``normal.png``'s
-pixels band by band into the one mip level it reads (``_decoded_level``).
+replication, so it equals ``normal_map`` of the full height. Host memory peaks at about 4 + 3 bytes per
+pixel (the float32 height and the RGB8 normals, while the normals are computed; the height's 1 or 2 byte
+PNG pixels, coded band by band, exist only while ``height.png`` is written, and the float height is freed
+before ``normal.png`` is); the render decodes ``normal.png``'s pixels band by band into the one mip level
+it reads (``_decoded_level``).
 
 Atomicity: every file is first written to a temporary file in ``out_dir`` (``files.atomic_path``);
 only when all of them are complete are they renamed onto their names. An error or Ctrl-C before that
