@@ -190,5 +190,6 @@ def test_stats_guesses_the_kind_and_measures_at_the_default_sizes_the_image_hold
             assert f"short side {min(shape)}" in lines[1] and advice in lines[1], err
     code, _, err = _run(["stats", str(path), "--kind", "height", "--sizes", "64", "--out", str(out)], capsys)
     assert code == 2 and "exceed the image's short side 40" in err and len(err.strip().splitlines()) == 1
-    code, _, err = _run(["stats", str(tmp_path / "none.png"), "--out", str(out)], capsys)
-    assert code == 2 and "image not found" in err and "Traceback" not in err
+    for kind in ((), ("--kind", "height")):  # guessed or given: the reader's one line either way
+        code, _, err = _run(["stats", str(tmp_path / "none.png"), "--out", str(out), *kind], capsys)
+        assert code == 2 and "none.png: file not found" in err and len(err.strip().splitlines()) == 1, err

@@ -360,8 +360,6 @@ def _cmd_stats(a, interrupt) -> int:
 
     sizes = None if a.sizes is None else _sizes(a.sizes)
     _output_file(a.out, "--out", "fingerprint JSON")
-    if not Path(a.image).is_file():
-        raise UserError(a.image, "image not found" if not Path(a.image).exists() else "is not a file")
     kind = a.kind
     if kind is None:
         kind, why = guess_kind(a.image)

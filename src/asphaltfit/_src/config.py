@@ -86,7 +86,7 @@ import tomli_w
 from asphaltfit._src import validate
 from asphaltfit._src.bases import BASES
 from asphaltfit._src.errors import ConfigErrors, Problem, UserError
-from asphaltfit._src.height import BLENDS, HeightSpec, Octave, height_spec
+from asphaltfit._src.height import BLENDS, HeightSpec, Octave, height_spec, whole_cells
 from asphaltfit._src.normals import STENCILS
 from asphaltfit._src.photo import Photo, photo_table, read_photo
 from asphaltfit._src.scene import Scene, default_scene, read_scene, scene_table
@@ -419,9 +419,7 @@ def _check_period(
 ) -> None:
     """Checks a periodic octave's frequency as ``height_spec`` does (along one axis, ``frequency / stretch``),
     hinting the closest period that works."""
-    cells = frequency * size / stretch
-    period = int(round(cells))
-    whole = period >= 1 and abs(cells - period) <= 1e-6 * max(1.0, cells)
+    cells, period, whole = whole_cells(frequency, size, stretch)
     if whole and (not BASES[kind].even_period or period % 2 == 0):
         return
     if BASES[kind].even_period:

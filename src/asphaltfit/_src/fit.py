@@ -63,7 +63,7 @@ import optax
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
 from asphaltfit._src.errors import UserError
-from asphaltfit._src.height import HeightParams, check_aliasing, combine, height_params, noise_basis
+from asphaltfit._src.height import HeightParams, check_aliasing, combine_jit, height_params, noise_basis
 from asphaltfit._src.photo import PhotoParams, photo_params
 from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
@@ -474,8 +474,7 @@ def _start_height(cfg, par: _Parametrization, bases) -> np.ndarray:
     """The start texture's min/max-normalized raw height (float64, host) from the first noise realization:
     what the histogram-matched tone and albedo starts map."""
     amps = np.asarray(par.amplitudes0)
-    first = jax.jit(lambda a, b: combine(a, b[0], cfg.spec.blends))  # one program, not 2K eager ops
-    raw = np.asarray(first(jnp.asarray(amps / amps.sum()), bases), np.float64)
+    raw = np.asarray(combine_jit(jnp.asarray(amps / amps.sum()), bases[0], cfg.spec.blends), np.float64)
     return (raw - raw.min()) / max(raw.max() - raw.min(), 1e-30)
 
 

@@ -50,6 +50,8 @@ __all__ = [
     "height_field",
     "noise_basis",
     "combine",
+    "combine_jit",
+    "whole_cells",
     "BLENDS",
     "normalize_minmax",
     "standardize",
@@ -214,13 +216,21 @@ def height_spec(octaves: Sequence[Octave], *, base_size: int, variant: str = "gl
     )
 
 
+def whole_cells(frequency: float, base_size: int, stretch: float = 1.0) -> tuple[float, int, bool]:
+    """The rule a periodic octave obeys along one axis: ``(cells, period, whole)`` with ``cells =
+    frequency * base_size / stretch``, ``period`` its nearest integer and ``whole`` whether ``cells`` is
+    that positive integer (to 1e-6 relative). The 2D kinds also need an even period (``bases``)."""
+    cells = frequency * base_size / stretch
+    period = int(round(cells))
+    return cells, period, period >= 1 and abs(cells - period) <= 1e-6 * max(1.0, cells)
+
+
 def _whole_period(k: int, o: Octave, base_size: int, axis: str, stretch: float) -> int:
     """Periodic octave ``k``'s period along ``axis``: ``frequency * base_size / stretch`` whole cells (even
     for the hexagonal 2D lattice), or a ValueError that says which frequency would do."""
-    cells = o.frequency * base_size / stretch
-    period = int(round(cells))
+    cells, period, whole = whole_cells(o.frequency, base_size, stretch)
     along = "" if stretch == 1.0 else f" / stretch {stretch:g} (along {axis})"
-    if period < 1 or abs(cells - period) > 1e-6 * max(1.0, cells):
+    if not whole:
         raise ValueError(
             f"octave {k}: a periodic octave needs frequency * base_size{' / stretch' if along else ''} to be a"
             f" whole number of cells, got {o.frequency!r} * {base_size}{along} = {cells:g};"
@@ -375,7 +385,7 @@ def height_field(params: HeightParams, spec: HeightSpec, shape: int | tuple[int,
       >>> octs = [Octave("3d", 1 / 64, 1.0, z=0.5), Octave("2d", 1 / 8, 0.3)]
       >>> h = height_field(height_params(octs), height_spec(octs, base_size=256), 256)
     """
-    return _combine_jit(params.amplitude, noise_basis(params, spec, shape, **window), spec.blends)
+    return combine_jit(params.amplitude, noise_basis(params, spec, shape, **window), spec.blends)
 
 
 def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()) -> jax.Array:
@@ -406,7 +416,7 @@ def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()
 #: ``combine`` as one program (``blends`` static), for callers outside a trace: eager, its sum of K
 #: octaves was 2K dispatches and as many programs to load on every command. The noise stays its own
 #: program (``noise_basis``), shared with the fit's.
-_combine_jit = jax.jit(combine, static_argnums=2)
+combine_jit = jax.jit(combine, static_argnums=2)
 
 
 def normalize_minmax(h: jax.Array) -> jax.Array:

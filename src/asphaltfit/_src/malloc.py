@@ -4,16 +4,16 @@ Each step of the default fit at 512^2 asks XLA for about 67 MB of temporary buff
 it ends. glibc's malloc serves a request that large with a fresh ``mmap`` (its threshold is at most 32
 MB) and returns it with ``munmap`` on free, so every step touches 67 MB of new pages: 16,000 page faults a
 step, 2.66 million in a 150-step fit, 8.6 s of system time on two cores (``/usr/bin/time``, 2026-12-18).
-With ``mmap`` off, one arena and the heap never trimmed, freed buffers stay in the heap and the next
-step reuses them (all three are needed): 0.22
-million faults, 0.9 s of system time, and the default fit's command went from 14.7-17 s to 12.5 s (peak
-memory 577 -> 618 MB).
+With one arena, ``mmap`` off and the heap never trimmed, freed buffers stay in the heap and the next step
+reuses them (all three settings are needed): 0.13 million faults, 0.6 s of system time, the same loss;
+the default fit's warm command went from 16.7-17.1 s to 10.5 s, its peak memory from 577 to 620-670 MB
+(README, "Fit figures").
 
-:func:`keep_freed_memory` sets those two ``mallopt`` options for the rest of the process. The CLI calls
+:func:`keep_freed_memory` makes those three ``mallopt`` calls for the rest of the process. The CLI calls
 it for the verbs that loop (fit, batch) before JAX starts its threads (the memory a fit frees then stays
-with the process until it exits); a script that runs its own fit
-loop can call it first thing, or start Python with ``GLIBC_TUNABLES=glibc.malloc.arena_max=1:``
-``glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=2147483647``. Elsewhere (macOS, musl) it does nothing.
+with the process until it exits); a script that runs its own fit loop can call it first thing, or start
+Python with ``GLIBC_TUNABLES=glibc.malloc.arena_max=1:glibc.malloc.mmap_max=0:``
+``glibc.malloc.trim_threshold=2147483647``. Elsewhere (macOS, musl) it does nothing.
 """
 
 from __future__ import annotations
