@@ -40,6 +40,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from asphaltfit._src.numerics import max_last, sum_last
+
 __all__ = [
     "STENCILS",
     "Stencil",
@@ -114,11 +116,11 @@ def safe_normalize(v: jax.Array, *, fallback=None) -> jax.Array:
     """
     v = jnp.asarray(v)
     tiny = np.sqrt(np.finfo(v.dtype).tiny)
-    scale = jax.lax.stop_gradient(jnp.max(jnp.abs(v), axis=-1, keepdims=True))
+    scale = jax.lax.stop_gradient(max_last(jnp.abs(v), keepdims=True))
     ok = scale > tiny
     v_safe = jnp.where(ok, v, jnp.ones_like(v))
     u = v_safe / jnp.where(ok, scale, jnp.ones_like(scale))
-    unit = u * jax.lax.rsqrt(jnp.sum(u * u, axis=-1, keepdims=True))
+    unit = u * jax.lax.rsqrt(sum_last(u * u, keepdims=True))
     if fallback is None:
         fb = jnp.zeros_like(v)
     else:

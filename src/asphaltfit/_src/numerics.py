@@ -8,10 +8,13 @@ whose gradient would leak through the ``where``.
 
 from __future__ import annotations
 
+import functools
+import operator
+
 import jax
 import jax.numpy as jnp
 
-__all__ = ["safe_ratio", "safe_sqrt"]
+__all__ = ["max_last", "safe_ratio", "safe_sqrt", "sum_last"]
 
 
 def safe_ratio(num: jax.Array, den: jax.Array, threshold) -> jax.Array:
@@ -24,3 +27,20 @@ def safe_sqrt(x: jax.Array) -> jax.Array:
     """``sqrt(x)`` for ``x >= 0`` whose gradient is 0 (not Inf/NaN) at ``x = 0``."""
     positive = x > 0
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1)), 0)
+
+
+def sum_last(x: jax.Array, *, keepdims: bool = False) -> jax.Array:
+    """``jnp.sum(x, axis=-1)`` over a short static last axis (a 3-vector, a few lights), written as adds in
+    the reduction's own order, ``(x0 + x1) + x2``. XLA CPU ends a loop fusion at a reduction, so each
+    3-wide ``jnp.sum`` of a shading pass was its own pass over the image; adds fuse into their neighbours."""
+    if x.shape[-1] == 0:  # an empty sum, as jnp.sum gives it
+        out = jnp.zeros(x.shape[:-1], x.dtype)
+    else:
+        out = functools.reduce(operator.add, [x[..., i] for i in range(x.shape[-1])])
+    return out[..., None] if keepdims else out
+
+
+def max_last(x: jax.Array, *, keepdims: bool = False) -> jax.Array:
+    """``jnp.max(x, axis=-1)`` over a short static last axis, as elementwise maxima (see :func:`sum_last`)."""
+    out = functools.reduce(jnp.maximum, [x[..., i] for i in range(x.shape[-1])])
+    return out[..., None] if keepdims else out

@@ -40,6 +40,7 @@ import numpy as np
 
 from asphaltfit._src import shading, validate
 from asphaltfit._src.normals import safe_normalize
+from asphaltfit._src.numerics import sum_last
 
 __all__ = [
     "CAMERA_KINDS",
@@ -398,7 +399,7 @@ def _pinhole(scene, dtype):
         -back[None, None, :] + cols[None, :, None] * right[None, None, :] + rows[:, None, None] * up[None, None, :]
     )  # [h, w, 3], unnormalized ray directions
     dy = d[..., 1]
-    cos_y = dy * jax.lax.rsqrt(jnp.sum(d * d, axis=-1))  # |d| >= 1: always safe
+    cos_y = dy * jax.lax.rsqrt(sum_last(d * d))  # |d| >= 1: always safe
     hit = (cos_y < -_HORIZON_EPS) & (pos[1] > 0)
     dy_safe = jnp.where(hit, dy, -jnp.ones_like(dy))
     dist = -pos[1] / dy_safe  # ray parameter of the hit (in units of d)

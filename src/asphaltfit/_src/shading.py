@@ -25,11 +25,15 @@ Conventions (stated once, used by every function here):
 
 from __future__ import annotations
 
+import functools
+import operator
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from asphaltfit._src.normals import safe_normalize
+from asphaltfit._src.numerics import sum_last
 
 __all__ = [
     "blinn_phong",
@@ -65,12 +69,15 @@ def _lift(v, ndim: int):
 
 def _mat_vec(m, v):
     """``m [K, 3]`` times each vector of ``v [..., 3]``: ``[..., K]``, full precision anywhere."""
-    return jnp.sum(_lift(m, v.ndim + 1) * v[..., None, :], axis=-1)
+    return sum_last(_lift(m, v.ndim + 1) * v[..., None, :])
 
 
 def _weighted_sum(w, colors):
     """``sum_l w[..., l] * colors[l]`` for ``w [..., L]`` and ``colors [L, 3]``: ``[..., 3]``."""
-    return jnp.sum(w[..., :, None] * _lift(colors, w.ndim + 1), axis=-2)
+    if colors.shape[0] == 0:  # no lights
+        return jnp.zeros(w.shape[:-1] + (3,), w.dtype)
+    terms = [w[..., i, None] * _lift(colors[i], w.ndim) for i in range(colors.shape[0])]
+    return functools.reduce(operator.add, terms)  # L is static: adds fuse (numerics.sum_last)
 
 
 def tangent_to_world(n_tangent, tangent, bitangent, normal) -> jax.Array:
@@ -200,7 +207,7 @@ def blinn_specular(normal, to_view, light_dirs, light_colors, *, shininess) -> j
     cos_l, lights = _dots(normal, light_dirs)
     view = safe_normalize(jnp.broadcast_to(_lift(jnp.asarray(to_view, normal.dtype), nd), normal.shape))
     half = safe_normalize(_lift(lights, nd + 1) + view[..., None, :])  # [..., L, 3]
-    cos_h = jnp.sum(normal[..., None, :] * half, axis=-1)
+    cos_h = sum_last(normal[..., None, :] * half)
     lobe = safe_pow(jnp.maximum(cos_h, 0.0), shininess)
     lobe = jnp.where(cos_l > 0.0, lobe, jnp.zeros_like(lobe))
     colors = jnp.asarray(light_colors, normal.dtype).reshape(-1, 3)
