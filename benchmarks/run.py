@@ -346,8 +346,9 @@ def bench_scene(cfg, quick) -> list[Row]:
     outs, rows = [], []
     for eff, name in zip(sets, names, strict=True):
         sc = dataclasses.replace(base, effects=eff)
-        f = jax.jit(lambda s, n: render(s, {"normal": n}))
-        t, img = timeit(lambda: f(sc, nm))
+        # One call as a user makes it: render() runs its own two programs (the view geometry, then the
+        # shading; scene._view_geometry). Wrapped in one more jit they would be inlined into one again.
+        t, img = timeit(lambda sc=sc: render(sc, {"normal": nm}))
         outs.append(np.asarray(img))
         rows.append(Row("scene effects", name, t, names[-1], None, f"mean |img-full| ({base.width}x{base.height})"))
     for r, img in zip(rows, outs, strict=True):

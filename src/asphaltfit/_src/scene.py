@@ -288,7 +288,7 @@ def finest_mip_level(scene: Scene, texture_shape: tuple[int, int]) -> int:
     if scene.camera.kind != "pinhole" or "mipmap" not in scene.effects:
         return 0
     rows, cols = (int(v) for v in texture_shape)
-    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = jax.jit(_pinhole, static_argnums=1)(scene, jnp.float32)
+    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = _view_geometry(scene, jnp.float32)
     hit = np.asarray(hit)
     if not hit.any():
         return 0
@@ -369,7 +369,8 @@ def render(scene: Scene, textures: Mapping[str, jax.Array]) -> jax.Array:
     dtypes = [t.dtype for t in tex.values()] or [jnp.result_type(float)]
     dtype = jnp.result_type(*dtypes)
     tex = {k: t.astype(dtype) for k, t in tex.items()}
-    return _render(scene, tex, size=size, dtype=jnp.dtype(dtype))
+    view = None if scene.camera.kind == "topdown" else _view_geometry(scene, jnp.dtype(dtype))
+    return _render(scene, tex, view, size=size, dtype=jnp.dtype(dtype))
 
 
 def _vec(x, dtype):
@@ -420,8 +421,16 @@ def _pinhole(scene, dtype):
     return hit, u, v, to_view, (dudx, dvdx, dudy, dvdy)
 
 
+#: The pinhole's rays, UVs and footprint as their own program, computed once per render. The scene's
+#: numbers are traced (no retrace per camera), and inside one program XLA recomputed the rays and the
+#: bilinear weights in every consumer of the sampled textures: the diffuse road at 320 x 240 took 4.8 ms,
+#: 2.3 ms with the scene folded in as constants. XLA CPU drops ``optimization_barrier``; a program
+#: boundary keeps them computed once. Under an outer ``jit`` (a fit's loss) it is inlined again.
+_view_geometry = jax.jit(_pinhole, static_argnums=1)
+
+
 @functools.partial(jax.jit, static_argnames=("size", "dtype"))
-def _render(scene: Scene, tex, *, size, dtype):
+def _render(scene: Scene, tex, view, *, size, dtype):
     effects = scene.effects
     t_axis, b_axis, n_axis = shading.road_tangent_frame(dtype)
     if scene.camera.kind == "topdown":
@@ -431,7 +440,7 @@ def _render(scene: Scene, tex, *, size, dtype):
         to_view = n_axis
         fetch = {k: t for k, t in tex.items()}
     else:
-        hit, u, v, to_view, footprint = _pinhole(scene, dtype)
+        hit, u, v, to_view, footprint = view
         fp = footprint if "mipmap" in effects else None
         fetch = {k: _sample(t, u, v, fp, scene.mip_levels) for k, t in tex.items()}
     shape = size + (3,)
