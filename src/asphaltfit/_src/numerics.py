@@ -30,9 +30,10 @@ def safe_sqrt(x: jax.Array) -> jax.Array:
 
 
 def sum_last(x: jax.Array, *, keepdims: bool = False) -> jax.Array:
-    """``jnp.sum(x, axis=-1)`` over a short static last axis (a 3-vector, a few lights), written as adds in
-    the reduction's own order, ``(x0 + x1) + x2``. XLA CPU ends a loop fusion at a reduction, so each
-    3-wide ``jnp.sum`` of a shading pass was its own pass over the image; adds fuse into their neighbours."""
+    """``jnp.sum(x, axis=-1)`` over a short static last axis (a 3-vector, a few lights), written as adds left
+    to right, ``(x0 + x1) + x2`` (XLA's reduction may add in another order: the two differ by rounding).
+    XLA CPU ends a loop fusion at a reduction, so each 3-wide ``jnp.sum`` of a shading pass was its own
+    pass over the image; adds fuse into their neighbours."""
     if x.shape[-1] == 0:  # an empty sum, as jnp.sum gives it
         out = jnp.zeros(x.shape[:-1], x.dtype)
     else:
