@@ -512,7 +512,9 @@ _START_MODULES = {
 }
 _EXPORT_MODULES = ("asphaltfit._src.export", "asphaltfit._src.preview")  # a fit's textures and preview
 _STARTING = "asphaltfit: interrupted while starting; nothing was written"
-_LOOPS = ("fit", "batch")  # verbs whose steps allocate the same temporaries again and again (malloc.py)
+# Verbs whose steps allocate the same temporaries again and again (malloc.py); bench times the fit step and
+# the kernels as the fit command runs them (its exports and commands run in their own processes).
+_LOOPS = ("fit", "batch", "bench")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,10 +10,18 @@ the default fit's warm command went from 16.7-17.1 s to 10.5 s, its peak memory 
 (README, "Fit figures").
 
 :func:`keep_freed_memory` makes those three ``mallopt`` calls for the rest of the process. The CLI calls
-it for the verbs that loop (fit, batch) before JAX starts its threads (the memory a fit frees then stays
-with the process until it exits); a script that runs its own fit loop can call it first thing, or start
-Python with ``GLIBC_TUNABLES=glibc.malloc.arena_max=1:glibc.malloc.mmap_max=0:``
+it for the verbs that loop (fit, batch, and bench, which times the fit step and the kernels as a fit runs
+them) before JAX starts its threads (the memory a fit frees then stays with the process until it exits); a
+script that runs its own fit loop can call it first thing, or start Python with
+``GLIBC_TUNABLES=glibc.malloc.arena_max=1:glibc.malloc.mmap_max=0:``
 ``glibc.malloc.trim_threshold=2147483647``. Elsewhere (macOS, musl) it does nothing.
+
+The price is compile time: with one arena XLA's compiler threads share one heap. The default fit's step
+compiled in 4.9-7.0 s without the settings and 7.0-9.5 s with them (2026-12-18). Two or four arenas
+compiled faster and, in these runs, kept the steps' memory, but eight did not (6.8 s of system time
+again, with or without a 128 MB ``top_pad``); the likely cause is that glibc gives a thread arena's extra
+heap back once it is entirely free, whatever the trim threshold. One arena is the setting that holds on
+any machine.
 """
 
 from __future__ import annotations
