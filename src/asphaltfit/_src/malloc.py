@@ -17,7 +17,7 @@ script that runs its own fit loop can call it first thing, or start Python with
 ``glibc.malloc.trim_threshold=2147483647``. Elsewhere (macOS, musl) it does nothing.
 
 The price is compile time: with one arena XLA's compiler threads share one heap. The default fit's step
-compiled in 4.9-7.0 s without the settings and 7.0-9.5 s with them (2026-12-18). Two or four arenas
+compiled in 4.7-5.4 s without the settings and 6.6-8.9 s with them (2026-12-18). Two or four arenas
 compiled faster and, in these runs, kept the steps' memory, but eight did not (6.8 s of system time
 again, with or without a 128 MB ``top_pad``); the likely cause is that glibc gives a thread arena's extra
 heap back once it is entirely free, whatever the trim threshold. One arena is the setting that holds on
