@@ -369,7 +369,10 @@ def render(scene: Scene, textures: Mapping[str, jax.Array]) -> jax.Array:
     dtypes = [t.dtype for t in tex.values()] or [jnp.result_type(float)]
     dtype = jnp.result_type(*dtypes)
     tex = {k: t.astype(dtype) for k, t in tex.items()}
-    view = None if scene.camera.kind == "topdown" else _view_geometry(scene, jnp.dtype(dtype))
+    # The view geometry is its own program where sampled textures are shaded (_view_geometry); a render
+    # that shades none (ambient only: its normals are unused) stays one program, one dispatch.
+    shaded = "albedo" in tex or ("normal" in tex and bool({"diffuse", "specular"} & set(scene.effects)))
+    view = _view_geometry(scene, jnp.dtype(dtype)) if scene.camera.kind != "topdown" and shaded else None
     return _render(scene, tex, view, size=size, dtype=jnp.dtype(dtype))
 
 
@@ -440,7 +443,7 @@ def _render(scene: Scene, tex, view, *, size, dtype):
         to_view = n_axis
         fetch = {k: t for k, t in tex.items()}
     else:
-        hit, u, v, to_view, footprint = view
+        hit, u, v, to_view, footprint = _pinhole(scene, dtype) if view is None else view
         fp = footprint if "mipmap" in effects else None
         fetch = {k: _sample(t, u, v, fp, scene.mip_levels) for k, t in tex.items()}
     shape = size + (3,)
