@@ -25,9 +25,6 @@ Conventions (stated once, used by every function here):
 
 from __future__ import annotations
 
-import functools
-import operator
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -74,10 +71,8 @@ def _mat_vec(m, v):
 
 def _weighted_sum(w, colors):
     """``sum_l w[..., l] * colors[l]`` for ``w [..., L]`` and ``colors [L, 3]``: ``[..., 3]``."""
-    if colors.shape[0] == 0:  # no lights
-        return jnp.zeros(w.shape[:-1] + (3,), w.dtype)
-    terms = [w[..., i, None] * _lift(colors[i], w.ndim) for i in range(colors.shape[0])]
-    return functools.reduce(operator.add, terms)  # L is static: adds fuse (numerics.sum_last)
+    terms = w[..., :, None] * _lift(colors, w.ndim + 1)  # [..., L, 3]
+    return sum_last(jnp.swapaxes(terms, -1, -2))  # L is static (0 lights: zeros)
 
 
 def tangent_to_world(n_tangent, tangent, bitangent, normal) -> jax.Array:
