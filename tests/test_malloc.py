@@ -1,4 +1,5 @@
-"""malloc.keep_freed_memory: a freed 64 MB buffer is reused, not mapped afresh (counted in page faults)."""
+"""malloc.keep_freed_memory: a freed 64 MB buffer is reused, not mapped afresh (counted in page faults), both
+from Python and as a jitted program's buffers."""
 
 import subprocess
 import sys
@@ -21,8 +22,31 @@ _CHILD = textwrap.dedent(
 )
 
 
-def _faults_per_buffer(mode: str) -> tuple[str, float]:
-    out = subprocess.run([sys.executable, "-c", _CHILD, mode], capture_output=True, text=True, check=True).stdout
+# A jitted program's temporary and its output, 64 MB each (2^24 float32), allocated at every call and freed
+# when the result is dropped: XLA's buffers, allocated by whichever thread runs the program.
+_JAX_CHILD = textwrap.dedent(
+    """
+    import resource, sys
+    from asphaltfit._src.malloc import keep_freed_memory
+    took = keep_freed_memory() if sys.argv[1] == "keep" else None
+    import jax, jax.numpy as jnp
+    faults = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    f = jax.jit(lambda x: jnp.cumsum(x[::-1]) * x)
+    x = jnp.ones(1 << 24)
+    for _ in range(3):  # the heap settles
+        f(x).block_until_ready()
+    per_call = []
+    for _ in range(15):
+        before = faults()
+        f(x).block_until_ready()
+        per_call.append(faults() - before)
+    print(took, sorted(per_call)[7])  # the median: now and then the heap grows once more (fragmentation)
+    """
+)
+
+
+def _faults_per_buffer(mode: str, child: str = _CHILD) -> tuple[str, float]:
+    out = subprocess.run([sys.executable, "-c", child, mode], capture_output=True, text=True, check=True).stdout
     took, faults = out.split()
     return took, float(faults)
 
@@ -35,3 +59,15 @@ def test_a_freed_buffer_is_reused_instead_of_mapped_again():
         pytest.skip("this libc has no mallopt (not glibc)")
     assert default > 8000  # 16,384 pages of 4 KB: each buffer mapped afresh (measured 16,386)
     assert kept < 100  # measured 0.8
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="mallopt is glibc's (Linux)")
+def test_a_jitted_programs_freed_buffers_are_reused():
+    """The fit step's case: XLA's buffers come from the thread that runs the program, which is the caller's
+    (main heap) only with JAX's CPU programs running inline (malloc.py)."""
+    took, kept = _faults_per_buffer("keep", _JAX_CHILD)
+    _, default = _faults_per_buffer("default", _JAX_CHILD)
+    if took != "True":
+        pytest.skip("this libc has no mallopt (not glibc)")
+    assert default > 16000  # two buffers of 16,384 pages mapped afresh each call (measured 33,864)
+    assert kept < 100  # measured 0-2

@@ -540,7 +540,7 @@ def _start(args) -> None:
     """The compilation cache and the imports of the verb's modules (JAX among them)."""
     warnings.simplefilter("default")
     if args.verb in _LOOPS:
-        keep_freed_memory()  # before JAX starts its threads (malloc.py)
+        keep_freed_memory()  # before JAX creates its CPU client (malloc.py)
     if not args.no_cache and args.verb != "config-reference":
         from asphaltfit._src.compile_cache import enable_compilation_cache
 

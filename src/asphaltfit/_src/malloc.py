@@ -4,24 +4,30 @@ Each step of the default fit at 512^2 asks XLA for about 67 MB of temporary buff
 it ends. glibc's malloc serves a request that large with a fresh ``mmap`` (its threshold is at most 32
 MB) and returns it with ``munmap`` on free, so every step touches 67 MB of new pages: 16,000 page faults a
 step, 2.66 million in a 150-step fit, 8.6 s of system time on two cores (``/usr/bin/time``, 2026-12-18).
-With one arena, ``mmap`` off and the heap never trimmed, freed buffers stay in the heap and the next step
-reuses them (all three settings are needed): 0.13 million faults, 0.6 s of system time, the same loss;
-the default fit's warm command went from 16.7-17.1 s to 10.5 s, its peak memory from 577 to 620-670 MB
-(README, "Fit figures").
 
-:func:`keep_freed_memory` makes those three ``mallopt`` calls for the rest of the process. The CLI calls
-it for the verbs that loop (fit, batch, and bench, which times the fit step and the kernels as a fit runs
-them) before JAX starts its threads (the memory a fit frees then stays with the process until it exits); a
-script that runs its own fit loop can call it first thing, or start Python with
-``GLIBC_TUNABLES=glibc.malloc.arena_max=1:glibc.malloc.mmap_max=0:``
-``glibc.malloc.trim_threshold=2147483647``. Elsewhere (macOS, musl) it does nothing.
+:func:`keep_freed_memory` keeps them, with three settings for the rest of the process:
 
-The price is compile time: with one arena XLA's compiler threads share one heap. The default fit's step
-compiled in 4.7-5.4 s without the settings and 6.6-8.9 s with them (2026-12-18). Two or four arenas
-compiled faster and, in these runs, kept the steps' memory, but eight did not (6.8 s of system time
-again, with or without a 128 MB ``top_pad``); the likely cause is that glibc gives a thread arena's extra
-heap back once it is entirely free, whatever the trim threshold. One arena is the setting that holds on
-any machine.
+* ``mmap`` off and the heap never trimmed (two ``mallopt`` calls): a freed buffer stays in its heap and the
+  next step's request reuses it;
+* JAX runs each CPU program inline, on the thread that calls it (``jax_cpu_enable_async_dispatch`` off),
+  so the step's buffers are allocated by the Python thread, from glibc's main heap. By default JAX hands
+  the call to a worker thread, and a worker allocates from a thread arena of its own, whose heaps hold at
+  most 64 MB: the 67 MB request is mapped afresh whatever the ``mallopt`` settings. The fit loop waits for
+  each step's metrics anyway, so running inline costs it nothing.
+
+Either part alone leaves the 2.66 million faults (the default fit, warm cache, two runs each, 2026-12-18).
+Both give 0.13 million, 0.5 s of system time and the same loss: the warm command 14.2-14.9 s -> 10.1-10.4
+s, peak memory 555-630 MB.
+
+Until 2026-12-18 the settings were one arena (``M_ARENA_MAX`` 1) with ``mmap`` off and no trim. That keeps
+the memory too, but XLA's compiler threads then share one heap: the step compiled in 7.6-9.7 s instead of
+6.2-6.3 s. The first run of the default fit (empty cache, three runs alternating) took 20.4-21.2 s with
+one arena and 18.2-19.0 s with these settings, its warm run the same 10.1-10.4 s.
+
+The CLI calls :func:`keep_freed_memory` for the verbs that loop (fit, batch, and bench, which times the
+fit step and the kernels as a fit runs them) before JAX creates its CPU client (JAX reads the dispatch
+setting then; the memory a fit frees stays with the process until it exits). A script that runs its own
+fit loop can call it first thing. Elsewhere (macOS, musl) it does nothing.
 """
 
 from __future__ import annotations
@@ -34,11 +40,12 @@ __all__ = ["keep_freed_memory"]
 
 _M_TRIM_THRESHOLD = -1  # glibc malloc.h: free memory at the heap's top beyond this goes back to the system
 _M_MMAP_MAX = -4  # the most mmap'd chunks at once (0: never mmap)
-_M_ARENA_MAX = -8  # the most arenas (1: every thread allocates from the main heap)
 
 
 def keep_freed_memory() -> bool:
-    """Makes glibc's malloc keep freed memory for reuse (module docstring); True where it took effect."""
+    """Makes glibc's malloc keep the fit's freed buffers for reuse (module docstring): ``mmap`` off, no
+    trim, and JAX's CPU programs run inline. Call it before JAX's first computation. True where it took
+    effect (glibc); elsewhere it changes nothing."""
     if not sys.platform.startswith("linux"):
         return False
     try:
@@ -47,5 +54,9 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):  # not glibc
         return False
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    settings = ((_M_ARENA_MAX, 1), (_M_MMAP_MAX, 0), (_M_TRIM_THRESHOLD, 2**31 - 1))
-    return all([bool(mallopt(option, value)) for option, value in settings])
+    if not all([bool(mallopt(option, value)) for option, value in ((_M_MMAP_MAX, 0), (_M_TRIM_THRESHOLD, 2**31 - 1))]):
+        return False
+    import jax  # here, not at the top: the command line imports this module before JAX (cli.py)
+
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
+    return True
