@@ -2,7 +2,9 @@
 
 One persistent compilation cache for the whole run, in a temporary folder: the xdist workers and the
 command-line subprocesses inherit it through ``ASPHALTFIT_CACHE_DIR``, so a program one of them compiled
-is loaded by the others instead of compiled again (never the user's ``~/.cache``). Set
+is loaded by the others instead of compiled again (never the user's ``~/.cache``). Every program is kept,
+however fast it compiled: the eager operations' small programs recur across test files, and loading one
+is faster than compiling it again (suite CPU 16:36 -> 15:41 min, 2026-12-18). Set
 ``ASPHALTFIT_TEST_CACHE_DIR`` to keep the cache between runs, ``ASPHALTFIT_TEST_NO_CACHE=1`` to run
 without one (as a first run of every command would).
 """
@@ -28,7 +30,7 @@ elif "PYTEST_XDIST_WORKER" not in os.environ:  # the controller (or a run withou
     os.environ["ASPHALTFIT_CACHE_DIR"] = _kept or _OWN_CACHE
 if os.environ.get("ASPHALTFIT_TEST_NO_CACHE") != "1":
     os.environ.pop("ASPHALTFIT_NO_CACHE", None)
-    enable_compilation_cache(os.environ["ASPHALTFIT_CACHE_DIR"])
+    enable_compilation_cache(os.environ["ASPHALTFIT_CACHE_DIR"], min_compile_seconds=0.0)
 
 
 def pytest_unconfigure(config):

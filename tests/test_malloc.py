@@ -22,8 +22,9 @@ _CHILD = textwrap.dedent(
 )
 
 
-# A jitted program's temporary and its output, 64 MB each (2^24 float32), allocated at every call and freed
-# when the result is dropped: XLA's buffers, allocated by whichever thread runs the program.
+# A jitted program's output, 64 MB (2^24 float32), allocated at every call and freed when the result is
+# dropped: an XLA buffer, allocated by whichever thread runs the program (a thread arena's heaps hold at most
+# 64 MB, so there it is mapped afresh whatever the mallopt settings).
 _JAX_CHILD = textwrap.dedent(
     """
     import resource, sys
@@ -31,7 +32,7 @@ _JAX_CHILD = textwrap.dedent(
     took = keep_freed_memory() if sys.argv[1] == "keep" else None
     import jax, jax.numpy as jnp
     faults = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    f = jax.jit(lambda x: jnp.cumsum(x[::-1]) * x)
+    f = jax.jit(lambda x: x[::-1] * 2.0)
     x = jnp.ones(1 << 24)
     for _ in range(3):  # the heap settles
         f(x).block_until_ready()
@@ -69,5 +70,5 @@ def test_a_jitted_programs_freed_buffers_are_reused():
     _, default = _faults_per_buffer("default", _JAX_CHILD)
     if took != "True":
         pytest.skip("this libc has no mallopt (not glibc)")
-    assert default > 16000  # two buffers of 16,384 pages mapped afresh each call (measured 33,864)
+    assert default > 8000  # 16,384 pages mapped afresh each call (measured 16,385); mmap off alone: the same
     assert kept < 100  # measured 0-2

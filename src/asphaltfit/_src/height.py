@@ -419,6 +419,7 @@ def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()
 combine_jit = jax.jit(combine, static_argnums=2)
 
 
+@jax.jit
 def normalize_minmax(h: jax.Array) -> jax.Array:
     """Maps ``h`` to [0, 1] by its min and range, as the original did; a flat field maps to zeros.
 
@@ -442,6 +443,7 @@ def normalize_minmax(h: jax.Array) -> jax.Array:
     return jnp.clip(safe_ratio(h - lo, hi - lo, tiny), 0.0, 1.0)
 
 
+@jax.jit
 def standardize(h: jax.Array) -> jax.Array:
     """``(h - mean) / std`` with a guarded division (zeros for a flat field).
 
@@ -456,6 +458,7 @@ def standardize(h: jax.Array) -> jax.Array:
     return safe_ratio(d, jnp.where(var > tiny * tiny, sd, 0.0), tiny)
 
 
+@functools.partial(jax.jit, static_argnames=("bits",))
 def quantize(h: jax.Array, *, bits: int = 8) -> jax.Array:
     """Rounds [0, 1] heights to ``bits``-bit levels (x255 or x65535) with a straight-through gradient.
 

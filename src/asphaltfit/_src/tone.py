@@ -27,6 +27,8 @@ at most ``2 / f``.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -56,6 +58,7 @@ def tangents(curve):
     return xp.concatenate([d[:1], inner, d[-1:]])
 
 
+@jax.jit
 def apply_tone(h: jax.Array, curve: jax.Array) -> jax.Array:
     """Maps [0, 1] heights through the monotone cubic with outputs ``curve`` at even knots (module docstring)."""
     k = curve.shape[0]
@@ -75,6 +78,7 @@ def apply_tone(h: jax.Array, curve: jax.Array) -> jax.Array:
     return h00 * c[i] + h10 * m[i] + h01 * c[i + 1] + h11 * m[i + 1]
 
 
+@functools.partial(jax.jit, static_argnames=("floor",))
 def curve_from_logits(logits: jax.Array, *, floor: float = SLOPE_FLOOR) -> jax.Array:
     """``K + 1`` unconstrained logits -> ``K`` increasing knot outputs inside [0, 1], secants floored."""
     w = jax.nn.softmax(logits)
@@ -96,6 +100,7 @@ def logits_from_curve(curve, *, floor: float = SLOPE_FLOOR) -> np.ndarray:
     return np.log(w / w.sum())
 
 
+@jax.jit
 def roughness(curve: jax.Array) -> jax.Array:
     """``mean_i (log d_{i+1} - log d_i)^2`` over the secants ``d_i`` of ``curve``: 0 for a curve of constant
     slope, large for a staircase of steep and flat segments (which makes plateaus with speckled edges even
