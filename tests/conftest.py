@@ -1,6 +1,4 @@
 """Strict numerics for every test: rank promotion raises, so shape bugs cannot hide behind broadcasting.
-The tests run with the XLA flags the command line sets (``repeatable.py``), in-process and in the
-command-line subprocesses alike.
 
 One persistent compilation cache for the whole run, in a temporary folder: the xdist workers and the
 command-line subprocesses inherit it through ``ASPHALTFIT_CACHE_DIR``, so a program one of them compiled
@@ -16,14 +14,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from asphaltfit._src.repeatable import repeatable_reductions
+import jax
+import pytest
 
-repeatable_reductions()  # the XLA flags the command line runs with (and keys its cache programs by)
-
-import jax  # noqa: E402 (after the XLA flags)
-import pytest  # noqa: E402
-
-from asphaltfit._src.compile_cache import enable_compilation_cache  # noqa: E402
+from asphaltfit._src.compile_cache import enable_compilation_cache
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 

@@ -30,7 +30,6 @@ from asphaltfit import __version__
 from asphaltfit._src import files, interrupts
 from asphaltfit._src.errors import ConfigErrors, UserError
 from asphaltfit._src.malloc import keep_freed_memory
-from asphaltfit._src.repeatable import repeatable_reductions
 
 # Each verb's examples, run in this order in a fresh clone by tests/test_examples.py (exit 0, no
 # warning): every path they read is in the repository or written by an earlier example.
@@ -540,7 +539,6 @@ def main(argv: list[str] | None = None) -> int:
 def _start(args) -> None:
     """The compilation cache and the imports of the verb's modules (JAX among them)."""
     warnings.simplefilter("default")
-    repeatable_reductions()  # before JAX starts its backend (repeatable.py)
     if args.verb in _LOOPS:
         keep_freed_memory()  # before JAX creates its CPU client (malloc.py)
     if not args.no_cache and args.verb != "config-reference":
