@@ -16,8 +16,8 @@ step, 2.66 million in a 150-step fit, 8.6 s of system time on two cores (``/usr/
   each step's metrics anyway, so running inline costs it nothing.
 
 Either part alone leaves the 2.66 million faults (the default fit, warm cache, two runs each, 2026-12-18).
-Both give 0.13 million, 0.5 s of system time and the same loss: the warm command 14.2-14.9 s -> 10.1-10.4
-s, peak memory 555-630 MB.
+Both give 0.13 million, 0.5 s of system time and the same loss: the warm command 14.3-14.9 s -> 10.1-10.4
+s, peak memory 581-584 MB -> 631 MB.
 
 Until 2026-12-18 the settings were one arena (``M_ARENA_MAX`` 1) with ``mmap`` off and no trim. That keeps
 the memory too, but XLA's compiler threads then share one heap: the step compiled in 7.6-9.7 s instead of
