@@ -545,6 +545,15 @@ def test_gradients_match_finite_differences():
                 check_grads(f, (image,), order=1, modes=("rev",), eps=1e-8, atol=1e-5, rtol=1e-5)
 
 
+def test_blur_and_slope_gradients_match_finite_differences():
+    """The periodic filters carry hand-written adjoints (the blur is its own; a filter's is its reversed
+    taps): checked through the whole statistic, at 64 x 48 (3 pyramid levels, not square)."""
+    with jax.enable_x64(True):
+        h = jnp.asarray(smooth_random(np.random.default_rng(12), (64, 48), np.float64))
+        check_grads(S.pyramid_moments, (h,), order=1, modes=("rev",), eps=1e-6, atol=1e-6, rtol=1e-6)
+        check_grads(S.slope_magnitude, (h,), order=1, modes=("rev",), eps=1e-6, atol=1e-7, rtol=1e-6)
+
+
 # ----------------------------------------------------------------------------- sizes and validation
 def test_small_images_allowed_where_the_statistic_allows():
     tiny = jnp.asarray([[0.5]])

@@ -11,6 +11,7 @@ import pytest
 from helpers import DTYPES, finite, precision
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jax.test_util import check_grads
 
 from asphaltfit._src.tone import SLOPE_FLOOR, apply_tone, curve_from_logits, logits_from_curve
 
@@ -169,6 +170,29 @@ def test_gradients_finite_at_knots_ends_outside_and_for_flat_user_curves(dtype):
     assert finite(dh) and finite(dc) and finite(d_logits)
     np.testing.assert_array_equal(np.asarray(dh)[knots : knots + 2], 0.0)  # clamped outside [0, 1]
     assert np.asarray(dh).min() >= -1e-6  # a monotone curve never slopes down
+
+
+def test_gradients_match_finite_differences_and_the_plain_formula():
+    """``apply_tone``'s hand-written gradient (one scatter over the segments, ``tone._hermite_bwd``)
+    against float64 central differences, and against JAX's own transpose of the spline written with
+    gathers. Heights away from the knots (where the spline is C1 but the segment switches) and from
+    0 and 1 (where the clip has a kink); one below 0 and one above 1 (slope 0 there)."""
+    from asphaltfit._src import tone
+
+    rng = np.random.default_rng(21)
+    with jax.enable_x64(True):
+        curve = jnp.asarray(np.sort(rng.random(9)))
+        h = jnp.asarray(np.concatenate([(np.arange(40) + rng.uniform(0.2, 0.8, 40)) / 40, [-0.3, 1.4]]))
+        check_grads(apply_tone, (h, curve), order=1, modes=("rev",), eps=1e-6, atol=1e-7, rtol=1e-6)
+
+        def plain(hh, c):
+            return tone._hermite_eval(hh, c, tone.tangents(c) / (c.shape[0] - 1))[0]
+
+        g = jnp.asarray(rng.standard_normal(h.shape))
+        ours = jax.vjp(apply_tone, h, curve)[1](g)
+        theirs = jax.vjp(plain, h, curve)[1](g)
+    for a, b in zip(ours, theirs, strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
 
 
 @jax.jit

@@ -415,12 +415,14 @@ def pyramid_moments(image: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     return jnp.stack(var_db), jnp.stack(skew), jnp.stack(kurt)
 
 
+@jax.custom_vjp
 def _blur(image: jax.Array) -> jax.Array:
     """Separable periodic binomial blur ``[1, 4, 6, 4, 1] / 16`` along both axes.
 
     One 2-pixel wrap-around pad of the whole image, then 5 static slices along each axis (XLA fuses
     them); 2.5x faster to run than a sum of ``jnp.roll`` s and quicker to compile than two wrapped
-    passes.
+    passes. The kernel is symmetric, so the blur is its own adjoint: its gradient is the blur of the
+    cotangent (``_blur_vjp``), one fused pass, where JAX's transpose of the slices was 10 padded copies.
     """
     height, width = image.shape
     padded = jnp.pad(image, 2, mode="wrap")
@@ -428,17 +430,37 @@ def _blur(image: jax.Array) -> jax.Array:
     return sum(c * rows[:, j : j + width] for j, c in enumerate(_BINOMIAL))
 
 
+def _blur_vjp(_, g):
+    return (_blur(g),)
+
+
+_blur.defvjp(lambda image: (_blur(image), None), _blur_vjp)
+
+
 def _periodic_filter(image: jax.Array, taps: tuple[float, ...], *, axis: int) -> jax.Array:
     """``out[i] = sum_j taps[j] image[i + j - r]`` along ``axis``, indices wrapping;
     ``len(taps) = 2r + 1`` odd.
 
-    One wrap-around pad and ``len(taps)`` static slices (XLA fuses them into one loop).
+    One wrap-around pad and ``len(taps)`` static slices (XLA fuses them into one loop). Its adjoint is
+    the same filter with the taps reversed, which is what its gradient computes (one fused pass; JAX's
+    transpose of the slices was one padded copy per tap).
     """
+    return _correlate(image, tuple(taps), axis)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(1, 2))
+def _correlate(image: jax.Array, taps: tuple[float, ...], axis: int) -> jax.Array:
     n = image.shape[axis]
     r = len(taps) // 2
     take = functools.partial(lax.slice_in_dim, axis=axis)
     padded = jnp.concatenate([take(image, n - r, n), image, take(image, 0, r)], axis=axis)
     return sum(c * take(padded, j, j + n) for j, c in enumerate(taps) if c != 0)
+
+
+_correlate.defvjp(
+    lambda image, taps, axis: (_correlate(image, taps, axis), None),
+    lambda taps, axis, _, g: (_correlate(g, taps[::-1], axis),),
+)
 
 
 # -------------------------------------------------------------------------------------- entry point

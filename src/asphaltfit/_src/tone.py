@@ -65,17 +65,53 @@ def apply_tone(h: jax.Array, curve: jax.Array) -> jax.Array:
     c = curve.astype(h.dtype)
     if k == 1:
         return jnp.broadcast_to(c[0], h.shape)
-    m = tangents(c) / (k - 1)  # per knot spacing
+    return _hermite(h, c, tangents(c) / (k - 1))  # tangents per knot spacing
+
+
+def _hermite_eval(h, c, m):
+    """The cubic Hermite spline through ``(i / (K - 1), c_i)`` with slopes ``m_i`` per knot spacing, at
+    ``clip(h, 0, 1)``; also the segment index ``i`` and the four basis weights ``(h00, h10, h01, h11)``."""
+    k = c.shape[0]
     x = jnp.clip(h, 0.0, 1.0) * (k - 1)
     i = jnp.clip(jnp.floor(x), 0, k - 2).astype(jnp.int32)
     t = x - i.astype(x.dtype)
     t2 = t * t
     t3 = t2 * t
-    h00 = 2 * t3 - 3 * t2 + 1
-    h10 = t3 - 2 * t2 + t
-    h01 = -2 * t3 + 3 * t2
-    h11 = t3 - t2
-    return h00 * c[i] + h10 * m[i] + h01 * c[i + 1] + h11 * m[i + 1]
+    weights = (2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2)
+    knots = (c[i], m[i], c[i + 1], m[i + 1])
+    return sum(w * v for w, v in zip(weights, knots, strict=True)), i, weights
+
+
+@jax.custom_vjp
+def _hermite(h, c, m):
+    return _hermite_eval(h, c, m)[0]
+
+
+def _hermite_fwd(h, c, m):
+    return _hermite(h, c, m), (h, c, m)
+
+
+def _hermite_bwd(res, g):
+    """The gradient JAX would take, with the knots' part as one 4-wide scatter-add over the segments.
+
+    JAX's own transpose of the four gathers ``c[i], m[i], c[i+1], m[i+1]`` is four scatter-adds, and
+    XLA recomputed the whole upstream cotangent ``g`` inside each of them (4 passes of about 2.5 ms at
+    512^2 in the fit step). Here ``g`` arrives materialized and is read by one fused loop.
+    """
+    h, c, m = res
+    k = c.shape[0]
+    _, h_vjp = jax.vjp(lambda hh: _hermite_eval(hh, c, m)[0], h)
+    (dh,) = h_vjp(g)
+    _, i, weights = _hermite_eval(h, c, m)
+    per_segment = (
+        jnp.zeros((k - 1, 4), g.dtype).at[i.reshape(-1)].add(jnp.stack([w * g for w in weights], -1).reshape(-1, 4))
+    )
+    dc = jnp.zeros(k, g.dtype).at[:-1].add(per_segment[:, 0]).at[1:].add(per_segment[:, 2])
+    dm = jnp.zeros(k, g.dtype).at[:-1].add(per_segment[:, 1]).at[1:].add(per_segment[:, 3])
+    return dh, dc.astype(c.dtype), dm.astype(m.dtype)
+
+
+_hermite.defvjp(_hermite_fwd, _hermite_bwd)
 
 
 @functools.partial(jax.jit, static_argnames=("floor",))
