@@ -152,6 +152,36 @@ def test_random_realizations_differ_per_step_but_compile_once():
     assert fit.step._cache_size() == 1
 
 
+def test_several_realizations_are_each_compared_once_per_cycle():
+    """With R fixed realizations every R consecutive steps compare each once: the loss of one unchanged
+    state then takes R distinct values, the same R in every cycle. The step picks the realization from
+    the step count alone (a resumed fit draws what the uninterrupted one did), with one compiled step;
+    ``fit.loss``, which draws inside the program, sees the same realizations."""
+    count = 3
+    cfg = _with_target(_cfg(realization="several", realizations=count))
+    fit = make_fit(cfg, ref_stats=[_stats_of(cfg)])
+    state = fit.init()
+    losses = [float(fit.step(state._replace(step=jnp.int32(s)))[1]["loss"]) for s in range(2 * count)]
+    first, second = np.sort(losses[:count]), np.sort(losses[count:])
+    assert np.diff(first).min() > 1e-3 * first.max(), first  # three realizations, three losses
+    np.testing.assert_array_equal(first, second)
+    assert fit.step._cache_size() == 1
+    for seed in range(3):  # another program (no gradient), so float32 sums round differently: ~3e-5
+        value, _ = fit.loss(state.params, jax.random.PRNGKey(seed))
+        assert np.abs(first - float(value)).min() <= 1e-4 * first.max(), (float(value), first)
+
+
+def test_realization_order_is_a_shuffle_per_cycle():
+    from asphaltfit._src.fit import realization_index
+
+    orders = {seed: [[realization_index(seed, c * 5 + i, 5) for i in range(5)] for c in range(6)] for seed in range(4)}
+    for seed, cycles in orders.items():
+        assert all(sorted(c) == list(range(5)) for c in cycles), cycles  # each realization once a cycle
+        assert len({tuple(c) for c in cycles}) > 1  # in an order drawn per cycle
+        assert cycles == [[realization_index(seed, c * 5 + i, 5) for i in range(5)] for c in range(6)]
+    assert len({tuple(map(tuple, c)) for c in orders.values()}) == 4  # and per seed
+
+
 def test_float32_and_float64_fits_agree():
     # Short, gentle runs follow the same trajectory to float32 rounding. Long runs with a decaying
     # learning rate settle at the same optimum (with a constant rate Adam keeps oscillating around it by

@@ -89,6 +89,25 @@ def test_blends_match_a_float64_fold_and_keep_gradients_finite(blends):
         assert np.abs(got - np.tensordot(amps, basis, axes=1)).max() > 1e-3
 
 
+def test_sum_gradient_matches_finite_differences_and_is_the_same_once_vmapped():
+    """The all-add sum has a hand-written gradient (one reduction per octave, ``height._weighted_sum``):
+    against float64 central differences in both the amplitudes and the basis; and vmapped over amplitudes
+    it sums in the same order, so a batch of fits takes the very steps each would take alone."""
+    from jax.test_util import check_grads
+
+    rng = np.random.default_rng(8)
+    basis = rng.uniform(-1, 1, (3, 12, 10))
+    weight = rng.standard_normal((12, 10))
+    with jax.enable_x64():
+        loss = lambda a, b: jnp.sum(jnp.sin(af.combine(a, b)) * weight)  # noqa: E731
+        check_grads(loss, (jnp.asarray([0.7, -0.2, 1.3]), jnp.asarray(basis)), order=1, modes=("rev",), eps=1e-6)
+    amps = jnp.asarray(rng.random((4, 3)), jnp.float32)
+    b32 = jnp.asarray(basis, jnp.float32)
+    grad = jax.grad(lambda a: jnp.sum(jnp.sin(af.combine(a, b32)) * weight.astype(np.float32)))
+    one_by_one = np.stack([np.asarray(grad(a)) for a in amps])
+    np.testing.assert_array_equal(np.asarray(jax.vmap(grad)(amps)), one_by_one)
+
+
 def test_all_add_blends_are_the_sum_and_one_spec():
     octs = [Octave("2d", 1 / 8, 1.0), Octave("2d", 1 / 4, 0.5, blend="add")]
     assert af.height_spec(octs, base_size=32) == af.height_spec(octs[:1] + [Octave("2d", 1 / 4, 0.5)], base_size=32)

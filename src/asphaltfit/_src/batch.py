@@ -161,8 +161,11 @@ def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, d
     states = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *starts)
     states, refs = jax.device_put((states, refs), sharding)
     # shard_map: each device steps its own slice of references (vmapped); no cross-device collectives.
+    # check_vma off: the octave sum's hand-written gradient (height._weighted_sum) returns a cotangent
+    # for the noise basis that varies over the batch while the basis, a constant here, does not; the
+    # check refuses that type, and nothing reads the cotangent.
     spec = PartitionSpec("batch")
-    local = jax.shard_map(jax.vmap(first.step_refs), mesh=mesh, in_specs=(spec, spec), out_specs=spec)
+    local = jax.shard_map(jax.vmap(first.step_refs), mesh=mesh, in_specs=(spec, spec), out_specs=spec, check_vma=False)
     step = jax.jit(local, in_shardings=(sharding, sharding), out_shardings=sharding)
     total = jnp.int32(steps)
 

@@ -50,7 +50,7 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
                                   # targets), "shape" (jitter, width, sharpness, warp of the structure
                                   # layers), and for photos "light_direction", "ambient", "diffuse",
                                   # "specular", "shininess", "albedo" (not with "diffuse": confounded)
-    realization = "fixed"         # "fixed" | "several" (a few noise realizations, one drawn per step) | "random"
+    realization = "fixed"         # "fixed" | "several" (a few noise realizations, in turn, shuffled) | "random"
     realizations = 4              # how many, for "several": the fit matches their expected statistics
     seed = 0
     checkpoint_seconds = 5.0

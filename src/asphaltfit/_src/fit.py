@@ -362,12 +362,15 @@ def make_fit(
     count = fc.realizations if fc.realization == "several" else 1
     offsets = par.realization_offsets(count, fc.seed)
     key0 = jax.random.PRNGKey(0)
-    bases = None  # (R, K, size, size): the noise of each fixed realization, computed once
+    each = None  # R arrays (K, size, size): the noise of each fixed realization, computed once
     octaves = jax.jit(par.octaves)  # eager, its few dozen small ops cost about 0.25 s a call (dispatch)
     if not moves_noise and not par.random_realization:
         start = par.start()
-        bases = jnp.stack([noise_basis(octaves(start, key0, o), spec.height, size) for o in offsets])
-    start_bases = bases  # the start's noise, for the matched tone and albedo starts only
+        each = tuple(noise_basis(octaves(start, key0, o), spec.height, size) for o in offsets)
+    # (R, K, size, size), stacked only where a caller steps without choosing the realization itself
+    # (``loss``, a vmapped ``step_refs``): ``step`` passes one of ``each``
+    stacked = functools.cache(lambda: None if each is None else _stack_now(each))
+    start_bases = each  # the start's noise, for the matched tone and albedo starts only
     if start_bases is None and (("tone" in free and not cfg.tone) or "albedo" in free):
         start_bases = noise_basis(octaves(par.start(), key0), spec.height, size)[None]
     tone0 = albedo0 = None
@@ -380,9 +383,11 @@ def make_fit(
 
     def images(p, key, fixed_bases, which=kinds):
         tp = par.texture(p, key)
-        if fixed_bases is not None:
-            r = jax.random.randint(key, (), 0, count) if count > 1 else 0
-            basis = jax.lax.dynamic_index_in_dim(fixed_bases, r, keepdims=False)  # fused into combine
+        if fixed_bases is not None and fixed_bases.ndim == 3:  # the realization, chosen by the caller
+            basis = fixed_bases
+        elif fixed_bases is not None:  # (R, K, ...): one drawn by the key (copied: XLA's reductions
+            r = jax.random.randint(key, (), 0, count) if count > 1 else 0  # cannot fuse the slice)
+            basis = jax.lax.dynamic_index_in_dim(fixed_bases, r, keepdims=False)
         elif moves_noise:
             r = jax.random.randint(key, (), 0, count)
             off = jnp.stack([jnp.asarray(par.octaves(p, key, o).offset) for o in offsets])[r]
@@ -394,7 +399,7 @@ def make_fit(
     stride = QUANTILE_STRIDE if size >= QUANTILE_STRIDE_MIN_SIZE else 1
 
     def loss_refs(p, key, refs, fixed_bases=None):
-        imgs = images(p, key, bases if fixed_bases is None else fixed_bases)
+        imgs = images(p, key, stacked() if fixed_bases is None else fixed_bases)
         dists, total = {}, jnp.zeros((), dtype)
         if "tone" in p:  # a smooth curve: no staircase of steep and flat segments (plateaus, speckled edges)
             total = total + TONE_SMOOTHNESS * tone.roughness(tone.curve_from_logits(p["tone"]))
@@ -420,10 +425,10 @@ def make_fit(
         return FitState(params, opt_state, state.step + ok.astype(jnp.int32), key), metrics
 
     def own_images(p):
-        """The images of the config's own realization: ``bases[0]`` (what a fixed fit compares) when the
+        """The images of the config's own realization: ``each[0]`` (what a fixed fit compares) when the
         noise is fixed, else computed (no second noise program for the common case)."""
-        if bases is not None:
-            return target_images(spec, par.texture(p, key0), kinds, size, basis=bases[0])
+        if each is not None:
+            return target_images(spec, par.texture(p, key0), kinds, size, basis=each[0])
         return target_images(spec, _own_realization(par, p), kinds, size)
 
     def init() -> FitState:
@@ -431,7 +436,7 @@ def make_fit(
 
     return Fit(
         init=init,
-        step=_BoundStep(jax.jit(step_refs), refs, bases),
+        step=_BoundStep(jax.jit(step_refs), refs, each, fc.seed),
         decode=par.decode,
         loss=lambda p, key: loss_refs(p, key, refs),
         texture=lambda p, key: target_images(spec, par.texture(p, key), ("height",), size)["height"],
@@ -445,22 +450,53 @@ def make_fit(
 
 
 class _BoundStep:
-    """``step(state)``: the jitted ``step_refs(state, refs, bases)`` with this fit's references and noise
-    bases passed as arguments rather than closed over. Closed over, they were baked into the program as
+    """``step(state)``: the jitted ``step_refs(state, refs, basis)`` with this fit's references and noise
+    passed as arguments rather than closed over. Closed over, they were baked into the program as
     constants (the (R, K, 512, 512) bases made a 66 MB HLO module, now 7.5 MB); the compile itself is
-    only a little faster (asphalt.toml at 512: 7.5-8.0 s CPU before, 6.9-7.6 s after)."""
+    only a little faster (asphalt.toml at 512: 7.5-8.0 s CPU before, 6.9-7.6 s after).
 
-    def __init__(self, jitted, refs, bases):
-        self._jitted, self._refs, self._bases = jitted, refs, bases
+    With several fixed realizations the step's realization is chosen here, from the seed and the step
+    count (:func:`realization_index`), and only its basis is passed: chosen inside the program, the
+    (K, 512, 512) slice of the stack was copied every step (1.0-1.4 ms of the structured config's).
+    The choice is a function of ``state.step``, so a resumed fit draws what the uninterrupted one did.
+    """
+
+    def __init__(self, jitted, refs, each, seed):
+        self._jitted, self._refs, self._each, self._seed = jitted, refs, each, seed
+
+    def _basis(self, state: FitState):
+        if self._each is None or len(self._each) == 1:
+            return None if self._each is None else self._each[0]
+        return self._each[realization_index(self._seed, int(state.step), len(self._each))]
 
     def __call__(self, state: FitState) -> tuple[FitState, dict]:
-        return self._jitted(state, self._refs, self._bases)
+        return self._jitted(state, self._refs, self._basis(state))
 
     def lower(self, state: FitState):
-        return self._jitted.lower(state, self._refs, self._bases)
+        return self._jitted.lower(state, self._refs, self._basis(state))
 
     def _cache_size(self) -> int:
         return self._jitted._cache_size()
+
+
+def realization_index(seed: int, step: int, count: int) -> int:
+    """The noise realization (of ``count``) that step ``step`` of a fit with ``seed`` compares: each
+    consecutive run of ``count`` steps visits every realization once, in an order drawn from (seed,
+    run), so every stretch of steps weighs the realizations alike (a draw per step leaves some out for
+    a while)."""
+    cycle, within = divmod(step, count)
+    return _cycle_order(seed, cycle, count)[within]
+
+
+@functools.lru_cache(maxsize=4)
+def _cycle_order(seed: int, cycle: int, count: int) -> tuple[int, ...]:
+    return tuple(int(v) for v in np.random.default_rng((seed, cycle)).permutation(count))  # 0.3 ms a call
+
+
+def _stack_now(arrays) -> jax.Array:
+    """``jnp.stack(arrays)`` as a value, also when first asked for inside a trace (it is cached)."""
+    with jax.ensure_compile_time_eval():
+        return jnp.stack(arrays)
 
 
 def _own_realization(par: _Parametrization, p: dict) -> TextureParams:

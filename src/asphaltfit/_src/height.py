@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from asphaltfit._src import bases, noise
-from asphaltfit._src.numerics import safe_ratio
+from asphaltfit._src.numerics import materialized, safe_ratio
 
 __all__ = [
     "Octave",
@@ -405,12 +405,33 @@ def combine(amplitude: jax.Array, basis: jax.Array, blends: tuple[str, ...] = ()
     """
     amplitude = amplitude.astype(basis.dtype)
     if all(b == "add" for b in blends):
-        return functools.reduce(operator.add, [amplitude[k] * basis[k] for k in range(basis.shape[0])])
+        return _weighted_sum(amplitude, basis)
     h = jnp.zeros(basis.shape[1:], basis.dtype)
     for k, b in enumerate(blends):
         term = amplitude[k] * basis[k]
         h = h + term if b == "add" else jnp.maximum(h, term) if b == "max" else jnp.minimum(h, term)
     return h
+
+
+@jax.custom_vjp
+def _weighted_sum(amplitude: jax.Array, basis: jax.Array) -> jax.Array:
+    """``sum_k amplitude[k] basis[k]``, unrolled so that XLA fuses it into one pass over the pixels."""
+    return functools.reduce(operator.add, [amplitude[k] * basis[k] for k in range(basis.shape[0])])
+
+
+def _weighted_sum_bwd(res, g):
+    """``(sum_pixels basis[k] g, amplitude[k] g)``, with ``g`` computed once. JAX's own transpose of the
+    unrolled sum made XLA copy every ``basis[k]`` out (the forward sum and the k-th reduction both read
+    it): 18 copies of 1 MB and 54 small programs at 512^2. One reduction per octave rather than a
+    matrix-vector product: a product sums in another order once vmapped, which drifted a
+    batch fit 2e-4 from the same fit run alone (``tests/test_batch.py``); these reductions do not."""
+    amplitude, basis = res
+    g = materialized(g, amplitude[0])
+    da = jnp.stack([jnp.sum(basis[k] * g) for k in range(basis.shape[0])])
+    return da, amplitude.reshape((-1,) + (1,) * g.ndim) * g[None]
+
+
+_weighted_sum.defvjp(lambda a, b: (_weighted_sum(a, b), (a, b)), _weighted_sum_bwd)
 
 
 #: ``combine`` as one program (``blends`` static), for callers outside a trace: eager, its sum of K

@@ -14,7 +14,7 @@ import operator
 import jax
 import jax.numpy as jnp
 
-__all__ = ["max_last", "safe_ratio", "safe_sqrt", "sum_last"]
+__all__ = ["materialized", "max_last", "safe_ratio", "safe_sqrt", "sum_last"]
 
 
 def safe_ratio(num: jax.Array, den: jax.Array, threshold) -> jax.Array:
@@ -45,3 +45,15 @@ def max_last(x: jax.Array, *, keepdims: bool = False) -> jax.Array:
     """``jnp.max(x, axis=-1)`` over a short static last axis, as elementwise maxima (see :func:`sum_last`)."""
     out = functools.reduce(jnp.maximum, [x[..., i] for i in range(x.shape[-1])])
     return out[..., None] if keepdims else out
+
+
+def materialized(x: jax.Array, data: jax.Array) -> jax.Array:
+    """``x``, computed once into a buffer of its own rather than fused into each of its readers.
+
+    XLA CPU duplicates an elementwise producer into every consumer fusion, so a costly cotangent read
+    by several loops is computed several times; it also drops optimization barriers. A conditional's
+    operand must exist before the conditional runs, and a predicate that depends on ``data`` (any
+    traced value) cannot be folded away. The result is ``x`` (the other branch, taken only when
+    ``data`` is NaN, gives ``0 * x``); differentiable, and a no-op outside ``jit`` apart from the cost.
+    """
+    return jax.lax.cond(jnp.isnan(data), lambda v: v * 0, lambda v: v, x)

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src.numerics import safe_ratio
+from asphaltfit._src.numerics import materialized, safe_ratio
 
 __all__ = ["SLOPE_FLOOR", "apply_tone", "curve_from_logits", "logits_from_curve", "roughness", "tangents"]
 
@@ -92,20 +92,21 @@ def _hermite_fwd(h, c, m):
 
 
 def _hermite_bwd(res, g):
-    """The gradient JAX would take, with the knots' part as one 4-wide scatter-add over the segments.
+    """The gradient, with the knots' part as one 4-wide scatter-add over the segments.
 
     JAX's own transpose of the four gathers ``c[i], m[i], c[i+1], m[i+1]`` is four scatter-adds, and
-    XLA recomputed the whole upstream cotangent ``g`` inside each of them (4 passes of about 2.5 ms at
-    512^2 in the fit step). Here ``g`` arrives materialized and is read by one fused loop.
+    XLA recomputed the whole upstream cotangent ``g`` (the sum of every statistic's gradient) inside
+    each of them: 4 passes of 2.3-3.2 ms at 512^2 in the fit step. ``numerics.materialized`` makes XLA compute
+    ``g`` once; then one scatter sums the four weighted copies.
     """
     h, c, m = res
     k = c.shape[0]
+    g = materialized(g, c[0])
     _, h_vjp = jax.vjp(lambda hh: _hermite_eval(hh, c, m)[0], h)
     (dh,) = h_vjp(g)
     _, i, weights = _hermite_eval(h, c, m)
-    per_segment = (
-        jnp.zeros((k - 1, 4), g.dtype).at[i.reshape(-1)].add(jnp.stack([w * g for w in weights], -1).reshape(-1, 4))
-    )
+    parts = jnp.stack([w * g for w in weights], -1).reshape(-1, 4)
+    per_segment = jnp.zeros((k - 1, 4), g.dtype).at[i.reshape(-1)].add(parts)
     dc = jnp.zeros(k, g.dtype).at[:-1].add(per_segment[:, 0]).at[1:].add(per_segment[:, 2])
     dm = jnp.zeros(k, g.dtype).at[:-1].add(per_segment[:, 1]).at[1:].add(per_segment[:, 3])
     return dh, dc.astype(c.dtype), dm.astype(m.dtype)
