@@ -81,6 +81,31 @@ def posterized_vs_fingerprint(configs, tmp_path_factory):
     return preview_figure(load_config(path), compare=configs[1], reference=reference, size=256), reference
 
 
+@pytest.mark.parametrize("rows", ["after", "before and after, loss", "reference, before and after"])
+def test_nothing_on_the_sheet_overlaps(configs, posterized_vs_fingerprint, tmp_path, rows):
+    """The sheet's layout is fixed in inches (no layout engine): drawn, no two panels (with their
+    titles, labels and tick labels) overlap, none overlaps the sheet's title, and all lie inside it."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    after, before = configs
+    if rows == "after":
+        fig = preview_figure(after, size=SIZE)
+    elif rows == "before and after, loss":
+        fig = preview_figure(after, compare=before, history=_history(tmp_path / "history.csv"), size=SIZE)
+    else:
+        fig = posterized_vs_fingerprint[0]
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)
+    boxes = [ax.get_tightbbox(renderer) for ax in fig.axes] + [fig._suptitle.get_window_extent(renderer)]
+    sheet = fig.bbox
+    for i, a in enumerate(boxes):
+        assert sheet.x0 <= a.x0 and a.x1 <= sheet.x1 and sheet.y0 <= a.y0 and a.y1 <= sheet.y1, (i, a, sheet)
+        for b in boxes[i + 1 :]:
+            width = min(a.x1, b.x1) - max(a.x0, b.x0)
+            height = min(a.y1, b.y1) - max(a.y0, b.y0)
+            assert width <= 0 or height <= 0, (a, b)
+
+
 def test_fingerprint_reference_shows_its_thumbnail(posterized_vs_fingerprint):
     fig, reference = posterized_vs_fingerprint
     thumb = F.fingerprint_thumbnail(F.read_fingerprint(reference))

@@ -306,8 +306,9 @@ def preview_figure(
     image_rows = [name for name, row in rows.items() if any(k in row for k in ("height", "normal", "render", "photo"))]
     n_img = len(image_rows)
     n_plots = 5 if hist is not None else 4
-    fig = Figure(figsize=(4.0 * n_plots, 3.9 * n_img + 4.2), dpi=100, layout="constrained")
-    grid = fig.add_gridspec(n_img + 1, 12, height_ratios=[1.0] * n_img + [1.05])
+    width, height = 4.0 * n_plots, 3.9 * n_img + 4.2
+    fig = Figure(figsize=(width, height), dpi=100)  # a fixed layout: "constrained" took 0.6 s a sheet
+    grid = fig.add_gridspec(n_img + 1, 12, height_ratios=[1.0] * n_img + [1.05], **_margins(width, height, n_img + 1))
     for i, name in enumerate(image_rows):
         row = rows[name]
         columns = (("height", "height map"), ("normal", "normal map (RGB)"), ("render", "road scene"))
@@ -343,7 +344,8 @@ def preview_figure(
 
     spec_name, value_name, dist_name = _PANELS[kind]
     value_label, dist_label = _LABELS[kind]
-    plots = grid[n_img, :].subgridspec(1, n_plots)
+    plot_width = (width - _LEFT - _RIGHT - (n_plots - 1) * _PLOT_GAP) / n_plots
+    plots = grid[n_img, :].subgridspec(1, n_plots, wspace=_PLOT_GAP / plot_width)
     axes = [fig.add_subplot(plots[0, k]) for k in range(n_plots)]
     probs = (np.arange(QUANTILE_COUNT) + 0.5) / QUANTILE_COUNT
     density_x, densities = _densities(rows, kind)
@@ -402,8 +404,29 @@ def preview_figure(
         + (f" vs {Path(compare.path).name}" if compare is not None else "")
         + f" ({size} x {size} pixels, {kind} statistics)",
         fontsize=13,
+        y=1 - 0.12 / height,
+        va="top",
     )
     return fig
+
+
+# The sheet's margins and gaps, in inches: room for the title, the row titles, the first column's
+# two-line label, and the plots' tick labels and axis labels.
+_TOP, _BOTTOM, _LEFT, _RIGHT, _ROW_GAP, _PLOT_GAP = 0.62, 0.55, 0.72, 0.25, 0.42, 0.78
+
+
+def _margins(width: float, height: float, rows: int) -> dict:
+    """``gridspec`` keyword arguments that place the sheet's margins and row gaps at fixed inches."""
+    inside = height - _TOP - _BOTTOM
+    axis = (inside - (rows - 1) * _ROW_GAP) / rows
+    return {
+        "left": _LEFT / width,
+        "right": 1 - _RIGHT / width,
+        "top": 1 - _TOP / height,
+        "bottom": _BOTTOM / height,
+        "hspace": _ROW_GAP / axis,
+        "wspace": 0.0,
+    }
 
 
 #: Sheet formats by file suffix (matplotlib's Agg, PDF and SVG backends).
