@@ -171,15 +171,57 @@ def test_several_realizations_are_each_compared_once_per_cycle():
         assert np.abs(first - float(value)).min() <= 1e-4 * first.max(), (float(value), first)
 
 
-def test_realization_order_is_a_shuffle_per_cycle():
-    from asphaltfit._src.fit import realization_index
+def test_steps_follow_optax_schedule_and_share_one_program_across_rates_and_lengths():
+    """The step takes the scheduled learning rate as an argument: its steps are optax's own
+    (clip, Adam, cosine schedule in one optax chain, on the loss's gradient), and fits that differ only
+    in the rate or the number of steps lower to the same program, so one compile (or cache entry)
+    serves them all."""
+    import optax
 
-    orders = {seed: [[realization_index(seed, c * 5 + i, 5) for i in range(5)] for c in range(6)] for seed in range(4)}
-    for seed, cycles in orders.items():
-        assert all(sorted(c) == list(range(5)) for c in cycles), cycles  # each realization once a cycle
-        assert len({tuple(c) for c in cycles}) > 1  # in an order drawn per cycle
-        assert cycles == [[realization_index(seed, c * 5 + i, 5) for i in range(5)] for c in range(6)]
-    assert len({tuple(map(tuple, c)) for c in orders.values()}) == 4  # and per seed
+    start = dict(DOC, octaves=[dict(o, amplitude=a) for o, a in zip(DOC["octaves"], (0.4, 1.0, 0.1, 0.5), strict=True)])
+    ref = [_stats_of(_cfg())]  # away from the optimum: Adam's steps there do not amplify float32 rounding
+    fit = make_fit(_with_target(_cfg(start, steps=7, learning_rate=0.05, schedule="cosine")), ref_stats=ref)
+    state = fit.init()
+    tx = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(optax.cosine_decay_schedule(0.05, 7, alpha=0.05)))
+    params, opt = state.params, tx.init(state.params)
+    key = state.key
+    for _ in range(9):  # past the schedule's end: the last rate holds
+        state, _ = fit.step(state)
+        key, sub = jax.random.split(key)
+        grads = jax.grad(lambda p, k=sub: fit.loss(p, k)[0])(params)
+        updates, opt = tx.update(grads, opt, params)
+        params = optax.apply_updates(params, updates)
+    for name in params:
+        np.testing.assert_allclose(np.asarray(state.params[name]), np.asarray(params[name]), rtol=2e-5, atol=1e-6)
+    other = make_fit(_with_target(_cfg(start, steps=300, learning_rate=0.3, schedule="cosine")), ref_stats=ref)
+    assert other.step.lower(other.init()).as_text() == fit.step.lower(fit.init()).as_text()
+
+
+def test_realization_order_is_a_shuffle_per_cycle():
+    from asphaltfit._src.fit import realization_order
+
+    orders = {seed: realization_order(seed, 5, 28) for seed in range(4)}
+    for seed, order in orders.items():
+        assert order.shape == (30,) and order.dtype == np.int32  # whole cycles, at least the fit's steps
+        cycles = order.reshape(6, 5)
+        assert all(sorted(c) == list(range(5)) for c in cycles.tolist()), cycles  # each once a cycle
+        assert len({tuple(c) for c in cycles.tolist()}) > 1  # in an order drawn per cycle
+        np.testing.assert_array_equal(realization_order(seed, 5, 28), order)  # a function of its inputs
+        np.testing.assert_array_equal(realization_order(seed, 5, 300)[:30], order)  # and not of the length
+    assert len({tuple(o) for o in orders.values()}) == 4  # and per seed
+
+
+def test_a_traced_step_takes_the_same_realization_and_rate():
+    """``jax.jit(fit.step)`` (the step count unknown to the host) steps as ``fit.step`` does."""
+    cfg = _with_target(_cfg(realization="several", realizations=3, steps=5))
+    fit = make_fit(cfg, ref_stats=[_stats_of(cfg)])
+    a = b = fit.init()
+    traced = jax.jit(fit.step)
+    for _ in range(4):
+        (a, ma), (b, mb) = fit.step(a), traced(b)
+        assert abs(float(ma["loss"]) - float(mb["loss"])) <= 1e-5 * abs(float(ma["loss"])), (ma["loss"], mb["loss"])
+    for name in a.params:
+        np.testing.assert_allclose(np.asarray(a.params[name]), np.asarray(b.params[name]), rtol=1e-5, atol=1e-6)
 
 
 def test_float32_and_float64_fits_agree():

@@ -165,14 +165,27 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
         )
 
 
-def _optimizer(fc: config_lib.FitConfig, steps: int) -> optax.GradientTransformation:
+def _optimizer(fc: config_lib.FitConfig) -> optax.GradientTransformation:
+    """The config's optimizer at a learning rate of 1: each of these updates is linear in the rate, so
+    the step multiplies by the scheduled rate (``_learning_rates``), which it takes as an argument. The
+    rate and the step count are then data, not constants of the program: fits that differ only in them
+    share one compiled step (and its cache entry)."""
+    make = {"adam": optax.adam, "adamw": optax.adamw, "sgd": optax.sgd, "lamb": optax.lamb}[fc.optimizer]
+    return optax.chain(optax.clip_by_global_norm(10.0), make(1.0))
+
+
+def _learning_rates(fc: config_lib.FitConfig, steps: int) -> np.ndarray:
+    """The scheduled learning rate at steps 0 .. ``steps`` (float64; later steps take the last): optax's
+    schedules, evaluated once."""
     lr = fc.learning_rate
     if fc.schedule == "cosine":
-        lr = optax.cosine_decay_schedule(lr, max(steps, 1), alpha=0.05)
+        schedule = optax.cosine_decay_schedule(lr, max(steps, 1), alpha=0.05)
     elif fc.schedule == "warmup_cosine":
-        lr = optax.warmup_cosine_decay_schedule(0.0, lr, max(1, steps // 10), max(steps, 2), end_value=lr * 0.05)
-    make = {"adam": optax.adam, "adamw": optax.adamw, "sgd": optax.sgd, "lamb": optax.lamb}[fc.optimizer]
-    return optax.chain(optax.clip_by_global_norm(10.0), make(lr))
+        schedule = optax.warmup_cosine_decay_schedule(0.0, lr, max(1, steps // 10), max(steps, 2), end_value=lr * 0.05)
+    else:
+        return np.full(steps + 1, lr)
+    with jax.enable_x64(True):
+        return np.asarray(schedule(np.arange(steps + 1)), np.float64)
 
 
 def _resample_curve(curve, knots: int) -> np.ndarray:
@@ -379,7 +392,9 @@ def make_fit(
         tone0 = _matched_tone(cfg, par, targets, ref_stats, start_height)
         albedo0 = _matched_albedo(cfg, par, targets, ref_stats, start_height, tone0)
     params0 = par.start(tone0, albedo0)
-    tx = _optimizer(fc, steps)
+    tx = _optimizer(fc)
+    rates = _learning_rates(fc, steps)
+    order = realization_order(fc.seed, count, steps)
 
     def images(p, key, fixed_bases, which=kinds):
         tp = par.texture(p, key)
@@ -411,10 +426,18 @@ def make_fit(
                 total = total + w * d
         return total, dists
 
-    def step_refs(state: FitState, refs, fixed_bases=None):
+    def step_refs(state: FitState, refs, fixed_bases=None, rate=None):
+        """One step; ``rate``: the learning rate (``step`` passes the scheduled one; None looks it up
+        inside the program, from the schedule as constants)."""
         key, sub = jax.random.split(state.key)
+        if fixed_bases is None and each is not None:  # the realization ``step`` would pass (copied out)
+            index = jnp.asarray(order)[state.step % len(order)] if count > 1 else 0
+            fixed_bases = jax.lax.dynamic_index_in_dim(stacked(), index, keepdims=False)
         (value, dists), grads = jax.value_and_grad(loss_refs, has_aux=True)(state.params, sub, refs, fixed_bases)
-        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        if rate is None:
+            rate = jnp.asarray(rates, dtype)[jnp.minimum(state.step, steps)]
+        unit, opt_state = tx.update(grads, state.opt_state, state.params)
+        updates = jax.tree_util.tree_map(lambda u: u * jnp.asarray(rate, u.dtype), unit)
         new_params = optax.apply_updates(state.params, updates)
         leaves = [value] + jax.tree_util.tree_leaves(grads) + jax.tree_util.tree_leaves(new_params)
         ok = jnp.all(jnp.asarray([jnp.all(jnp.isfinite(v)) for v in leaves]))
@@ -436,7 +459,7 @@ def make_fit(
 
     return Fit(
         init=init,
-        step=_BoundStep(jax.jit(step_refs), refs, each, fc.seed),
+        step=_BoundStep(jax.jit(step_refs), refs, each, order, rates.astype(np.dtype(dtype))),
         decode=par.decode,
         loss=lambda p, key: loss_refs(p, key, refs),
         texture=lambda p, key: target_images(spec, par.texture(p, key), ("height",), size)["height"],
@@ -450,47 +473,48 @@ def make_fit(
 
 
 class _BoundStep:
-    """``step(state)``: the jitted ``step_refs(state, refs, basis)`` with this fit's references and noise
-    passed as arguments rather than closed over. Closed over, they were baked into the program as
-    constants (the (R, K, 512, 512) bases made a 66 MB HLO module, now 7.5 MB); the compile itself is
-    only a little faster (asphalt.toml at 512: 7.5-8.0 s CPU before, 6.9-7.6 s after).
+    """``step(state)``: the jitted ``step_refs(state, refs, basis, rate)`` with this fit's references,
+    noise and scheduled learning rate passed as arguments rather than closed over. Closed over, they
+    were baked into the program as constants (the (R, K, 512, 512) bases made a 66 MB HLO module, now
+    7.5 MB; the compile itself is only a little faster: asphalt.toml at 512, 7.5-8.0 s CPU before,
+    6.9-7.6 s after), and every learning rate or number of steps was a program of its own.
 
-    With several fixed realizations the step's realization is chosen here, from the seed and the step
-    count (:func:`realization_index`), and only its basis is passed: chosen inside the program, the
+    With several fixed realizations the step's realization is chosen here, from the step count
+    (:func:`realization_order`), and only its basis is passed: chosen inside the program, the
     (K, 512, 512) slice of the stack was copied every step (1.0-1.4 ms of the structured config's).
     The choice is a function of ``state.step``, so a resumed fit draws what the uninterrupted one did.
+    Traced (a caller's own ``jit`` or ``make_jaxpr`` of ``step``), the step count is not known here,
+    and the program looks up the same realization and rate itself.
     """
 
-    def __init__(self, jitted, refs, each, seed):
-        self._jitted, self._refs, self._each, self._seed = jitted, refs, each, seed
+    def __init__(self, jitted, refs, each, order, rates):
+        self._jitted, self._refs, self._each, self._order, self._rates = jitted, refs, each, order, rates
 
-    def _basis(self, state: FitState):
-        if self._each is None or len(self._each) == 1:
-            return None if self._each is None else self._each[0]
-        return self._each[realization_index(self._seed, int(state.step), len(self._each))]
+    def _args(self, state: FitState) -> tuple:
+        if isinstance(state.step, jax.core.Tracer):
+            return state, self._refs, None, None
+        step = int(state.step)
+        basis = None if self._each is None else self._each[int(self._order[step % len(self._order)])]
+        return state, self._refs, basis, self._rates[min(step, len(self._rates) - 1)]
 
     def __call__(self, state: FitState) -> tuple[FitState, dict]:
-        return self._jitted(state, self._refs, self._basis(state))
+        return self._jitted(*self._args(state))
 
     def lower(self, state: FitState):
-        return self._jitted.lower(state, self._refs, self._basis(state))
+        return self._jitted.lower(*self._args(state))
 
     def _cache_size(self) -> int:
         return self._jitted._cache_size()
 
 
-def realization_index(seed: int, step: int, count: int) -> int:
-    """The noise realization (of ``count``) that step ``step`` of a fit with ``seed`` compares: each
-    consecutive run of ``count`` steps visits every realization once, in an order drawn from (seed,
-    run), so every stretch of steps weighs the realizations alike (a draw per step leaves some out for
-    a while)."""
-    cycle, within = divmod(step, count)
-    return _cycle_order(seed, cycle, count)[within]
-
-
-@functools.lru_cache(maxsize=4)
-def _cycle_order(seed: int, cycle: int, count: int) -> tuple[int, ...]:
-    return tuple(int(v) for v in np.random.default_rng((seed, cycle)).permutation(count))  # 0.3 ms a call
+def realization_order(seed: int, count: int, steps: int) -> np.ndarray:
+    """The noise realization (of ``count``) that each step of a ``steps``-step fit with ``seed``
+    compares, int32, a whole number of cycles: each run of ``count`` steps visits every realization
+    once, in an order drawn from (seed, cycle), so every stretch of steps weighs the realizations
+    alike (a draw per step leaves some out for a while). Step ``s`` takes entry ``s % len``: a fit run
+    past its length repeats the order."""
+    cycles = max(1, -(-steps // count))
+    return np.concatenate([np.random.default_rng((seed, c)).permutation(count) for c in range(cycles)]).astype(np.int32)
 
 
 def _stack_now(arrays) -> jax.Array:
