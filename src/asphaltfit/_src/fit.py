@@ -513,6 +513,8 @@ def realization_order(seed: int, count: int, steps: int) -> np.ndarray:
     once, in an order drawn from (seed, cycle), so every stretch of steps weighs the realizations
     alike (a draw per step leaves some out for a while). Step ``s`` takes entry ``s % len``: a fit run
     past its length repeats the order."""
+    if count == 1:  # one realization: the table would be `steps` zeros (6 ms to draw at 300 steps)
+        return np.zeros(1, np.int32)
     cycles = max(1, -(-steps // count))
     return np.concatenate([np.random.default_rng((seed, c)).permutation(count) for c in range(cycles)]).astype(np.int32)
 

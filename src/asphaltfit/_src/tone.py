@@ -70,7 +70,8 @@ def apply_tone(h: jax.Array, curve: jax.Array) -> jax.Array:
 
 def _hermite_eval(h, c, m):
     """The cubic Hermite spline through ``(i / (K - 1), c_i)`` with slopes ``m_i`` per knot spacing, at
-    ``clip(h, 0, 1)``; also the segment index ``i`` and the four basis weights ``(h00, h10, h01, h11)``."""
+    ``clip(h, 0, 1)``, and ``(i, weights)``: the segment index and the four basis weights ``(h00, h10, h01,
+    h11)``."""
     k = c.shape[0]
     x = jnp.clip(h, 0.0, 1.0) * (k - 1)
     i = jnp.clip(jnp.floor(x), 0, k - 2).astype(jnp.int32)
@@ -79,7 +80,7 @@ def _hermite_eval(h, c, m):
     t3 = t2 * t
     weights = (2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2)
     knots = (c[i], m[i], c[i + 1], m[i + 1])
-    return sum(w * v for w, v in zip(weights, knots, strict=True)), i, weights
+    return sum(w * v for w, v in zip(weights, knots, strict=True)), (i, weights)
 
 
 @jax.custom_vjp
@@ -102,9 +103,8 @@ def _hermite_bwd(res, g):
     h, c, m = res
     k = c.shape[0]
     g = materialized(g, c[0])
-    _, h_vjp = jax.vjp(lambda hh: _hermite_eval(hh, c, m)[0], h)
+    _, h_vjp, (i, weights) = jax.vjp(functools.partial(_hermite_eval, c=c, m=m), h, has_aux=True)
     (dh,) = h_vjp(g)
-    _, i, weights = _hermite_eval(h, c, m)
     parts = jnp.stack([w * g for w in weights], -1).reshape(-1, 4)
     per_segment = jnp.zeros((k - 1, 4), g.dtype).at[i.reshape(-1)].add(parts)
     dc = jnp.zeros(k, g.dtype).at[:-1].add(per_segment[:, 0]).at[1:].add(per_segment[:, 2])
