@@ -197,6 +197,29 @@ def test_steps_follow_optax_schedule_and_share_one_program_across_rates_and_leng
     assert other.step.lower(other.init()).as_text() == fit.step.lower(fit.init()).as_text()
 
 
+@pytest.mark.parametrize("schedule", ["constant", "cosine", "warmup_cosine"])
+def test_learning_rates_are_optaxs_schedule_at_every_step(schedule):
+    """The rate table (numpy) equals optax's schedule, evaluated by optax in float64, at every step of
+    fits of several lengths (and a step past the end takes the last)."""
+    import optax
+
+    from asphaltfit._src.fit import _learning_rates
+
+    for steps, lr in ((1, 0.1), (2, 0.3), (7, 0.05), (19, 1.0), (300, 0.1)):
+        fc = dataclasses.replace(_cfg().fit, schedule=schedule, learning_rate=lr)
+        if schedule == "cosine":
+            want = optax.cosine_decay_schedule(lr, max(steps, 1), alpha=0.05)
+        elif schedule == "warmup_cosine":
+            want = optax.warmup_cosine_decay_schedule(0.0, lr, max(1, steps // 10), max(steps, 2), end_value=lr * 0.05)
+        else:
+            want = optax.constant_schedule(lr)
+        got = _learning_rates(fc, steps)
+        assert got.shape == (steps + 1,) and got.dtype == np.float64
+        with jax.enable_x64(True):
+            expected = np.asarray([float(want(s)) for s in range(steps + 1)])
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15, err_msg=f"{schedule} {steps} {lr}")
+
+
 def test_realization_order_is_a_shuffle_per_cycle():
     from asphaltfit._src.fit import realization_order
 

@@ -609,6 +609,24 @@ def test_shapes_and_defaults():
         assert set(names) <= set(S.AVAILABLE_STATS[kind])
 
 
+@pytest.mark.parametrize("size", [(16, 16), (48, 40), (256, 256)])
+def test_registered_lengths_are_the_traced_shapes(size):
+    """A statistic's registered ``length`` (what fingerprint validation uses, without tracing) is the
+    shape ``image_stats`` returns, for every kind, on square and non-square images."""
+    with_length = 0
+    for kind, names in S.AVAILABLE_STATS.items():
+        shape = size + (3,) if kind in ("normal", "photo") else size
+        image = jax.ShapeDtypeStruct(shape, jnp.float32)
+        for name in names:
+            stat = S.STATISTICS[name]
+            if stat.length is None or not all(S.measurable(name, side) for side in size):
+                continue
+            traced = jax.eval_shape(functools.partial(S.image_stats, kind=kind, which=(name,)), image)[name]
+            assert (stat.length(*size),) == traced.shape, (kind, name, size)
+            with_length += 1
+    assert with_length >= 12  # every family but the steerable pyramid's has a length
+
+
 # ------------------------------------------------------ degenerate inputs (from the hard-case catalogue)
 def _stat_image(case, dt, size=32):
     r, c = np.indices((size, size))

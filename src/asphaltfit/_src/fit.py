@@ -14,7 +14,9 @@ Parametrization (all unconstrained, so any optimizer step is valid):
 
 * amplitudes ``a = A0 * softmax(theta)``: positive, and the fixed total ``A0`` (the start's sum) removes
   the one direction the min/max-normalized texture cannot see (a common scale), so amplitudes stay
-  identifiable and bounded;
+  identifiable and bounded. For that same reason the compiled step uses ``softmax(theta)`` (total 1)
+  and only ``decode`` multiplies by ``A0``: the texture is the same, a start of 1e30 or 1e-30 never
+  reaches float32 arithmetic, and fits whose starts differ only in amplitudes share one program;
 * frequencies ``f = exp(phi)`` (non-periodic octaves only: a periodic octave's period is static);
 * z slices as they are; normal-map depth ``exp(psi)``; the tone curve by softmax logits (``tone.py``);
 * shape parameters (``free = [.., "shape"]``), each a scaled sigmoid inside its config range
@@ -175,17 +177,27 @@ def _optimizer(fc: config_lib.FitConfig) -> optax.GradientTransformation:
 
 
 def _learning_rates(fc: config_lib.FitConfig, steps: int) -> np.ndarray:
-    """The scheduled learning rate at steps 0 .. ``steps`` (float64; later steps take the last): optax's
-    schedules, evaluated once."""
-    lr = fc.learning_rate
+    """The scheduled learning rate at steps 0 .. ``steps`` (float64; later steps take the last).
+
+    optax's ``cosine_decay_schedule(lr, max(steps, 1), alpha=0.05)`` and ``warmup_cosine_decay_schedule(0,
+    lr, max(1, steps // 10), max(steps, 2), end_value=0.05 lr)``, written out in numpy: evaluated
+    through optax, each of their jnp operations compiled a small program of its own (7 a fit, about 0.2
+    s of every command, again for every step count). ``tests/test_fit.py`` compares them with optax's
+    at every step.
+    """
+    lr, t = fc.learning_rate, np.arange(steps + 1, dtype=np.float64)
+
+    def cosine(peak, count, decay_steps, alpha):  # optax.cosine_decay_schedule
+        count = np.minimum(count, decay_steps)
+        return peak * ((1 - alpha) * 0.5 * (1 + np.cos(np.pi * count / decay_steps)) + alpha)
+
     if fc.schedule == "cosine":
-        schedule = optax.cosine_decay_schedule(lr, max(steps, 1), alpha=0.05)
-    elif fc.schedule == "warmup_cosine":
-        schedule = optax.warmup_cosine_decay_schedule(0.0, lr, max(1, steps // 10), max(steps, 2), end_value=lr * 0.05)
-    else:
-        return np.full(steps + 1, lr)
-    with jax.enable_x64(True):
-        return np.asarray(schedule(np.arange(steps + 1)), np.float64)
+        return cosine(lr, t, max(steps, 1), 0.05)
+    if fc.schedule == "warmup_cosine":  # optax.join_schedules of a linear warm-up from 0 and a cosine
+        warmup, decay = max(1, steps // 10), max(steps, 2)
+        ramp = lr * np.clip(t, 0, warmup) / warmup
+        return np.where(t < warmup, ramp, cosine(lr, t - warmup, decay - warmup, 0.05))
+    return np.full(steps + 1, lr)
 
 
 def _resample_curve(curve, knots: int) -> np.ndarray:
@@ -246,8 +258,10 @@ class _Parametrization:
     def tone_knots(self) -> int:
         return TONE_KNOTS if "tone" in self.free else len(self.cfg.tone or ())
 
-    def octaves(self, p: dict, key: jax.Array, offsets=None) -> HeightParams:
-        """Octave parameters; ``offsets`` (K, 2) replace the config's (another noise realization)."""
+    def octaves(self, p: dict, key: jax.Array, offsets=None, *, total: float = 1.0) -> HeightParams:
+        """Octave parameters; ``offsets`` (K, 2) replace the config's (another noise realization); the
+        amplitudes sum to ``total`` (1 for the texture, which min/max normalization makes the same at
+        any total; ``decode`` passes the start's)."""
         cfg, dtype = self.cfg, self.dtype
         periods = np.asarray(cfg.spec.periods, np.float64)  # (K, 2)
         freq = jnp.asarray([o.frequency for o in cfg.octaves], dtype)
@@ -260,7 +274,7 @@ class _Parametrization:
         elif self.random_realization:
             span = jnp.asarray(np.where(periods > 0, periods, _NONPERIODIC_OFFSET_RANGE), dtype)
             off = jax.random.uniform(key, off.shape, dtype) * span
-        amp = float(self.amplitudes0.sum()) * jax.nn.softmax(p["log_amp"])
+        amp = total * jax.nn.softmax(p["log_amp"])
         shape = height_params(cfg.octaves, dtype=dtype)  # jitter, width, sharpness, warp: the config's
         if "shape_jitter" in p:  # freed: scaled sigmoids inside the config's ranges (module docstring)
             warped = jnp.asarray(cfg.spec.warped)
@@ -305,7 +319,7 @@ class _Parametrization:
         return PhotoParams(**values)
 
     def decode(self, p: dict) -> dict:
-        hp = self.octaves(p, jax.random.PRNGKey(0))
+        hp = self.octaves(p, jax.random.PRNGKey(0), total=float(self.amplitudes0.sum()))
         out = {
             "amplitude": [float(v) for v in np.asarray(hp.amplitude)],
             "frequency": [float(v) for v in np.asarray(hp.frequency)],

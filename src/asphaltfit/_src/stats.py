@@ -497,6 +497,9 @@ class Statistic:
       strided: ``compute`` also takes ``stride`` (static): estimate from every ``stride``-th row and column
         (the quantile statistics, module docstring).
       size_multiple: its sizes must be multiples of this (the steerable pyramid's: ``2^scales``).
+      length: ``(H, W) -> int``, its length on an [H, W] image, known without computing it (None: its
+        shape is found by tracing ``compute``, about 30 ms; ``tests/test_stats.py`` checks every length
+        against the traced shape).
     """
 
     name: str
@@ -507,6 +510,7 @@ class Statistic:
     default_for: tuple[str, ...] = ()
     strided: bool = False
     size_multiple: int = 1
+    length: Callable[[int, int], int] | None = None
 
 
 #: Every statistic, by name, in a fixed order (fingerprints list them in this order).
@@ -541,9 +545,9 @@ def _rgb(image, shared):
     return jnp.stack([image, image, image], axis=-1)
 
 
-def _quantile_statistic(name, kinds, compute, *, min_size=1, default_for=None) -> Statistic:
-    """A registry entry of quantiles: W1 distance, estimable on a pixel lattice (``strided``), in the
-    default loss of ``default_for`` (default: every kind it measures)."""
+def _quantile_statistic(name, kinds, compute, *, min_size=1, default_for=None, channels=1) -> Statistic:
+    """A registry entry of ``channels`` x Q quantiles: W1 distance, estimable on a pixel lattice
+    (``strided``), in the default loss of ``default_for`` (default: every kind it measures)."""
     return Statistic(
         name=name,
         kinds=kinds,
@@ -552,7 +556,16 @@ def _quantile_statistic(name, kinds, compute, *, min_size=1, default_for=None) -
         compute=compute,
         default_for=kinds if default_for is None else default_for,
         strided=True,
+        length=lambda height, width: channels * QUANTILE_COUNT,
     )
+
+
+def _bands(height: int, width: int) -> int:
+    return _band_count((height, width))
+
+
+def _levels(height: int, width: int) -> int:
+    return _level_count((height, width))
 
 
 def _lattice(values: jax.Array, stride: int) -> jax.Array:
@@ -583,6 +596,7 @@ for _stat in (
         min_size=4,  # K = floor(log2 N) >= 2
         distance=rms_distance,
         compute=lambda image, *, window, shared: band_power_db(image, window=window),
+        length=_bands,
     ),
     Statistic(
         name="hann_band_power_db",
@@ -591,6 +605,7 @@ for _stat in (
         distance=rms_distance,
         compute=lambda image, *, window, shared: band_power_db(image, window=True),
         default_for=_SCALAR,
+        length=_bands,
     ),
     _quantile_statistic("quantiles", _SCALAR, lambda image, *, stride, **_: quantiles(_lattice(image, stride))),
     Statistic(
@@ -600,6 +615,7 @@ for _stat in (
         distance=histogram_distance,
         compute=lambda image, **_: level_histogram(image),
         default_for=("height",),
+        length=lambda height, width: HISTOGRAM_LEVELS,
     ),
     _quantile_statistic(
         "slope_quantiles",
@@ -618,6 +634,7 @@ for _stat in (
             compute=_moment(index),
             # photos: left out of the defaults for compile time (13 s on two loaded cores) and step time
             default_for=() if name == "pyramid_var_db" else ("height",),
+            length=_levels,
         )
         for index, name in enumerate(("pyramid_var_db", "pyramid_skew", "pyramid_kurt"))
     ),
@@ -628,9 +645,10 @@ for _stat in (
         distance=rms_distance,
         compute=lambda image, **_: hann_orientation_db(image),
         default_for=("photo",),
+        length=lambda height, width: ORIENTATIONS,
     ),
-    _quantile_statistic("channel_quantiles", ("photo",), _channel_quantiles),
-    _quantile_statistic("chroma_quantiles", ("photo",), _chroma_quantiles),
+    _quantile_statistic("channel_quantiles", ("photo",), _channel_quantiles, channels=3),
+    _quantile_statistic("chroma_quantiles", ("photo",), _chroma_quantiles, channels=2),
     Statistic(
         name="normal_band_power_db",
         kinds=("normal",),
@@ -638,6 +656,7 @@ for _stat in (
         distance=rms_distance,
         compute=_normal_band_power_db,
         default_for=("normal",),
+        length=_bands,
     ),
     *(
         _quantile_statistic(name, ("normal",), fn)
@@ -790,9 +809,9 @@ def stat_distance(name: str, a: jax.Array, b: jax.Array) -> jax.Array:
 
 def stat_shapes(kind: str, size: tuple[int, int], which: tuple[str, ...] | None = None) -> dict[str, tuple[int, ...]]:
     """Shapes of the statistics ``which`` (default every one of ``AVAILABLE_STATS[kind]``) that an
-    image of ``size = (H, W)`` pixels allows (:func:`measurable`; the others are left out), found by
-    ``jax.eval_shape`` one statistic at a time (nothing is computed, and asking for the band powers
-    does not trace the steerable pyramid)."""
+    image of ``size = (H, W)`` pixels allows (:func:`measurable`; the others are left out): the
+    registry's ``length`` where it has one, else found by ``jax.eval_shape`` one statistic at a time
+    (nothing is computed, and asking for the band powers does not trace the steerable pyramid)."""
     if kind not in KINDS:
         raise ValueError(f"stat_shapes: kind must be one of {sorted(AVAILABLE_STATS)}, got {kind!r}")
     names = AVAILABLE_STATS[kind] if which is None else which
@@ -806,6 +825,8 @@ def stat_shapes(kind: str, size: tuple[int, int], which: tuple[str, ...] | None 
 @functools.lru_cache(maxsize=1024)
 def _stat_shape(kind: str, size: tuple[int, int], name: str) -> tuple[int, ...]:
     height, width = size
+    if STATISTICS[name].length is not None:
+        return (int(STATISTICS[name].length(height, width)),)
     shape = (height, width, 3) if kind in ("normal", "photo") else (height, width)
     spec = jax.ShapeDtypeStruct(shape, jnp.float32)
     out = jax.eval_shape(functools.partial(image_stats, kind=kind, which=(name,)), spec)
