@@ -255,6 +255,12 @@ def encode_normals(normals, *, bits: int = 8, convention: str = "opengl") -> jax
     if normals.ndim < 1 or normals.shape[-1] != 3:
         raise ValueError(f"encode_normals: normals must be [..., 3], got shape {normals.shape}")
     _float_dtype(normals, "encode_normals")
+    return _encode(normals, bits=bits, convention=convention)
+
+
+@functools.partial(jax.jit, static_argnames=("bits", "convention"))
+def _encode(normals, *, bits: int, convention: str):
+    # one program (its five operations, run one by one, compiled five: about 0.25 s of a preview)
     top = float(2**bits - 1)
     n = normals * jnp.broadcast_to(_green_sign(convention, normals.dtype), normals.shape)
     q = jnp.round((n + 1.0) * (0.5 * top))
@@ -285,7 +291,14 @@ def decode_normals(rgb, *, convention: str = "opengl", bits: int | None = None) 
         bits = by_dtype[rgb.dtype]
     if not isinstance(bits, int) or not 1 <= bits <= 32:
         raise ValueError(f"decode_normals: bits must be an int in [1, 32], got {bits!r}")
-    dtype = jnp.result_type(float)
-    x = rgb[..., :3].astype(dtype) * (2.0 / float(2**bits - 1)) - 1.0
+    return _decode(rgb, bits=bits, convention=convention, dtype=jnp.result_type(float))
+
+
+@functools.partial(jax.jit, static_argnames=("bits", "convention", "dtype"))
+def _decode(rgb, *, bits: int, convention: str, dtype):
+    # (2 v - top) / top: the numerator is exact, so mid-grey (v = top / 2) decodes to exactly 0 in one
+    # program too (v * (2 / top) - 1 fused into one multiply-add does not: 2 / top is rounded)
+    top = float(2**bits - 1)
+    x = (rgb[..., :3].astype(dtype) * 2.0 - top) / top
     x = x * jnp.broadcast_to(_green_sign(convention, dtype), x.shape)
     return _unit_z_fallback(x)
