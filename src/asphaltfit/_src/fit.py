@@ -66,6 +66,7 @@ from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.height import HeightParams, check_aliasing, combine_jit, height_params, noise_basis
+from asphaltfit._src.numerics import host_array
 from asphaltfit._src.photo import PhotoParams, photo_params
 from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
@@ -247,7 +248,7 @@ class _Parametrization:
         if "albedo" in free:
             ramp = np.asarray(ph.ramp if albedo_start is None else albedo_start, np.float64).reshape(-1, 3)
             params["albedo"] = np.stack([tone.logits_from_curve(ramp[:, c], floor=0.0) for c in range(3)], axis=1)
-        return {k: jnp.asarray(v, self.dtype) for k, v in params.items()}
+        return {k: host_array(v, self.dtype) for k, v in params.items()}
 
     @property
     def amplitudes0(self) -> np.ndarray:
@@ -379,7 +380,7 @@ def make_fit(
 
     if ref_stats is None:
         ref_stats = [reference_stats(t.reference, t.kind, size, tuple(n for n, _ in t.weights)) for t in targets]
-    refs = tuple({n: jnp.asarray(v, dtype) for n, v in r.items()} for r in ref_stats)
+    refs = tuple({n: host_array(v, dtype) for n, v in r.items()} for r in ref_stats)
 
     free = frozenset(fc.free)
     par = _Parametrization(cfg, free, dtype, fc.realization == "random")

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from asphaltfit._src import bases, noise
-from asphaltfit._src.numerics import materialized, safe_ratio
+from asphaltfit._src.numerics import host_array, materialized, safe_ratio
 
 __all__ = [
     "Octave",
@@ -250,7 +250,7 @@ def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightPara
     dtype = jnp.dtype(dtype)  # numpy first, then one transfer per field (no conversion program per field)
 
     def stack(values, shape=(-1,)):
-        return jnp.asarray(np.asarray(values, np.float64).reshape(shape).astype(dtype))
+        return host_array(np.asarray(values, np.float64).reshape(shape), dtype)
 
     return HeightParams(
         amplitude=stack([o.amplitude for o in octaves]),
@@ -359,7 +359,7 @@ def noise_basis(
     """
     shape = _shape2(shape)
     width = shape[1] if width is None else int(width)
-    r0, c0 = (jnp.int32(v) for v in origin)
+    r0, c0 = (np.int32(v) for v in origin)
     return _noise_window(params, spec, r0, c0, width=width, window=shape)
 
 

@@ -13,8 +13,16 @@ import operator
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-__all__ = ["materialized", "max_last", "safe_ratio", "safe_sqrt", "sum_last"]
+__all__ = ["host_array", "materialized", "max_last", "safe_ratio", "safe_sqrt", "sum_last"]
+
+
+def host_array(values, dtype) -> jax.Array:
+    """Host values (Python numbers, lists, NumPy arrays; never a tracer) as a device array of ``dtype``,
+    converted by NumPy and transferred as they are: ``jnp.asarray`` runs a small compiled program per
+    shape and dtype for that (15-30 ms each on 2 cores, a few dozen in a command)."""
+    return jax.device_put(np.asarray(values).astype(jnp.dtype(dtype)))
 
 
 def safe_ratio(num: jax.Array, den: jax.Array, threshold) -> jax.Array:

@@ -60,6 +60,7 @@ import numpy as np
 
 from asphaltfit._src import shading, tone, validate
 from asphaltfit._src.normals import safe_normalize
+from asphaltfit._src.numerics import host_array
 
 __all__ = [
     "PHOTO_EFFECTS",
@@ -130,7 +131,7 @@ def photo_params(photo: Photo, *, dtype=jnp.float32) -> PhotoParams:
     """The ``[photo]`` table's numbers as traced parameters."""
 
     def scalar(x):
-        return jnp.asarray(x, dtype)
+        return host_array(x, dtype)
 
     return PhotoParams(
         elevation=scalar(math.radians(photo.elevation_deg)),
@@ -139,7 +140,7 @@ def photo_params(photo: Photo, *, dtype=jnp.float32) -> PhotoParams:
         ambient=scalar(photo.ambient),
         specular=scalar(photo.specular),
         shininess=scalar(photo.shininess),
-        albedo=jnp.asarray(np.asarray(photo.ramp, np.float64).reshape(-1, 3), dtype),
+        albedo=host_array(np.asarray(photo.ramp, np.float64).reshape(-1, 3), dtype),
     )
 
 

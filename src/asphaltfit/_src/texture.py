@@ -43,7 +43,7 @@ from asphaltfit._src.height import (
     normalize_minmax,
 )
 from asphaltfit._src.normals import normal_map
-from asphaltfit._src.numerics import safe_ratio
+from asphaltfit._src.numerics import host_array, safe_ratio
 from asphaltfit._src.photo import PhotoParams, photo_params, render_photo
 from asphaltfit._src.scene import render
 
@@ -104,8 +104,8 @@ def texture_params(cfg, *, dtype=jnp.float32) -> TextureParams:
     """The config's numbers as traced parameters."""
     return TextureParams(
         height=height_params(cfg.octaves, dtype=dtype),
-        tone=jnp.asarray(cfg.tone if cfg.tone else np.zeros(0), dtype),
-        depth=jnp.asarray(cfg.depth, dtype),
+        tone=host_array(cfg.tone if cfg.tone else np.zeros(0), dtype),
+        depth=host_array(cfg.depth, dtype),
         photo=photo_params(cfg.photo, dtype=dtype),
     )
 
