@@ -359,7 +359,8 @@ def noise_basis(
     """
     shape = _shape2(shape)
     width = shape[1] if width is None else int(width)
-    r0, c0 = (np.int32(v) for v in origin)
+    # host ints as NumPy scalars (jnp.int32 would compile a conversion per call); arrays, traced too, as they are
+    r0, c0 = (np.int32(v) if isinstance(v, (int, np.integer)) else jnp.asarray(v, jnp.int32) for v in origin)
     return _noise_window(params, spec, r0, c0, width=width, window=shape)
 
 
