@@ -622,7 +622,7 @@ def test_registered_lengths_are_the_traced_shapes(size):
             if stat.length is None or not all(S.measurable(name, side) for side in size):
                 continue
             traced = jax.eval_shape(functools.partial(S.image_stats, kind=kind, which=(name,)), image)[name]
-            assert (stat.length(*size),) == traced.shape, (kind, name, size)
+            assert (stat.length(size),) == traced.shape, (kind, name, size)
             with_length += 1
     assert with_length >= 12  # every family but the steerable pyramid's has a length
 

@@ -246,8 +246,7 @@ def _whole_period(k: int, o: Octave, base_size: int, axis: str, stretch: float) 
 
 
 def height_params(octaves: Sequence[Octave], *, dtype=jnp.float32) -> HeightParams:
-    """Stacks octave values into traced parameter arrays."""
-    dtype = jnp.dtype(dtype)  # numpy first, then one transfer per field (no conversion program per field)
+    """Stacks octave values into traced parameter arrays (numpy first, then one transfer per field)."""
 
     def stack(values, shape=(-1,)):
         return host_array(np.asarray(values, np.float64).reshape(shape), dtype)

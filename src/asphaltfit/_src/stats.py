@@ -497,7 +497,7 @@ class Statistic:
       strided: ``compute`` also takes ``stride`` (static): estimate from every ``stride``-th row and column
         (the quantile statistics, module docstring).
       size_multiple: its sizes must be multiples of this (the steerable pyramid's: ``2^scales``).
-      length: ``(H, W) -> int``, its length on an [H, W] image, known without computing it (None: its
+      length: ``(H, W) shape -> int``, its length on an [H, W] image, known without computing it (None: its
         shape is found by tracing ``compute``, about 30 ms; ``tests/test_stats.py`` checks every length
         against the traced shape).
     """
@@ -510,7 +510,7 @@ class Statistic:
     default_for: tuple[str, ...] = ()
     strided: bool = False
     size_multiple: int = 1
-    length: Callable[[int, int], int] | None = None
+    length: Callable[[tuple[int, int]], int] | None = None
 
 
 #: Every statistic, by name, in a fixed order (fingerprints list them in this order).
@@ -556,16 +556,8 @@ def _quantile_statistic(name, kinds, compute, *, min_size=1, default_for=None, c
         compute=compute,
         default_for=kinds if default_for is None else default_for,
         strided=True,
-        length=lambda height, width: channels * QUANTILE_COUNT,
+        length=lambda shape: channels * QUANTILE_COUNT,
     )
-
-
-def _bands(height: int, width: int) -> int:
-    return _band_count((height, width))
-
-
-def _levels(height: int, width: int) -> int:
-    return _level_count((height, width))
 
 
 def _lattice(values: jax.Array, stride: int) -> jax.Array:
@@ -596,7 +588,7 @@ for _stat in (
         min_size=4,  # K = floor(log2 N) >= 2
         distance=rms_distance,
         compute=lambda image, *, window, shared: band_power_db(image, window=window),
-        length=_bands,
+        length=_band_count,
     ),
     Statistic(
         name="hann_band_power_db",
@@ -605,7 +597,7 @@ for _stat in (
         distance=rms_distance,
         compute=lambda image, *, window, shared: band_power_db(image, window=True),
         default_for=_SCALAR,
-        length=_bands,
+        length=_band_count,
     ),
     _quantile_statistic("quantiles", _SCALAR, lambda image, *, stride, **_: quantiles(_lattice(image, stride))),
     Statistic(
@@ -615,7 +607,7 @@ for _stat in (
         distance=histogram_distance,
         compute=lambda image, **_: level_histogram(image),
         default_for=("height",),
-        length=lambda height, width: HISTOGRAM_LEVELS,
+        length=lambda shape: HISTOGRAM_LEVELS,
     ),
     _quantile_statistic(
         "slope_quantiles",
@@ -634,7 +626,7 @@ for _stat in (
             compute=_moment(index),
             # photos: left out of the defaults for compile time (13 s on two loaded cores) and step time
             default_for=() if name == "pyramid_var_db" else ("height",),
-            length=_levels,
+            length=_level_count,
         )
         for index, name in enumerate(("pyramid_var_db", "pyramid_skew", "pyramid_kurt"))
     ),
@@ -645,7 +637,7 @@ for _stat in (
         distance=rms_distance,
         compute=lambda image, **_: hann_orientation_db(image),
         default_for=("photo",),
-        length=lambda height, width: ORIENTATIONS,
+        length=lambda shape: ORIENTATIONS,
     ),
     _quantile_statistic("channel_quantiles", ("photo",), _channel_quantiles, channels=3),
     _quantile_statistic("chroma_quantiles", ("photo",), _chroma_quantiles, channels=2),
@@ -656,7 +648,7 @@ for _stat in (
         distance=rms_distance,
         compute=_normal_band_power_db,
         default_for=("normal",),
-        length=_bands,
+        length=_band_count,
     ),
     *(
         _quantile_statistic(name, ("normal",), fn)
@@ -826,7 +818,7 @@ def stat_shapes(kind: str, size: tuple[int, int], which: tuple[str, ...] | None 
 def _stat_shape(kind: str, size: tuple[int, int], name: str) -> tuple[int, ...]:
     height, width = size
     if STATISTICS[name].length is not None:
-        return (int(STATISTICS[name].length(height, width)),)
+        return (int(STATISTICS[name].length(size)),)
     shape = (height, width, 3) if kind in ("normal", "photo") else (height, width)
     spec = jax.ShapeDtypeStruct(shape, jnp.float32)
     out = jax.eval_shape(functools.partial(image_stats, kind=kind, which=(name,)), spec)
