@@ -11,6 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from asphaltfit import simplex2, simplex3, wrap_offset
+from asphaltfit._src import noise
 
 RNG = np.random.default_rng(20160520)
 
@@ -210,6 +211,53 @@ def test_tiling_seam():
         ratios_np.append(_seam_ratio(np.asarray(simplex2(X, Y))))
     assert np.mean(ratios_p) <= 1.2
     assert np.mean(ratios_np) > 3.0 * np.mean(ratios_p)
+
+
+# The kernels' coordinate gradients are analytic (a custom JVP, noise._noise). Against central differences
+# (h = 1e-6, float64; truncation ~1e-9, rounding ~130 * 1e-16 / 1e-6 ~ 1e-8) and against JAX's autodiff of
+# the same forward arithmetic (the rule switched off: noise._noise_sum of the kernel's corners), 300 random
+# points each, measured (2026-12-23): at most 4.0e-9 and 2.2e-15 -> 1e-7 and 1e-12.
+GRAD_FD_TOL, GRAD_AUTODIFF_TOL = 1e-7, 1e-12
+KERNELS = {
+    "glm2": (lambda x, y, z: noise.glm_simplex2(x, y), noise._glm2_corners, ()),
+    "glm3": (
+        lambda x, y, z: noise.glm_simplex3(x, y, z, radius2=0.6, scale=42.0),
+        noise._glm3_corners,
+        (0.6, 42.0, False),
+    ),
+    "fixed3": (
+        lambda x, y, z: noise.glm_simplex3(x, y, z, radius2=0.5, scale=105.0, strict_ties=True),
+        noise._glm3_corners,
+        (0.5, 105.0, True),
+    ),
+    "periodic2": (lambda x, y, z: noise.periodic_simplex2(x, y, 8.0, 6.0), noise._psrd2_corners, (8.0, 6.0)),
+    "periodic3": (
+        lambda x, y, z: noise.periodic_simplex3(x, y, z, 8.0, 4.0, 0.0),
+        noise._psrd3_corners,
+        (8.0, 4.0, 0.0),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", KERNELS)
+def test_analytic_gradients_match_central_differences_and_autodiff(name):
+    f, corners, extra = KERNELS[name]
+    n = 2 if name.endswith("2") else 3
+    with jax.enable_x64():
+        rng = np.random.default_rng(7)
+        pts = [jnp.asarray(rng.uniform(-9.0, 9.0, 300)) for _ in range(3)]
+        grads = jax.vmap(jax.grad(f, argnums=(0, 1, 2)))(*pts)
+        plain = jax.vmap(jax.grad(lambda *a: noise._noise_sum(*corners(a[:n], extra)), argnums=tuple(range(n))))
+        for j, (g, want) in enumerate(zip(grads, plain(*pts[:n]), strict=False)):
+            np.testing.assert_allclose(g, want, rtol=0, atol=GRAD_AUTODIFF_TOL, err_msg=f"{name} d/d{'xyz'[j]}")
+        h = 1e-6
+        for j in range(n):
+            up = [p + h if k == j else p for k, p in enumerate(pts)]
+            down = [p - h if k == j else p for k, p in enumerate(pts)]
+            fd = (np.asarray(f(*up)) - np.asarray(f(*down))) / (2 * h)
+            np.testing.assert_allclose(grads[j], fd, rtol=0, atol=GRAD_FD_TOL, err_msg=f"{name} d/d{'xyz'[j]}")
+        if n == 2:  # a 2D kernel ignores z
+            assert np.all(np.asarray(grads[2]) == 0)
 
 
 def test_jit_vmap_and_broadcasting_agree():

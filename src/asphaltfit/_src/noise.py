@@ -8,6 +8,8 @@ Conventions (stated once for the package):
 * Output range: every variant is designed to lie in [-1, 1]; the largest ``|value|`` measured over 10^6
   random points is reported in the README (``tests/test_noise.py::test_range`` asserts the bound).
 * Noise is exactly zero at its lattice vertices.
+* Gradients in the coordinates are analytic (a custom JVP): a corner's ``w^k dot(g, d)`` has
+  gradient ``w^k g - 2k w^(k-1) dot(g, d) d``; they equal autodiff's of the same arithmetic to rounding.
 
 Variants:
 
@@ -43,6 +45,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -98,8 +101,104 @@ def _fract(x):
     return x - jnp.floor(x)
 
 
+class _Corner(NamedTuple):
+    """One lattice corner's share of a simplex sum: ``norm * w^k * dot(g, d)``."""
+
+    d: tuple  # the point minus the corner (the coordinates minus a constant: dd/dx = identity)
+    g: tuple  # the corner's gradient vector (hashed from the lattice: constant inside a cell)
+    w: jax.Array  # the falloff base max(r^2 - |d|^2, 0)
+    norm: jax.Array | None  # a constant factor (GLM 2D's taylorInvSqrt of g), or None
+
+
+def _falloff(w, power: int):
+    # w^4 as (w w)(w w), w^3 as (w w) w: the order GLM and psrdnoise multiply in
+    w2 = w * w
+    return w2 * w2 if power == 4 else w2 * w
+
+
+def _noise_sum(corners, power: int, scale: float):
+    total = None
+    for c in corners:
+        f = _falloff(c.w, power)
+        if c.norm is not None:
+            f = f * c.norm
+        term = f * _sum_products(c.g, c.d)
+        total = term if total is None else total + term
+    return scale * total
+
+
+def _noise_gradient(corners, power: int, scale: float):
+    """d/dx_j of :func:`_noise_sum`: per corner ``norm (w^k g_j - 2 k w^(k-1) dot(g, d) d_j)`` (``g``
+    and ``norm`` are constant inside a cell, ``w = 0`` outside the kernel's radius)."""
+    out = None
+    for c in corners:
+        f = _falloff(c.w, power)
+        slope = (-2.0 * power) * (c.w * c.w if power == 3 else c.w * c.w * c.w) * _sum_products(c.g, c.d)
+        if c.norm is not None:
+            f, slope = f * c.norm, slope * c.norm
+        terms = [f * gj + slope * dj for gj, dj in zip(c.g, c.d, strict=True)]
+        out = terms if out is None else [a + b for a, b in zip(out, terms, strict=True)]
+    return [scale * o for o in out]
+
+
+def _sum_products(a, b):
+    total = a[0] * b[0]
+    for x, y in zip(a[1:], b[1:], strict=True):
+        total = total + x * y
+    return total
+
+
+def _periods(*periods):
+    """The periods that are Python numbers, static (wrapping by 0 is skipped at trace time); None for an
+    array's place (:func:`_traced`)."""
+    return tuple(p if isinstance(p, (int, float)) else None for p in periods)
+
+
+def _traced(*periods):
+    return tuple(p for p in periods if not isinstance(p, (int, float)))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _noise(corners_fn, static, *args):
+    """``scale * sum(norm * w^k * dot(g, d))`` over the corners ``corners_fn`` finds, differentiated
+    analytically in the coordinates (:func:`_noise_gradient`), with the forward arithmetic unchanged.
+
+    Autodiff's backward pass through the kernel was most of a gradient program. Measured 2026-12-23 (the
+    gradient of one octave's height field, before -> after): a 2D octave compiles to 2,152 -> 1,233 lines
+    of optimized HLO in 0.51 -> 0.34 s, a 3D one 3,687 -> 2,715 in 0.82 -> 0.68 s; at 512^2 with a second
+    (2D) octave the gradient runs in 22.1 -> 17.0 ms (2D) and 42.8 -> 33.8 ms (3D).
+
+    ``args``: the coordinates, then the array-valued entries of ``static`` (its None places) in order.
+    ``static``: the kernel's constants and static periods. The gradient in a period is 0 (it only picks
+    the lattice vertices a point hashes), as autodiff's was.
+    """
+    corners, power, scale = _corners(corners_fn, static, args)
+    return _noise_sum(corners, power, scale)
+
+
+def _corners(corners_fn, static, args):
+    n_traced = sum(p is None for p in static)
+    coords, traced = args[: len(args) - n_traced], iter(args[len(args) - n_traced :])
+    extra = tuple(next(traced) if p is None else p for p in static)
+    return corners_fn(coords, extra)
+
+
+@_noise.defjvp
+def _noise_jvp(corners_fn, static, primals, tangents):
+    corners, power, scale = _corners(corners_fn, static, primals)
+    value = _noise_sum(corners, power, scale)
+    grad = _noise_gradient(corners, power, scale)
+    return value, _sum_products(grad, tangents[: len(grad)])
+
+
 def glm_simplex2(x, y):
     """GLM 0.9.9 ``simplex(vec2)``: same operations in the same order."""
+    return _noise(_glm2_corners, (), x, y)
+
+
+def _glm2_corners(coords, extra):
+    del extra
+    x, y = coords
     s = x * _F2 + y * _F2  # dot(v, vec2(C.y))
     ix = jnp.floor(x + s)
     iy = jnp.floor(y + s)
@@ -114,19 +213,15 @@ def glm_simplex2(x, y):
     x2y = x0y + _G2X2M1
     ix = _glm_mod(ix, 289.0)
     iy = _glm_mod(iy, 289.0)
-    total = None
+    corners = []
     for (cx, cy), ox, oy in (((x0x, x0y), 0.0, 0.0), ((x1x, x1y), i1x, i1y), ((x2x, x2y), 1.0, 1.0)):
         p = _permute(_permute(iy + oy) + ix + ox)
-        m = jnp.maximum(0.5 - (cx * cx + cy * cy), 0.0)
-        m = m * m
-        m = m * m
+        w = jnp.maximum(0.5 - (cx * cx + cy * cy), 0.0)
         gx = 2.0 * _fract(p * _INV41) - 1.0
         h = jnp.abs(gx) - 0.5
         a0 = gx - jnp.floor(gx + 0.5)
-        m = m * (_TIS_A - _TIS_B * (a0 * a0 + h * h))
-        term = m * (a0 * cx + h * cy)
-        total = term if total is None else total + term
-    return 130.0 * total
+        corners.append(_Corner((cx, cy), (a0, h), w, _TIS_A - _TIS_B * (a0 * a0 + h * h)))
+    return corners, 4, 130.0
 
 
 def glm_simplex3(x, y, z, *, radius2: float, scale: float, strict_ties: bool = False):
@@ -139,6 +234,12 @@ def glm_simplex3(x, y, z, *, radius2: float, scale: float, strict_ties: bool = F
     ``strict_ties=True`` makes the third comparison strict, a consistent total order (the fixed
     variant); the GLM variant keeps GLM's behaviour.
     """
+    return _noise(_glm3_corners, (radius2, scale, strict_ties), x, y, z)
+
+
+def _glm3_corners(coords, extra):
+    x, y, z = coords
+    radius2, scale, strict_ties = extra
     s = x * _F3 + y * _F3 + z * _F3
     ix = jnp.floor(x + s)
     iy = jnp.floor(y + s)
@@ -162,9 +263,8 @@ def glm_simplex3(x, y, z, *, radius2: float, scale: float, strict_ties: bool = F
     ns_z = jnp.asarray(_INV7, x.dtype)
     ns_x = ns_z * 2.0
     ns_y = ns_z * 0.5 - 1.0
-    total = None
-    corners = ((x0, (0.0, 0.0, 0.0)), (x1, i1), (x2, i2), (x3, (1.0, 1.0, 1.0)))
-    for xc, oc in corners:
+    corners = []
+    for xc, oc in ((x0, (0.0, 0.0, 0.0)), (x1, i1), (x2, i2), (x3, (1.0, 1.0, 1.0))):
         p = _permute(_permute(_permute(iz + oc[2]) + iy + oc[1]) + ix + oc[0])
         j = p - 49.0 * jnp.floor(p * ns_z * ns_z)  # mod(p, 7 * 7)
         x_ = jnp.floor(j * ns_z)
@@ -177,11 +277,9 @@ def glm_simplex3(x, y, z, *, radius2: float, scale: float, strict_ties: bool = F
         gy = gy + (jnp.floor(gy) * 2.0 + 1.0) * sh
         norm = _TIS_A - _TIS_B * (gx * gx + gy * gy + gz * gz)
         gx, gy, gz = gx * norm, gy * norm, gz * norm
-        m = jnp.maximum(radius2 - (xc[0] * xc[0] + xc[1] * xc[1] + xc[2] * xc[2]), 0.0)
-        m = m * m
-        term = (m * m) * (gx * xc[0] + gy * xc[1] + gz * xc[2])
-        total = term if total is None else total + term
-    return scale * total
+        w = jnp.maximum(radius2 - (xc[0] * xc[0] + xc[1] * xc[1] + xc[2] * xc[2]), 0.0)
+        corners.append(_Corner(xc, (gx, gy, gz), w, None))
+    return corners, 4, scale
 
 
 def wrap_lattice(v, period):
@@ -210,6 +308,12 @@ def _psrd_permute(i):
 
 def periodic_simplex2(x, y, px, py):
     """psrdnoise2 (alpha = 0): periodic simplex noise on an axis-aligned hexagonal lattice."""
+    return _noise(_psrd2_corners, _periods(px, py), x, y, *_traced(px, py))
+
+
+def _psrd2_corners(coords, periods):
+    x, y = coords
+    px, py = periods
     u = x + y * 0.5
     i0u = jnp.floor(u)
     i0v = jnp.floor(y)
@@ -221,7 +325,7 @@ def periodic_simplex2(x, y, px, py):
         (v0x + o1u - o1v * 0.5, v0y + o1v),
         (v0x + 0.5, v0y + 1.0),
     )
-    total = None
+    out = []
     for vx, vy in corners:
         xw = wrap_lattice(vx, px)
         yw = wrap_lattice(vy, py)
@@ -235,14 +339,18 @@ def periodic_simplex2(x, y, px, py):
         psi = h * 0.07482
         dx, dy = x - vx, y - vy
         w = jnp.maximum(0.8 - (dx * dx + dy * dy), 0.0)
-        w2 = w * w
-        term = (w2 * w2) * (jnp.cos(psi) * dx + jnp.sin(psi) * dy)
-        total = term if total is None else total + term
-    return 10.9 * total
+        out.append(_Corner((dx, dy), (jnp.cos(psi), jnp.sin(psi)), w, None))
+    return out, 4, 10.9
 
 
 def periodic_simplex3(x, y, z, px, py, pz):
     """psrdnoise3 (alpha = 0): periodic simplex noise on the body-centred cubic lattice."""
+    return _noise(_psrd3_corners, _periods(px, py, pz), x, y, z, *_traced(px, py, pz))
+
+
+def _psrd3_corners(coords, periods):
+    x, y, z = coords
+    px, py, pz = periods
     # uvw = M x with M = [[0,1,1],[1,0,1],[1,1,0]]; vertices v = M^-1 i with M^-1 = (J - 2I) / 2 ... = Mi
     uvw = (y + z, x + z, x + y)
     i0 = tuple(jnp.floor(c) for c in uvw)
@@ -272,7 +380,7 @@ def periodic_simplex3(x, y, z, px, py, pz):
             0.5 * (i[0] + i[1] - i[2]),
         )
 
-    total = None
+    out = []
     for ic in lattice:
         v = to_x(ic)
         d = (x - v[0], y - v[1], z - v[2])
@@ -288,9 +396,8 @@ def periodic_simplex3(x, y, z, px, py, pz):
         szp = jnp.sqrt(1.0 - sz * sz)  # |sz| <= 0.99654, so the argument is >= 0.0069
         gx, gy, gz = jnp.cos(theta) * szp, jnp.sin(theta) * szp, sz
         w = jnp.maximum(0.5 - (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]), 0.0)
-        term = (w * w * w) * (gx * d[0] + gy * d[1] + gz * d[2])
-        total = term if total is None else total + term
-    return _PSRD3_SCALE * total
+        out.append(_Corner(d, (gx, gy, gz), w, None))
+    return out, 3, _PSRD3_SCALE
 
 
 # psrdnoise3 scales by 39.5, which lets values reach 1.041 (found by gradient ascent from the largest of
