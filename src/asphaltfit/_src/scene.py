@@ -40,7 +40,7 @@ import numpy as np
 
 from asphaltfit._src import shading, validate
 from asphaltfit._src.normals import safe_normalize
-from asphaltfit._src.numerics import sum_last
+from asphaltfit._src.numerics import materialized, sum_last
 
 __all__ = [
     "CAMERA_KINDS",
@@ -205,9 +205,11 @@ def mip_pyramid(texture, *, levels: int | None = None) -> list[jax.Array]:
         h, w = out[-1].shape[:2]
         if h % 2 or w % 2 or h < 2 or w < 2:
             break
-        quads = out[-1].reshape(h // 2, 2, w // 2, 2, -1)
-        # Mean of pairs, then of pairs of pairs: exact for equal texels (constants stay constant).
-        out.append(jnp.mean(jnp.mean(quads, axis=3), axis=1))
+        q = out[-1].reshape(h // 2, 2, w // 2, 2, -1)
+        # Mean of pairs, then of pairs of pairs: exact for equal texels (constants stay constant). Indexed
+        # adds, not jnp.mean over the size-2 axes: the same sums (halving is exact), and a 512^2 RGB
+        # pyramid with its atlas took 1.3 ms instead of 5.2 (XLA CPU's reduction over a short minor axis).
+        out.append(((q[:, 0, :, 0] + q[:, 0, :, 1]) * 0.5 + (q[:, 1, :, 0] + q[:, 1, :, 1]) * 0.5) * 0.5)
     return out
 
 
@@ -445,7 +447,10 @@ def _render(scene: Scene, tex, view, *, size, dtype):
     else:
         hit, u, v, to_view, footprint = _pinhole(scene, dtype) if view is None else view
         fp = footprint if "mipmap" in effects else None
-        fetch = {k: _sample(t, u, v, fp, scene.mip_levels) for k, t in tex.items()}
+        # Each look-up into a buffer of its own: fused into its readers, its gathers ran once per reader
+        # (the normal's three components, its length): the diffuse road at 320 x 240 took 2.8 ms, 1.3 ms
+        # with the samples materialized.
+        fetch = {k: materialized(_sample(t, u, v, fp, scene.mip_levels), u[0, 0]) for k, t in tex.items()}
     shape = size + (3,)
     if "normal" in fetch:
         n_tan = safe_normalize(fetch["normal"], fallback=jnp.array([0.0, 0.0, 1.0], dtype))
