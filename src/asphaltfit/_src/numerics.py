@@ -64,4 +64,13 @@ def materialized(x: jax.Array, data: jax.Array) -> jax.Array:
     traced value) cannot be folded away. The result is ``x`` (the other branch, taken only when
     ``data`` is NaN, gives ``0 * x``); differentiable, and a no-op outside ``jit`` apart from the cost.
     """
-    return jax.lax.cond(jnp.isnan(data), lambda v: v * 0, lambda v: v, x)
+    return jax.lax.cond(jnp.isnan(data), _times_zero, _identity, x)
+
+
+# module-level branches: lambdas made anew per call are new functions to lax.cond, traced again each time
+def _times_zero(v):
+    return v * 0
+
+
+def _identity(v):
+    return v

@@ -290,7 +290,8 @@ def finest_mip_level(scene: Scene, texture_shape: tuple[int, int]) -> int:
     if scene.camera.kind != "pinhole" or "mipmap" not in scene.effects:
         return 0
     rows, cols = (int(v) for v in texture_shape)
-    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = _view_geometry(scene, jnp.float32)
+    # jnp.dtype, as render passes it: the class jnp.float32 is another static key (a second compile)
+    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = _view_geometry(scene, jnp.dtype(jnp.float32))
     hit = np.asarray(hit)
     if not hit.any():
         return 0
