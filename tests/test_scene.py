@@ -271,6 +271,46 @@ def test_mip_pyramid_box_filters():
     assert len(mip_pyramid(jnp.asarray(tex), levels=2)) == 2
 
 
+def _bilinear_oracle(tex, u, v):
+    """Wrapping bilinear look-up in float64 NumPy: texel centres at half-integers, np.mod wrapping."""
+    rows, cols = tex.shape[:2]
+    s, t = u * cols - 0.5, v * rows - 0.5
+    x0, y0 = np.floor(s).astype(int), np.floor(t).astype(int)
+    fx, fy = (s - x0)[..., None], (t - y0)[..., None]
+    at = lambda y, x: tex[np.mod(y, rows), np.mod(x, cols)]  # noqa: E731
+    return (
+        (1 - fx) * (1 - fy) * at(y0, x0)
+        + fx * (1 - fy) * at(y0, x0 + 1)
+        + (1 - fx) * fy * at(y0 + 1, x0)
+        + fx * fy * at(y0 + 1, x0 + 1)
+    )
+
+
+def test_look_ups_wrap_at_the_edges_of_every_mip_level():
+    """Every level of a 12 x 20 atlas (sizes not powers of two), a level per look-up (per-pixel level sizes,
+    as the trilinear look-up has them), at u, v = 0, 1 (what wrapping a tiny negative coordinate gives in
+    float32), just inside both edges and at random: equal to the float64 oracle. The taps wrap by selects (scene._wrap_texel),
+    not by an integer division. float32 against float64: measured 4.0e-7 -> atol 1e-6."""
+    from asphaltfit._src import scene as scene_lib
+
+    rng = np.random.default_rng(11)
+    tex = rng.random((12, 20, 3))
+    levels = [np.asarray(lv, np.float64) for lv in mip_pyramid(jnp.asarray(tex, jnp.float32))]
+    atlas = jnp.concatenate([jnp.asarray(lv.reshape(-1, 3), jnp.float32) for lv in levels])
+    edges = np.array([0.0, 1.0, np.nextafter(np.float32(1), np.float32(0)), 1e-7, 0.5])
+    u = np.concatenate([np.repeat(edges, len(edges)), rng.random(200)]).astype(np.float32)
+    v = np.concatenate([np.tile(edges, len(edges)), rng.random(200)]).astype(np.float32)
+    k = np.arange(u.size) % len(levels)  # a level per look-up, as the mip-mapped road has
+    rows_k, cols_k = 12 >> k, 20 >> k
+    offset_k = (4 * (12 * 20 - rows_k * cols_k)) // 3  # the atlas layout scene._sample uses
+    assert [lv.shape[:2] for lv in levels] == [(12, 20), (6, 10), (3, 5)]
+    got = jax.jit(scene_lib._bilinear)(atlas, jnp.asarray(u), jnp.asarray(v), rows_k, cols_k, offset_k)
+    for level, lv in enumerate(levels):
+        at = k == level
+        want = _bilinear_oracle(lv, u[at].astype(np.float64), v[at].astype(np.float64))
+        np.testing.assert_allclose(np.asarray(got)[at], want, rtol=0, atol=1e-6, err_msg=f"level {level}")
+
+
 def test_mipmap_keeps_constant_textures_and_calms_the_far_road():
     plain, mip = _scene(("normal_map", "diffuse", "specular")), _scene(EFFECTS)
     with jax.enable_x64(True):  # float64: float32 ulps in the filtered normal, times shininess 24, show
