@@ -289,8 +289,8 @@ def _bilinear_oracle(tex, u, v):
 def test_look_ups_wrap_at_the_edges_of_every_mip_level():
     """Every level of a 12 x 20 atlas (sizes not powers of two), a level per look-up (per-pixel level sizes,
     as the trilinear look-up has them), at u, v = 0, 1 (what wrapping a tiny negative coordinate gives in
-    float32), just inside both edges and at random: equal to the float64 oracle. The taps wrap by selects (scene._wrap_texel),
-    not by an integer division. float32 against float64: measured 4.0e-7 -> atol 1e-6."""
+    float32), just inside both edges and at random: equal to the float64 oracle. The taps wrap by selects
+    (scene._wrap_texel), not by an integer division. float32 against float64: measured 4.0e-7 -> atol 1e-6."""
     from asphaltfit._src import scene as scene_lib
 
     rng = np.random.default_rng(11)

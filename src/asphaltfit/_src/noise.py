@@ -133,7 +133,8 @@ def _noise_gradient(corners, power: int, scale: float):
     out = None
     for c in corners:
         f = _falloff(c.w, power)
-        slope = (-2.0 * power) * (c.w * c.w if power == 3 else c.w * c.w * c.w) * _sum_products(c.g, c.d)
+        w_k1 = c.w * c.w if power == 3 else c.w * c.w * c.w  # w^(k-1)
+        slope = (-2.0 * power) * w_k1 * _sum_products(c.g, c.d)
         if c.norm is not None:
             f, slope = f * c.norm, slope * c.norm
         terms = [f * gj + slope * dj for gj, dj in zip(c.g, c.d, strict=True)]
@@ -142,6 +143,7 @@ def _noise_gradient(corners, power: int, scale: float):
 
 
 def _sum_products(a, b):
+    """``a[0] b[0] + a[1] b[1] + ...`` added left to right, as GLM's ``dot`` (the kernels' order)."""
     total = a[0] * b[0]
     for x, y in zip(a[1:], b[1:], strict=True):
         total = total + x * y
