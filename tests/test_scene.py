@@ -18,6 +18,7 @@ from asphaltfit._src.scene import (
     Camera,
     Light,
     Scene,
+    _bilinear,
     default_scene,
     mip_pyramid,
     parse_scene,
@@ -291,8 +292,6 @@ def test_look_ups_wrap_at_the_edges_of_every_mip_level():
     as the trilinear look-up has them), at u, v = 0, 1 (what wrapping a tiny negative coordinate gives in
     float32), just inside both edges and at random: equal to the float64 oracle. The taps wrap by selects
     (scene._wrap_texel), not by an integer division. float32 against float64: measured 4.0e-7 -> atol 1e-6."""
-    from asphaltfit._src import scene as scene_lib
-
     rng = np.random.default_rng(11)
     tex = rng.random((12, 20, 3))
     levels = [np.asarray(lv, np.float64) for lv in mip_pyramid(jnp.asarray(tex, jnp.float32))]
@@ -304,7 +303,7 @@ def test_look_ups_wrap_at_the_edges_of_every_mip_level():
     rows_k, cols_k = 12 >> k, 20 >> k
     offset_k = (4 * (12 * 20 - rows_k * cols_k)) // 3  # the atlas layout scene._sample uses
     assert [lv.shape[:2] for lv in levels] == [(12, 20), (6, 10), (3, 5)]
-    got = jax.jit(scene_lib._bilinear)(atlas, jnp.asarray(u), jnp.asarray(v), rows_k, cols_k, offset_k)
+    got = jax.jit(_bilinear)(atlas, jnp.asarray(u), jnp.asarray(v), rows_k, cols_k, offset_k)
     for level, lv in enumerate(levels):
         at = k == level
         want = _bilinear_oracle(lv, u[at].astype(np.float64), v[at].astype(np.float64))

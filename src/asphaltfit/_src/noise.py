@@ -116,30 +116,37 @@ def _falloff(w, power: int):
     return w2 * w2 if power == 4 else w2 * w
 
 
+def _weight_and_dot(c: _Corner, power: int):
+    """``(norm * w^k, dot(g, d))`` of one corner, multiplied in the kernels' order."""
+    f = _falloff(c.w, power)
+    if c.norm is not None:
+        f = f * c.norm
+    return f, _sum_products(c.g, c.d)
+
+
 def _noise_sum(corners, power: int, scale: float):
     total = None
     for c in corners:
-        f = _falloff(c.w, power)
-        if c.norm is not None:
-            f = f * c.norm
-        term = f * _sum_products(c.g, c.d)
-        total = term if total is None else total + term
+        f, dot = _weight_and_dot(c, power)
+        total = f * dot if total is None else total + f * dot
     return scale * total
 
 
-def _noise_gradient(corners, power: int, scale: float):
-    """d/dx_j of :func:`_noise_sum`: per corner ``norm (w^k g_j - 2 k w^(k-1) dot(g, d) d_j)`` (``g``
-    and ``norm`` are constant inside a cell, ``w = 0`` outside the kernel's radius)."""
-    out = None
+def _noise_value_and_gradient(corners, power: int, scale: float):
+    """:func:`_noise_sum` and its gradient in the coordinates, from the same per-corner values: per corner
+    ``d/dx_j = norm (w^k g_j - 2 k w^(k-1) dot(g, d) d_j)`` (``g`` and ``norm`` are constant inside a
+    cell, ``w = 0`` outside the kernel's radius)."""
+    total, grad = None, None
     for c in corners:
-        f = _falloff(c.w, power)
+        f, dot = _weight_and_dot(c, power)
         w_k1 = c.w * c.w if power == 3 else c.w * c.w * c.w  # w^(k-1)
-        slope = (-2.0 * power) * w_k1 * _sum_products(c.g, c.d)
+        slope = (-2.0 * power) * w_k1 * dot
         if c.norm is not None:
-            f, slope = f * c.norm, slope * c.norm
+            slope = slope * c.norm
         terms = [f * gj + slope * dj for gj, dj in zip(c.g, c.d, strict=True)]
-        out = terms if out is None else [a + b for a, b in zip(out, terms, strict=True)]
-    return [scale * o for o in out]
+        total = f * dot if total is None else total + f * dot
+        grad = terms if grad is None else [a + b for a, b in zip(grad, terms, strict=True)]
+    return scale * total, [scale * g for g in grad]
 
 
 def _sum_products(a, b):
@@ -163,7 +170,7 @@ def _traced(*periods):
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
 def _noise(corners_fn, static, *args):
     """``scale * sum(norm * w^k * dot(g, d))`` over the corners ``corners_fn`` finds, differentiated
-    analytically in the coordinates (:func:`_noise_gradient`), with the forward arithmetic unchanged.
+    analytically in the coordinates (:func:`_noise_value_and_gradient`), with the forward arithmetic unchanged.
 
     Autodiff's backward pass through the kernel was most of a gradient program. Measured 2026-12-23 (the
     gradient of one octave's height field, before -> after): a 2D octave compiles to 2,152 -> 1,233 lines
@@ -187,9 +194,7 @@ def _corners(corners_fn, static, args):
 
 @_noise.defjvp
 def _noise_jvp(corners_fn, static, primals, tangents):
-    corners, power, scale = _corners(corners_fn, static, primals)
-    value = _noise_sum(corners, power, scale)
-    grad = _noise_gradient(corners, power, scale)
+    value, grad = _noise_value_and_gradient(*_corners(corners_fn, static, primals))
     return value, _sum_products(grad, tangents[: len(grad)])
 
 
