@@ -253,6 +253,38 @@ def bench_bases(cfg, quick) -> list[Row]:
     return rows
 
 
+def bench_quantiles(cfg, quick) -> list[Row]:
+    """The quantile estimators on the config's 512² texture: value and gradient of the W1 distance (what a
+    fit step pays per quantile statistic) for the exact sort of every pixel, the sort of every second row
+    and column (the fit's estimator until 2026-12-24) and the binned estimate at three bin counts (the
+    fit's: ``fit.QUANTILE_BINS``); error: W1 from the exact quantiles of every pixel."""
+    from asphaltfit._src import stats as S
+    from asphaltfit._src.fit import QUANTILE_BINS
+    from asphaltfit._src.texture import texture_height
+
+    with warnings_off():
+        h = texture_height(cfg, 512)
+    rows = []
+    for name, values in (("quantiles", lambda x: x), ("slope quantiles", S.slope_magnitude)):
+        exact = S.quantiles(values(h))
+        target = exact * 0.9 + 0.01  # any other quantiles: the distance a fit differentiates
+        estimators = [
+            ("exact sort, every pixel", lambda x: S.quantiles(x)),
+            ("sort of every 2nd row and column", lambda x: S.quantiles(x[::2, ::2])),
+            *(
+                (f"{b} bins" + (" (fit)" if b == QUANTILE_BINS else ""), lambda x, b=b: S.quantiles(x, bins=b))
+                for b in (4096, QUANTILE_BINS, 65536)
+            ),
+        ]
+        for label, estimate in estimators:
+            loss = jax.jit(jax.value_and_grad(lambda x, e=estimate: S.wasserstein1(e(values(x)), target)))
+            t, _ = timeit(lambda loss=loss: loss(h))
+            error = float(S.wasserstein1(estimate(values(h)), exact))
+            group = f"{name} @512²"
+            rows.append(Row(group, label, t, "exact sort, every pixel", error, "W1 vs exact (value + grad time)"))
+    return rows
+
+
 @contextlib.contextmanager
 def warnings_off():
     import warnings
@@ -750,7 +782,7 @@ def main(argv=None) -> int:
     ]
 
     rows: list[Row] = []
-    for part in (bench_height, bench_normals, bench_scene, bench_bases):
+    for part in (bench_height, bench_normals, bench_scene, bench_bases, bench_quantiles):
         rows += part(cfg, a.quick)
         print(f"[bench] {part.__name__} done at {time.perf_counter() - t_start:.0f}s", file=sys.stderr)
     fit_rows, fit_notes = bench_fit(cfg, a.quick)

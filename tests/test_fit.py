@@ -80,23 +80,30 @@ def test_step_compiles_once(known_fit):
     assert "callback" not in hlo
 
 
-def _sort_lengths(fn, *args) -> list[int]:
-    """The lengths of the arrays that ``sort`` primitives in ``fn``'s jaxpr sort (nested jaxprs too)."""
-    return [int(e.invars[0].aval.shape[-1]) for e in equations(fn, *args) if e.primitive.name == "sort"]
+def test_fit_loss_sorts_nothing_its_quantiles_come_from_bins():
+    """The loss estimates its quantile statistics from a histogram of every pixel
+    (stats.image_stats(quantile_bins=...)), at any size: the step's jaxpr has no sort, and one bin count
+    per quantile statistic, a scatter-add into QUANTILE_BINS segments, or one for every
+    QUANTILE_VALUES_PER_BIN pixels where that is fewer. Read off the jaxpr, not timed."""
+    from asphaltfit._src.fit import QUANTILE_BINS, QUANTILE_VALUES_PER_BIN, quantile_bins
 
-
-def test_fit_sorts_every_second_row_and_column_from_256_px():
-    """From QUANTILE_STRIDE_MIN_SIZE on, the loss's quantile statistics sort 1/QUANTILE_STRIDE^2 of the
-    pixels (stats.image_stats(stride=...)); below it, every pixel. Read off the step's jaxpr, not timed."""
-    from asphaltfit._src.fit import QUANTILE_STRIDE, QUANTILE_STRIDE_MIN_SIZE
-
-    for size, stride in ((QUANTILE_STRIDE_MIN_SIZE, QUANTILE_STRIDE), (QUANTILE_STRIDE_MIN_SIZE // 2, 1)):
+    assert quantile_bins(1024 * 1024) == QUANTILE_BINS and quantile_bins(7) == 1
+    for size in (64, 256):
+        bins = size * size // QUANTILE_VALUES_PER_BIN
         cfg = _with_target(_cfg())
         shapes = {"band_power_db": int(np.log2(size)), "quantiles": 64, "slope_quantiles": 64}
         zeros = {n: np.zeros(k) for n, k in shapes.items()}
         fit = make_fit(cfg, size=size, ref_stats=[zeros])
-        lengths = _sort_lengths(fit.step_refs, fit.init(), fit.refs)
-        assert lengths and set(lengths) == {(size // stride) ** 2}, (size, lengths)
+        eqs = list(equations(fit.step_refs, fit.init(), fit.refs))
+        assert not [e for e in eqs if e.primitive.name == "sort"], size
+        counts = [
+            e
+            for e in eqs
+            if e.primitive.name == "scatter-add"
+            and e.outvars[0].aval.shape == (bins,)
+            and e.outvars[0].aval.dtype == jnp.int32
+        ]
+        assert len(counts) == 2, (size, len(counts))  # quantiles and slope_quantiles
 
 
 def test_recovers_known_coefficients(known_fit):

@@ -315,42 +315,91 @@ def test_quantile_gradient_on_ties_is_shared():
             assert np.all(np.asarray(g)[~on] == 0) and np.allclose(np.asarray(g)[on], 1.0 / on.sum())
 
 
-def test_strided_quantile_statistics_are_those_of_the_pixel_lattice():
-    """``stride=s``: every quantile statistic equals the float64 NumPy quantiles of the values at every s-th
-    row and column (slopes and tilts computed on the whole image first), its gradient reaches only those
-    pixels, and the other statistics do not change."""
+def ref_binned_quantiles(x, bins, count=64):
+    """float64 NumPy re-derivation of the grouped-data quantiles (module docstring): equal bins over [min,
+    max], a bin's values spread evenly over it, rank r at r + 1/2."""
+    x = np.asarray(x, np.float64).ravel()
+    n, lo, hi = x.size, x.min(), x.max()
+    if hi == lo:
+        return np.full(count, lo)
+    index = np.minimum(np.floor((x - lo) / (hi - lo) * bins), bins - 1).astype(int)
+    counts = np.bincount(index, minlength=bins)
+    ends = np.cumsum(counts)
+    place = np.clip((np.arange(count) + 0.5) / count * n - 0.5, 0, n - 1) + 0.5
+    k = np.searchsorted(ends, place, side="right")
+    return lo + (k + (place - (ends[k] - counts[k])) / counts[k]) * (hi - lo) / bins
+
+
+def test_binned_quantile_statistics_match_numpy_and_stay_within_a_bin_of_the_exact_ones():
+    """``quantile_bins=B``: every quantile statistic equals a float64 NumPy re-derivation of the grouped-data
+    estimate; each estimate lies within one bin width of the exact order statistics around its rank (the
+    module docstring's bound); a quantile's gradient is shared evenly by the values of its bin; the other
+    statistics do not change."""
     rng = np.random.default_rng(5)
-    h = rng.uniform(size=(24, 20))
+    h = rng.uniform(size=(24, 20)) ** 3  # skewed: bins of very different counts
     hj = jnp.asarray(h, jnp.float32)
     names = ("quantiles", "slope_quantiles", "band_power_db", "level_histogram")
     full = S.image_stats(hj, kind="height", which=names)
-    for stride in (2, 3):
-        got = S.image_stats(hj, kind="height", which=names, stride=stride)
-        lattice = (slice(None, None, stride),) * 2
-        np.testing.assert_allclose(got["quantiles"], ref_quantiles(h[lattice]), rtol=1e-6)
-        np.testing.assert_allclose(got["slope_quantiles"], ref_quantiles(ref_slope(h)[lattice]), rtol=1e-5, atol=1e-7)
+    for bins in (7, 64, 4096):
+        got = S.image_stats(hj, kind="height", which=names, quantile_bins=bins)
+        np.testing.assert_allclose(got["quantiles"], ref_binned_quantiles(h, bins), rtol=1e-5, atol=1e-7)
+        want = ref_binned_quantiles(ref_slope(h), bins)
+        np.testing.assert_allclose(got["slope_quantiles"], want, rtol=1e-5, atol=1e-7)
         for n in ("band_power_db", "level_histogram"):  # another program: XLA may fuse it differently
             np.testing.assert_allclose(got[n], full[n], rtol=1e-6, atol=1e-9)
+        # within a bin width of v_a or v_(a+1), the two order statistics the exact quantile interpolates
+        v = np.sort(h.ravel())
+        t = np.clip((np.arange(64) + 0.5) / 64 * v.size - 0.5, 0, v.size - 1)
+        a, b = v[np.floor(t).astype(int)], v[np.minimum(np.floor(t).astype(int) + 1, v.size - 1)]
+        width = (v[-1] - v[0]) / bins
+        q = np.asarray(got["quantiles"], np.float64)
+        assert np.all((q >= a - width - 1e-6) & (q <= b + width + 1e-6)), bins
 
-        def total(v, s=stride):
-            return jnp.sum(S.image_stats(v, kind="height", which=("quantiles",), stride=s)["quantiles"])
-
-        g = jax.grad(total)(hj)
-        off = np.ones(h.shape, bool)
-        off[lattice] = False
-        assert np.all(np.asarray(g)[off] == 0) and float(jnp.sum(g)) == pytest.approx(64.0, rel=1e-6)
+        g = np.asarray(jax.grad(lambda x, b=bins: S.quantiles(x, bins=b)[40])(hj), np.float64)
+        index = np.minimum(np.floor((h - v[0]) / (v[-1] - v[0]) * bins), bins - 1)
+        support = g != 0
+        assert len(np.unique(index[support])) == 1, bins  # one bin: all of its values, evenly
+        np.testing.assert_array_equal(support, index == index[support][0])
+        np.testing.assert_allclose(g[support], 1.0 / support.sum(), rtol=1e-6)
     n = np.asarray(normal_map(hj, depth=3.0), np.float64)
     tilt = np.arctan2(np.hypot(n[..., 0], n[..., 1]), n[..., 2])
-    got = S.image_stats(jnp.asarray(n, jnp.float32), kind="normal", which=("tilt_quantiles", "nx_quantiles"), stride=2)
-    np.testing.assert_allclose(got["tilt_quantiles"], ref_quantiles(tilt[::2, ::2]), rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(got["nx_quantiles"], ref_quantiles(n[::2, ::2, 0]), rtol=1e-5, atol=1e-7)
+    got = S.image_stats(
+        jnp.asarray(n, jnp.float32), kind="normal", which=("tilt_quantiles", "nx_quantiles"), quantile_bins=64
+    )
+    np.testing.assert_allclose(got["tilt_quantiles"], ref_binned_quantiles(tilt, 64), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(got["nx_quantiles"], ref_binned_quantiles(n[..., 0], 64), rtol=1e-5, atol=1e-6)
     rgb = rng.uniform(size=(16, 16, 3))
-    got = S.image_stats(jnp.asarray(rgb, jnp.float32), kind="photo", which=("channel_quantiles",), stride=2)
-    want = np.concatenate([ref_quantiles(rgb[::2, ::2, c]) for c in range(3)])
-    np.testing.assert_allclose(got["channel_quantiles"], want, rtol=1e-6)
+    got = S.image_stats(jnp.asarray(rgb, jnp.float32), kind="photo", which=("channel_quantiles",), quantile_bins=64)
+    want = np.concatenate([ref_binned_quantiles(rgb[..., c], 64) for c in range(3)])
+    np.testing.assert_allclose(got["channel_quantiles"], want, rtol=1e-5, atol=1e-7)
     for bad in (0, -1, 1.5, True):
-        with pytest.raises(ValueError, match="stride"):
-            S.image_stats(hj, kind="height", which=("quantiles",), stride=bad)
+        with pytest.raises(ValueError, match="quantile_bins"):
+            S.image_stats(hj, kind="height", which=("quantiles",), quantile_bins=bad)
+
+
+@pytest.mark.parametrize("case", ["constant", "one_pixel", "levels16", "tiny_variance"])
+def test_binned_quantiles_of_degenerate_and_extreme_images_are_finite(case):
+    """The fit's estimator on the hard cases: finite values and gradients, the constant image's quantiles
+    exactly its value with the gradient shared by every pixel, and values of +-3e38 (whose range overflows
+    float32) still finite, ascending, inside [min, max] and those of the unscaled image, scaled."""
+    img = _stat_image(case, jnp.float32)
+    quantiles = []
+    for image in (img, (2 * img - 1) * 3e38):
+        g = jax.grad(lambda x: jnp.sum(S.quantiles(x, bins=16384) * jnp.arange(64.0)))(image)
+        q = S.quantiles(image, bins=16384)
+        assert finite(q) and finite(g), case
+        assert bool(jnp.all((q >= jnp.min(image)) & (q <= jnp.max(image)))), case
+        assert bool(jnp.all(jnp.diff(q) >= 0)), case
+        quantiles.append(np.asarray(q, np.float64))
+    # the bins span [min, max], so the estimate commutes with an affine map of the values
+    np.testing.assert_allclose(quantiles[1] / 3e38, 2 * quantiles[0] - 1, atol=1e-5)
+    if case == "constant":
+        for value in (0.5, 0.1, -2.7, 3e38):
+            np.testing.assert_array_equal(
+                S.quantiles(jnp.full((32, 32), value, jnp.float32), bins=16384), np.float32(value)
+            )
+        g = jax.grad(lambda x: S.quantiles(x, bins=16384)[3])(img)
+        np.testing.assert_allclose(g, 1.0 / img.size, rtol=1e-6)
 
 
 # ----------------------------------------------------------------------------------- analytic cases

@@ -72,19 +72,33 @@ from asphaltfit._src.references import fingerprint_kind, reference_stats
 from asphaltfit._src.stats import DEFAULT_STATS, image_stats, stat_distance
 from asphaltfit._src.texture import TextureParams, target_images, texture_spec
 
-__all__ = ["FitState", "Fit", "make_fit", "fit_targets", "TONE_KNOTS", "QUANTILE_STRIDE", "QUANTILE_STRIDE_MIN_SIZE"]
+__all__ = ["FitState", "Fit", "make_fit", "fit_targets", "TONE_KNOTS", "QUANTILE_BINS", "quantile_bins"]
 
 TONE_KNOTS = 17
 #: Weight of the tone curve's roughness (``tone.roughness``) in every loss that frees the tone.
 TONE_SMOOTHNESS = 1.0
 #: Freed shape parameters: name -> upper end of its range (the config's), the lower end 0 (open).
 SHAPE_BOUNDS = {"jitter": 1.0, "width": 1.0, "sharpness": 64.0, "warp": 4.0}
-#: The loss estimates its quantile statistics from every QUANTILE_STRIDE-th row and column of images at
-#: least QUANTILE_STRIDE_MIN_SIZE pixels on a side, smaller ones from every pixel: a sort 1/4 as long
-#: (``stats.image_stats(stride=...)``; its error is in the stats module docstring).
-QUANTILE_STRIDE = 2
-QUANTILE_STRIDE_MIN_SIZE = 256
+#: The loss estimates its quantile statistics from a histogram of every pixel, not a sort
+#: (``stats.image_stats(quantile_bins=...)``; its error is in the stats module docstring): in
+#: QUANTILE_BINS bins, or fewer on images of under QUANTILE_VALUES_PER_BIN x QUANTILE_BINS pixels, so that
+#: a bin holds that many pixels on average (``quantile_bins``).
+QUANTILE_BINS = 16384
+QUANTILE_VALUES_PER_BIN = 16
 _NONPERIODIC_OFFSET_RANGE = 256.0  # random offsets for GLM octaves: keeps float32 coordinates < 300
+
+
+def quantile_bins(pixels: int) -> int:
+    """The bins of the loss's quantile estimate for an image of ``pixels`` pixels: QUANTILE_BINS, or one
+    for every QUANTILE_VALUES_PER_BIN pixels where that is fewer.
+
+    With bins finer than the pixels (most holding none or one), the estimate of a quantile moves by a
+    bin's whole width as a pixel crosses a bin edge, and its gradient moves to another pixel: rounding
+    (a vmapped program's, another thread split's) then sends a fit down another path. The same 15-step
+    fit of a 64 px texture, batched over devices and alone (tests/test_batch.py), ended 1.7e-3 apart in
+    its log-amplitudes with 16384 bins, 4e-6 apart with 256 (16 pixels a bin), and 6e-7 apart with the
+    exact sort."""
+    return int(min(QUANTILE_BINS, max(pixels // QUANTILE_VALUES_PER_BIN, 1)))
 
 
 class FitState(NamedTuple):
@@ -426,15 +440,18 @@ def make_fit(
             basis = jax.lax.stop_gradient(noise_basis(tp.height, spec.height, size))
         return target_images(spec, tp, which, size, basis=basis)
 
-    stride = QUANTILE_STRIDE if size >= QUANTILE_STRIDE_MIN_SIZE else 1
-
     def loss_refs(p, key, refs, fixed_bases=None):
         imgs = images(p, key, stacked() if fixed_bases is None else fixed_bases)
         dists, total = {}, jnp.zeros((), dtype)
         if "tone" in p:  # a smooth curve: no staircase of steep and flat segments (plateaus, speckled edges)
             total = total + TONE_SMOOTHNESS * tone.roughness(tone.curve_from_logits(p["tone"]))
         for t, ref in zip(targets, refs, strict=True):
-            ours = image_stats(imgs[t.kind], kind=t.kind, which=tuple(n for n, _ in t.weights), stride=stride)
+            ours = image_stats(
+                imgs[t.kind],
+                kind=t.kind,
+                which=tuple(n for n, _ in t.weights),
+                quantile_bins=quantile_bins(size * size),
+            )
             for n, w in t.weights:
                 d = stat_distance(n, ours[n], ref[n])
                 dists[f"{t.kind}.{n}"] = d

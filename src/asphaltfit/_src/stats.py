@@ -45,13 +45,21 @@ Statistics (``N = min(H, W)``):
     midpoint-rule Wasserstein-1 distance ``integral_0^1 |Qa(p) - Qb(p)| dp`` between the two value
     distributions.
 
-    ``image_stats(..., stride=s)`` estimates every quantile statistic from every s-th row and column
-    only (``v[::s, ::s]``, 1/s^2 of the pixels, so the sort is s^2 times shorter): the fit's loss does
-    (``fit.QUANTILE_STRIDE``). For a stationary texture the lattice of pixels has the image's value
-    distribution, so the estimate is unbiased up to sampling noise; its W1 from the whole image's
-    quantiles, measured at 512 px with s = 2 on the two shipped height scans, is 0.3-2.1e-4 for the
-    heights and 2-9e-5 for the slopes (0.05% and 0.2% of their 5-95% spreads), against W1 of ~5e-3
-    left at the end of a fit. Fingerprints are measured on every pixel.
+    ``image_stats(..., quantile_bins=B)`` estimates every quantile statistic from a histogram instead
+    of a sort; the fit's loss does (``fit.quantile_bins``: 16384 bins, or one for every 16 pixels where
+    that is fewer). The values go into ``B`` equal bins over [min, max], and the ``c_k`` values of bin
+    ``k`` are taken as spread evenly over it: the value at fractional rank ``t`` is ``min + (k + (t + 1/2
+    - S_k) / c_k) (max - min) / B`` for the bin with ``S_k <= t + 1/2 < S_k + c_k`` (``S_k``: the values
+    in the bins below; rank ``r`` stands at ``r + 1/2``), the grouped-data quantile. Its gradient is
+    shared evenly by the values of bin ``k``, as a tie's is by the tied values. It is a count, a
+    cumulative sum and a look-up, no sort: on every pixel of a 512 image about 1.5 ms for a quantile
+    statistic's value and gradient, against about 17 ms for the exact sort and 4.5 ms for the sort of
+    every second row and column (``benchmarks/run.py``, section 1). With ``B = 16384`` at 512 its W1
+    from the exact quantiles of every pixel is 1.9-2.2e-5 for the heights and 7e-6 for the slopes of
+    the two shipped scans (the strided sort's: 0.7-1.7e-4 and 6-8e-5), and 4e-6 and 3e-7 on
+    asphalt.toml's texture (the strided sort's: 2.3e-4 and 8.2e-4, its lattice beating with the finest
+    octave's), against W1 of ~5e-3 left at the end of a fit. A bin is ``(max - min) / B`` wide, so
+    outliers that stretch the range coarsen it. Fingerprints are measured exactly, on every pixel.
 ``level_histogram`` [256]
     The share of pixels at each 8-bit level ``j / 255``: a pixel of value ``v`` (clipped to [0, 1]) adds
     ``1 - frac`` to level ``floor(255 v)`` and ``frac`` to the next (linear binning, so the histogram is
@@ -109,7 +117,8 @@ takes its gradient from the pixels equal to it, averaged over ties (``_attach``:
 candidate rank by ``searchsorted`` among the selected sorted values): where the values are distinct
 that is the exact gradient of the order statistic, the pixel at that rank; on ties (a flat image) every
 tied pixel shares it, the symmetric subgradient. There is no host callback, so every program that uses
-a statistic can go to JAX's persistent compilation cache, and it runs unchanged on any backend.
+a statistic can go to JAX's persistent compilation cache, and it runs unchanged on any backend. The
+binned estimate (``quantile_bins``) does not sort at all.
 
 Example::
 
@@ -306,12 +315,13 @@ def band_power_db(image: jax.Array, *, window: bool = False) -> jax.Array:
     return _to_db(_band_means(image, window=window))
 
 
-def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
+def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT, bins: int | None = None) -> jax.Array:
     """Midpoint-probability quantiles ``p_i = (i + 1/2) / count`` of all elements (numpy "hazen").
 
     Args:
       values: any shape, float; flattened.
       count: static number of quantiles.
+      bins: static; None sorts (exact), an int estimates them from that many bins (module docstring).
 
     Returns:
       [count], ascending.
@@ -321,12 +331,37 @@ def quantiles(values: jax.Array, *, count: int = QUANTILE_COUNT) -> jax.Array:
     if n < 1 or count < 1:
         raise ValueError(f"quantiles: need at least one value and count >= 1, got {n} values, {count=}")
     t = np.clip((np.arange(count) + 0.5) / count * n - 0.5, 0, n - 1)
+    if bins is not None:
+        return _binned_quantiles(flat, t, bins)
     lo = np.floor(t).astype(np.int64)
     hi = np.minimum(lo + 1, n - 1)
     frac = jnp.asarray(t - lo, flat.dtype)
     ranks, back = np.unique(np.concatenate([lo, hi]), return_inverse=True)
     picked = _attach(_order_statistics(flat, ranks), flat)[back]
     return (1 - frac) * picked[:count] + frac * picked[count:]
+
+
+def _binned_quantiles(flat: jax.Array, ranks: np.ndarray, bins: int) -> jax.Array:
+    """The values of 1-D ``flat`` at the static fractional ``ranks``, estimated from ``bins`` equal bins
+    over [min, max] (module docstring). Written so that no intermediate overflows for finite values: the
+    bin width is ``max / B - min / B``, a value's place in it a ratio in [0, 1], and the result a convex
+    combination of min and max (exactly min where all values are equal)."""
+    x0 = lax.stop_gradient(flat)
+    lo, hi = jnp.min(x0), jnp.max(x0)
+    width = hi * (1.0 / bins) - lo * (1.0 / bins)
+    spread = width > 0
+    share = jnp.where(spread, (x0 * (1.0 / bins) - lo * (1.0 / bins)) / jnp.where(spread, width, 1), 0)
+    index = jnp.clip(jnp.floor(share * bins), 0, bins - 1).astype(jnp.int32)
+    counts = jax.ops.segment_sum(jnp.ones(flat.shape, jnp.int32), index, num_segments=bins)
+    ends = jnp.cumsum(counts)
+    place = jnp.asarray(ranks + 0.5, flat.dtype)  # rank r stands at r + 1/2 of its bin's run
+    k = jnp.searchsorted(ends, place, side="right")  # ends[k - 1] <= place < ends[k]: a non-empty bin
+    c = counts[k].astype(flat.dtype)
+    s = (k.astype(flat.dtype) + (place - (ends[k] - counts[k]).astype(flat.dtype)) / c) / bins
+    s = jnp.clip(s, 0, 1)
+    zero = jnp.where(jnp.isfinite(x0), flat - x0, 0.0)  # value 0, gradient 1
+    delta = jax.ops.segment_sum(zero, index, num_segments=bins)  # value 0, gradient to the bin's values
+    return jnp.where(spread, (1 - s) * lo + s * hi, lo) + delta[k] / c
 
 
 def level_histogram(values: jax.Array, *, levels: int = HISTOGRAM_LEVELS) -> jax.Array:
@@ -372,11 +407,11 @@ def slope_magnitude(height: jax.Array) -> jax.Array:
     return safe_sqrt(gx**2 + gy**2)
 
 
-def slope_quantiles(height: jax.Array, *, count: int = QUANTILE_COUNT, stride: int = 1) -> jax.Array:
-    """Quantiles of the gradient magnitude of one [H, W] height map (H, W >= 3), [count]; ``stride``
-    (static): of every ``stride``-th row and column of the slopes only (module docstring)."""
+def slope_quantiles(height: jax.Array, *, count: int = QUANTILE_COUNT, bins: int | None = None) -> jax.Array:
+    """Quantiles of the gradient magnitude of one [H, W] height map (H, W >= 3), [count]; ``bins``
+    (static): estimated from that many bins (``quantiles``)."""
     _check_image(height, 2, "slope_quantiles")
-    return quantiles(_lattice(slope_magnitude(height), stride), count=count)
+    return quantiles(slope_magnitude(height), count=count, bins=bins)
 
 
 def tilt(normals: jax.Array) -> jax.Array:
@@ -494,8 +529,8 @@ class Statistic:
       compute: ``(image, *, window, shared) -> array``; ``shared`` is a dict, new for every call, in which
         statistics of one family store intermediates computed once for all of them (the pyramid).
       default_for: the kinds whose default loss includes it.
-      strided: ``compute`` also takes ``stride`` (static): estimate from every ``stride``-th row and column
-        (the quantile statistics, module docstring).
+      binned: ``compute`` also takes ``bins`` (static): None for the exact quantiles, an int to
+        estimate them from that many bins (the quantile statistics, module docstring).
       size_multiple: its sizes must be multiples of this (the steerable pyramid's: ``2^scales``).
       length: ``(H, W) shape -> int``, its length on an [H, W] image, known without computing it (None: its
         shape is found by tracing ``compute``, about 30 ms; ``tests/test_stats.py`` checks every length
@@ -508,7 +543,7 @@ class Statistic:
     distance: Callable[[jax.Array, jax.Array], jax.Array]
     compute: Callable[..., jax.Array]
     default_for: tuple[str, ...] = ()
-    strided: bool = False
+    binned: bool = False
     size_multiple: int = 1
     length: Callable[[tuple[int, int]], int] | None = None
 
@@ -546,8 +581,8 @@ def _rgb(image, shared):
 
 
 def _quantile_statistic(name, kinds, compute, *, min_size=1, default_for=None, channels=1) -> Statistic:
-    """A registry entry of ``channels`` x Q quantiles: W1 distance, estimable on a pixel lattice
-    (``strided``), in the default loss of ``default_for`` (default: every kind it measures)."""
+    """A registry entry of ``channels`` x Q quantiles: W1 distance, estimable from bins (``binned``), in
+    the default loss of ``default_for`` (default: every kind it measures)."""
     return Statistic(
         name=name,
         kinds=kinds,
@@ -555,24 +590,19 @@ def _quantile_statistic(name, kinds, compute, *, min_size=1, default_for=None, c
         distance=wasserstein1,
         compute=compute,
         default_for=kinds if default_for is None else default_for,
-        strided=True,
+        binned=True,
         length=lambda shape: channels * QUANTILE_COUNT,
     )
 
 
-def _lattice(values: jax.Array, stride: int) -> jax.Array:
-    """Every ``stride``-th row and column of [H, W, ...] ``values`` (static stride; 1: all of them)."""
-    return values if stride == 1 else values[::stride, ::stride]
+def _channel_quantiles(image, *, shared, bins, **_):
+    rgb = _rgb(image, shared)
+    return jnp.concatenate([quantiles(rgb[..., c], bins=bins) for c in range(3)])
 
 
-def _channel_quantiles(image, *, shared, stride, **_):
-    rgb = _lattice(_rgb(image, shared), stride)
-    return jnp.concatenate([quantiles(rgb[..., c]) for c in range(3)])
-
-
-def _chroma_quantiles(image, *, shared, stride, **_):
-    chroma = chromaticity(_lattice(_rgb(image, shared), stride))
-    return jnp.concatenate([quantiles(chroma[..., c]) for c in range(2)])
+def _chroma_quantiles(image, *, shared, bins, **_):
+    chroma = chromaticity(_rgb(image, shared))
+    return jnp.concatenate([quantiles(chroma[..., c], bins=bins) for c in range(2)])
 
 
 def _normal_band_power_db(normals, *, window, shared):
@@ -599,7 +629,7 @@ for _stat in (
         default_for=_SCALAR,
         length=_band_count,
     ),
-    _quantile_statistic("quantiles", _SCALAR, lambda image, *, stride, **_: quantiles(_lattice(image, stride))),
+    _quantile_statistic("quantiles", _SCALAR, lambda image, *, bins, **_: quantiles(image, bins=bins)),
     Statistic(
         name="level_histogram",
         kinds=_SCALAR,
@@ -612,7 +642,7 @@ for _stat in (
     _quantile_statistic(
         "slope_quantiles",
         _SCALAR,
-        lambda image, *, stride, **_: slope_quantiles(image, stride=stride),
+        lambda image, *, bins, **_: slope_quantiles(image, bins=bins),
         min_size=3,  # a central difference needs distinct neighbours
         default_for=("height",),
     ),
@@ -653,9 +683,9 @@ for _stat in (
     *(
         _quantile_statistic(name, ("normal",), fn)
         for name, fn in (
-            ("tilt_quantiles", lambda normals, *, stride, **_: quantiles(tilt(_lattice(normals, stride)))),
-            ("nx_quantiles", lambda normals, *, stride, **_: quantiles(_lattice(normals, stride)[..., 0])),
-            ("ny_quantiles", lambda normals, *, stride, **_: quantiles(_lattice(normals, stride)[..., 1])),
+            ("tilt_quantiles", lambda normals, *, bins, **_: quantiles(tilt(normals), bins=bins)),
+            ("nx_quantiles", lambda normals, *, bins, **_: quantiles(normals[..., 0], bins=bins)),
+            ("ny_quantiles", lambda normals, *, bins, **_: quantiles(normals[..., 1], bins=bins)),
         )
     ),
 ):
@@ -730,15 +760,15 @@ def _validate(image, kind: str, which: tuple[str, ...]) -> None:
         _check_image(probe, ndim, name)
 
 
-@functools.partial(jax.jit, static_argnames=("which", "window", "rgb_photo", "stride"))
-def _image_stats(image, *, which, window, rgb_photo, stride):
+@functools.partial(jax.jit, static_argnames=("which", "window", "rgb_photo", "bins"))
+def _image_stats(image, *, which, window, rgb_photo, bins):
     shared: dict = {}
     if rgb_photo:  # scalar statistics see the luminance, colour statistics the RGB
         shared["rgb"] = image
         image = luminance(image)
 
     def one(stat: Statistic):
-        extra = {"stride": stride} if stat.strided else {}
+        extra = {"bins": bins} if stat.binned else {}
         return stat.compute(image, window=window, shared=shared, **extra)
 
     return {name: one(STATISTICS[name]) for name in which}
@@ -750,7 +780,7 @@ def image_stats(
     kind: str,
     which: Sequence[str],
     window: bool = False,
-    stride: int = 1,
+    quantile_bins: int | None = None,
 ) -> dict[str, jax.Array]:
     """The named statistics of one image (module docstring for each definition).
 
@@ -763,8 +793,8 @@ def image_stats(
       which: static sequence of names from ``available_stats(kind)`` (``default_stats(kind)`` is a good
         start).
       window: static; Hann-taper the band-power FFTs (photos that do not tile).
-      stride: static positive int; the quantile statistics are estimated from every ``stride``-th row
-        and column (module docstring: the fit's estimator); 1, the default, uses every pixel.
+      quantile_bins: static; None (the default) computes the quantile statistics exactly, by sorting;
+        a positive int estimates them from that many bins (module docstring: the fit's estimator).
 
     Returns:
       ``{name: Array}`` in the order of ``which``, same dtype as ``image``.
@@ -778,9 +808,12 @@ def image_stats(
     _validate(image, kind, which)
     # "photo" statistics are the "height" definitions on luminance (an RGB photo's taken inside).
     rgb_photo = kind == "photo" and image.ndim == 3
-    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
-        raise ValueError(f"image_stats: stride must be a positive int, got {stride!r}")
-    out = _image_stats(image, which=which, window=bool(window), rgb_photo=rgb_photo, stride=int(stride))
+    bins = quantile_bins
+    if bins is not None and (isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 1):
+        raise ValueError(f"image_stats: quantile_bins must be None or a positive int, got {bins!r}")
+    out = _image_stats(
+        image, which=which, window=bool(window), rgb_photo=rgb_photo, bins=None if bins is None else int(bins)
+    )
     return {name: out[name] for name in which}
 
 
