@@ -364,6 +364,39 @@ def test_height_tiny_and_non_square_images_finite_values_and_param_gradients(dty
         assert finite(g) and finite(std) and finite(g_std), where
 
 
+def _plain_normalize_grad(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """float64 autodiff of the unguarded formula ``sum(w (x - min) / (max - min))`` (distinct values)."""
+    with jax.enable_x64():
+        f = lambda a: jnp.sum(jnp.asarray(w) * (a - jnp.min(a)) / (jnp.max(a) - jnp.min(a)))  # noqa: E731
+        return np.asarray(jax.grad(f)(jnp.asarray(x, jnp.float64)))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_normalize_minmax_gradient_is_the_derivative_and_keeps_shift_and_scale_invariance(dtype):
+    """The gradient (through the peak scaling, the guarded division and the clip) against float64
+    autodiff of the plain formula ``(x - min) / (max - min)`` on distinct values (float64 to 1e-12,
+    float32 to 1e-5 of the largest entry), jitted or not, at scales 1e-20 to 1e25. With tied minima and
+    maxima (no derivative there) it is a subgradient that keeps the result's invariances: it sums to 0
+    (shifting every pixel changes nothing) and ``sum x_i g_i = 0`` (nor does scaling them); a flat
+    field's is 0."""
+    rng = np.random.default_rng(11)
+    w = rng.standard_normal((23, 17))
+    tol = 1e-12 if dtype == "float64" else 1e-5
+    with precision(dtype) as dt:
+        ours = jax.grad(lambda a: jnp.sum(jnp.asarray(w, dt) * af.normalize_minmax(a)))
+        for scale in (1.0, 1e-20, 1e25):
+            x = np.asarray(rng.standard_normal((23, 17)) * scale, dt)
+            want = _plain_normalize_grad(x, w)
+            for got in (ours(jnp.asarray(x)), jax.jit(ours)(jnp.asarray(x))):
+                np.testing.assert_allclose(np.asarray(got, np.float64), want, atol=tol * np.abs(want).max())
+        tied = np.clip(np.round(rng.standard_normal((23, 17)) * 2) / 2, -1, 1)  # many pixels at the min and max
+        g = np.asarray(ours(jnp.asarray(tied, dt)), np.float64)
+        assert finite(g) and np.abs(g).max() > 0
+        np.testing.assert_allclose(g.sum(), 0.0, atol=tol * np.abs(g).sum())
+        np.testing.assert_allclose((g * tied).sum(), 0.0, atol=tol * np.abs(g * tied).sum())
+        assert not np.any(np.asarray(ours(jnp.full(w.shape, 0.25, dt))))
+
+
 def test_normalize_minmax_under_jit_stays_in_the_unit_interval():
     """Without the final clip, the min pixel of this 3x3 field came out -1.5e-8 under jit in float32 (eager:
     exactly 0): XLA rounded h / peak differently for the min and for h - min."""
