@@ -366,9 +366,12 @@ def test_height_tiny_and_non_square_images_finite_values_and_param_gradients(dty
 
 def _plain_normalize_grad(x: np.ndarray, w: np.ndarray) -> np.ndarray:
     """float64 autodiff of the unguarded formula ``sum(w (x - min) / (max - min))`` (distinct values)."""
+
+    def loss(a):
+        return jnp.sum(jnp.asarray(w) * (a - jnp.min(a)) / (jnp.max(a) - jnp.min(a)))
+
     with jax.enable_x64():
-        f = lambda a: jnp.sum(jnp.asarray(w) * (a - jnp.min(a)) / (jnp.max(a) - jnp.min(a)))  # noqa: E731
-        return np.asarray(jax.grad(f)(jnp.asarray(x, jnp.float64)))
+        return np.asarray(jax.grad(loss)(jnp.asarray(x, jnp.float64)))
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

@@ -283,6 +283,12 @@ def _order_statistics(flat: jax.Array, ranks: np.ndarray) -> jax.Array:
     return lax.bitcast_convert_type(keys, flat.dtype)
 
 
+def _zero_with_unit_gradient(flat: jax.Array, x0: jax.Array) -> jax.Array:
+    """``flat - stop_gradient(flat)`` (``x0``): value 0 (also at +-inf), gradient 1 in every element. A
+    segment sum of it hands a group of elements' gradient to a value computed without one."""
+    return jnp.where(jnp.isfinite(x0), flat - x0, 0.0)
+
+
 def _attach(selected: jax.Array, flat: jax.Array) -> jax.Array:
     """``selected`` (ascending values of ``flat``, no gradient) with each entry's gradient taken from the
     elements of ``flat`` equal to it, averaged over them (module docstring). Equal entries of
@@ -293,7 +299,7 @@ def _attach(selected: jax.Array, flat: jax.Array) -> jax.Array:
     match = (x0 == selected[j]).astype(flat.dtype)
     count = jax.ops.segment_sum(match, j, num_segments=m)
     share = match / jnp.maximum(count, 1)[j]
-    zero = jnp.where(jnp.isfinite(x0), flat - x0, 0.0)  # value 0 (also at +-inf), gradient 1
+    zero = _zero_with_unit_gradient(flat, x0)
     delta = jax.ops.segment_sum(share * zero, j, num_segments=m)  # value 0, gradient the tie average
     first = jnp.searchsorted(selected, selected)  # the entry whose group an equal entry shares
     return selected + delta[first]
@@ -359,7 +365,7 @@ def _binned_quantiles(flat: jax.Array, ranks: np.ndarray, bins: int) -> jax.Arra
     c = counts[k].astype(flat.dtype)
     s = (k.astype(flat.dtype) + (place - (ends[k] - counts[k]).astype(flat.dtype)) / c) / bins
     s = jnp.clip(s, 0, 1)
-    zero = jnp.where(jnp.isfinite(x0), flat - x0, 0.0)  # value 0, gradient 1
+    zero = _zero_with_unit_gradient(flat, x0)
     delta = jax.ops.segment_sum(zero, index, num_segments=bins)  # value 0, gradient to the bin's values
     return jnp.where(spread, (1 - s) * lo + s * hi, lo) + delta[k] / c
 
