@@ -532,6 +532,7 @@ def bench_peers(quick, tmp: Path):
     f3 = jax.jit(lambda x, y, z: simplex3(x, y, z))
     period3 = 64  # lattice units: 1024 px at 1/16 cells per px tile once
     f3p = jax.jit(lambda x, y, z: simplex3(x, y, z, period=(period3, period3, 0)))
+    f2p = jax.jit(lambda x, y: simplex2(x, y, period=(period3, period3)))  # the exports' 2D octaves
     for n in sizes:
         xs = np.arange(n, dtype=np.float64) * freq
         yy, xx = np.meshgrid(xs, xs, indexing="ij")
@@ -548,6 +549,7 @@ def bench_peers(quick, tmp: Path):
         contenders = {}
         contenders[(2, "asphaltfit (jit)")] = (lambda: _block(f2(jx, jy)), 1.0)
         contenders[(3, "asphaltfit (jit)")] = (lambda: _block(f3(jx, jy, jz)), 1.0)
+        contenders[(2, "asphaltfit periodic (jit)")] = (lambda: _block(f2p(jx, jy)), 1.0)
         contenders[(3, "asphaltfit periodic (jit)")] = (lambda: _block(f3p(jx, jy, jz)), 1.0)
         if FastNoiseLite is not None:
             fnl = FastNoiseLite(seed=1)

@@ -456,3 +456,45 @@ def test_noise_refuses_bad_period_and_variant_before_computing():
         simplex3(0.1, 0.2, 0.3, variant="nope")
     with pytest.raises(ValueError, match="fixed"):
         simplex3(0.1, 0.2, 0.3, period=4, variant="fixed")
+
+
+@pytest.mark.parametrize("step", [noise._PSRD2_STEP, noise._PSRD3_STEP], ids=["psrd2", "psrd3"])
+def test_gradient_angle_sines_and_cosines_against_float64(step):
+    """The periodic kernels' ``(sin a, cos a)`` of ``a = float32(h) * float32(step)`` against float64 sin and
+    cos of that same float32 angle, for every whole ``h`` in [0, 2048) (the kernels hash [0, 289)): within
+    one float32 ulp of 1 (2^-23) everywhere, and correctly rounded for at least 90% of the kernels' 289
+    hashes (XLA's own sin and cos: 99%). float64 computes the float64 angle's sine and cosine."""
+    h = np.arange(2048, dtype=np.float32)
+    angle = (h * np.float32(step)).astype(np.float64)
+    s, c = jax.jit(lambda v: noise._hashed_sin_cos(v, step))(jnp.asarray(h))
+    for got, want in ((s, np.sin(angle)), (c, np.cos(angle))):
+        got = np.asarray(got)
+        assert got.dtype == np.float32
+        assert np.abs(got.astype(np.float64) - want).max() <= 2.0**-23
+        assert np.mean(got[:289] == want[:289].astype(np.float32)) >= 0.9
+    with jax.enable_x64():
+        h64 = np.arange(289, dtype=np.float64)
+        s64, c64 = noise._hashed_sin_cos(jnp.asarray(h64), step)
+        np.testing.assert_allclose(np.asarray(s64), np.sin(h64 * step), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(c64), np.cos(h64 * step), rtol=0, atol=1e-15)
+
+
+def test_gradient_angles_of_any_finite_hash_are_unit_vectors():
+    """Garbage hashes (what a huge unwrapped coordinate's lattice gives) still give finite unit gradients;
+    a NaN stays NaN."""
+    h = jnp.asarray([-5.0, -1e30, 1e30, 3e38, np.inf, -np.inf, 2047.0, 5000.5], jnp.float32)
+    for step in (noise._PSRD2_STEP, noise._PSRD3_STEP):
+        s, c = (np.asarray(v, np.float64) for v in noise._hashed_sin_cos(h, step))
+        assert np.isfinite(s).all() and np.isfinite(c).all()
+        np.testing.assert_allclose(s * s + c * c, 1.0, atol=1e-6)
+        assert np.isnan(np.asarray(noise._hashed_sin_cos(jnp.asarray([np.nan], jnp.float32), step))).all()
+
+
+def test_psrd_mod289_equals_the_true_modulo_of_whole_numbers():
+    """The reciprocal-and-correct modulo against float64 ``np.mod``, bit for bit, on whole numbers of
+    either sign up to 2^23, the multiples of 289 and their neighbours included."""
+    k = np.arange(-29000, 29000, dtype=np.float64) * 289.0
+    x = np.concatenate([np.arange(-(2**23), 2**23, 3, dtype=np.float64), k - 1.0, k, k + 1.0])
+    x = x[np.abs(x) < 2**23].astype(np.float32)
+    got = np.asarray(noise._psrd_mod289(jnp.asarray(x)))
+    np.testing.assert_array_equal(got, np.mod(x.astype(np.float64), 289.0).astype(np.float32))

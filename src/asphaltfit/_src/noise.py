@@ -49,6 +49,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = [
     "simplex2",
@@ -307,10 +308,88 @@ def wrap_lattice(v, period):
     return jnp.where(period > 0, r, v)
 
 
+# --- psrdnoise's gradient angles: their sines and cosines in float32 ---------------------------------
+# psrdnoise's gradient is (cos a, sin a) of an angle a = h * step, h a hashed lattice value (a whole
+# number in [0, 289)). XLA's CPU sin and cos took 5.6-5.8 ms per million float32 values on two cores (exp:
+# 0.4 ms), and the periodic kernels take six (2D) or eight (3D) a point: most of their time. The angles
+# lie in [0, 1123], where a Cody-Waite reduction by pi/2 and two short polynomials do the job in float32.
+_PSRD2_STEP = 0.07482
+_PSRD3_STEP = 3.883222077
+_PIO2 = (1.5703125, 4.837512969970703125e-4, 7.54978995489188216e-8)  # pi/2 in parts of 8, 11 and 24 bits
+# musl's __sindf and __cosdf (FreeBSD; Bruce D. Evans): on |r| <= pi/4, sin r = r + r^3 S(r^2) and
+# cos r = 1 + r^2 C(r^2), minimax polynomials with errors below 2^-37
+_SIN_POLY = (-0.166666666416265235595, 0.0083333293858894631756, -0.000198393348360966317347, 2.7183114939898219064e-6)
+_COS_POLY = (-0.499999997251031003120, 0.0416666233237390631894, -0.00138867637746099294692, 2.43904487962774090654e-5)
+
+
+def _split12(step: float) -> tuple[float, float]:
+    """float32 ``step`` as ``hi + lo``, ``hi`` its leading 12 bits: ``h * hi`` and ``h * lo`` are exact in
+    float32 for whole numbers ``h < 2^12``."""
+    k = np.float32(step)
+    exponent = np.frexp(k)[1]
+    hi = np.float32(np.round(np.float64(k) * 2.0 ** (12 - exponent)) * 2.0 ** (exponent - 12))
+    return float(hi), float(np.float32(k - hi))
+
+
+def _hashed_sin_cos(h, step: float):
+    """``(sin a, cos a)`` of the float32 angle ``a = h * step`` for the kernels' hashed ``h`` (whole numbers
+    in [0, 289)), elementwise.
+
+    float64, the reference precision, calls ``jnp.sin`` and ``jnp.cos`` of the float64 angle. float32:
+
+    * ``a = h * hi + h * lo`` (:func:`_split12`): both products are exact, so ``a`` is the correctly rounded
+      ``h * step`` however the compiler fuses multiply-adds (it fused ``h * step`` into the next subtraction,
+      a different angle by up to half an ulp: 6e-5 at 1100);
+    * ``r + lo = a - j pi/2``, ``j = round(a 2 / pi)``, with pi/2 in three parts (``j`` times the first two
+      is exact for ``|j| < 2^13``) and the roundings of the subtractions kept (2Sum), so ``|r| <= pi/4``
+      carries ~1e-14 error;
+    * the polynomials ``_SIN_POLY``, ``_COS_POLY`` at ``r``, corrected to first order by ``lo``, then picked
+      and signed by the quadrant ``j mod 4``.
+
+    Against float64 sin and cos of the same float32 angle, over every angle the kernels hash and 400,000
+    more in [0, 1200] (``tests/test_noise.py``): at most 0.9 float32 ulp; XLA's own calls 0.56 ulp, at
+    about 10x the time. ``h`` is clipped to [0, 2047] first (the range where all of this holds), so every
+    finite input gives values in [-1, 1]; a NaN stays NaN. No derivative flows through here: the kernels'
+    gradient vectors are constant inside a cell.
+    """
+    if h.dtype == jnp.float64:
+        angle = h * step
+        return jnp.sin(angle), jnp.cos(angle)
+    hi, lo_step = _split12(step)
+    h = jnp.clip(h, 0.0, 2047.0)  # a no-op on the kernels' hashes; keeps any finite input in range
+    angle = h * hi + h * lo_step
+    j = jnp.round(angle * (2.0 / np.pi))
+    t = angle - j * _PIO2[0]  # exact
+    p1 = j * _PIO2[1]  # exact
+    r1 = t - p1
+    b1 = r1 - t  # 2Sum: e1 is the exact rounding error of t - p1
+    e1 = (t - (r1 - b1)) + (-p1 - b1)
+    p2 = j * _PIO2[2]
+    r = r1 - p2
+    lo = e1 + ((r1 - r) - p2)  # Fast2Sum, |r1| >> |p2|
+    z = r * r
+    s = r + (r * z * (_SIN_POLY[0] + z * (_SIN_POLY[1] + z * (_SIN_POLY[2] + z * _SIN_POLY[3]))) + lo * (1.0 - 0.5 * z))
+    w = z * z
+    c = 1.0 + (z * _COS_POLY[0] + (w * _COS_POLY[1] + ((w * z) * (_COS_POLY[2] + z * _COS_POLY[3]) - r * lo)))
+    q = j - 4.0 * jnp.floor(j * 0.25)  # j mod 4 in {0, 1, 2, 3}, exact (j is a whole number)
+    sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
+    cos = jnp.where(q == 0, c, jnp.where(q == 1, -s, jnp.where(q == 2, -c, s)))
+    return sin, cos
+
+
+def _psrd_mod289(x):
+    """``x - 289 floor(x / 289)``, psrdnoise's ``mod(x, 289.0)``, for whole numbers ``|x| < 2^24``: with the
+    reciprocal's product, which can put ``floor`` one off at a multiple of 289, corrected into [0, 289)
+    after; the same values as the true division (also exact there), which took ~10% of the periodic
+    kernels' time."""
+    r = x - 289.0 * jnp.floor(x * (1.0 / 289.0))
+    r = jnp.where(r >= 289.0, r - 289.0, r)
+    return jnp.where(r < 0.0, r + 289.0, r)
+
+
 def _psrd_permute(i):
-    im = i - 289.0 * jnp.floor(i / 289.0)
-    h = (im * 34.0 + 10.0) * im
-    return h - 289.0 * jnp.floor(h / 289.0)
+    im = _psrd_mod289(i)
+    return _psrd_mod289((im * 34.0 + 10.0) * im)
 
 
 def periodic_simplex2(x, y, px, py):
@@ -338,15 +417,13 @@ def _psrd2_corners(coords, periods):
         yw = wrap_lattice(vy, py)
         iu = jnp.floor(xw + 0.5 * yw + 0.5)  # back to lattice space, rounding away wrap errors
         iv = jnp.floor(yw + 0.5)
-        h = iu - 289.0 * jnp.floor(iu / 289.0)
-        h = (h * 51.0 + 2.0) * h + iv
-        h = h - 289.0 * jnp.floor(h / 289.0)
-        h = (h * 34.0 + 10.0) * h
-        h = h - 289.0 * jnp.floor(h / 289.0)
-        psi = h * 0.07482
+        h = _psrd_mod289(iu)
+        h = _psrd_mod289((h * 51.0 + 2.0) * h + iv)
+        h = _psrd_mod289((h * 34.0 + 10.0) * h)
         dx, dy = x - vx, y - vy
         w = jnp.maximum(0.8 - (dx * dx + dy * dy), 0.0)
-        out.append(_Corner((dx, dy), (jnp.cos(psi), jnp.sin(psi)), w, None))
+        sin, cos = _hashed_sin_cos(h, _PSRD2_STEP)
+        out.append(_Corner((dx, dy), (cos, sin), w, None))
     return out, 4, 10.9
 
 
@@ -398,10 +475,10 @@ def _psrd3_corners(coords, periods):
             jnp.floor(vw[0] + vw[1] + 0.5),
         )
         h = _psrd_permute(_psrd_permute(_psrd_permute(iw[2]) + iw[1]) + iw[0])
-        theta = h * 3.883222077
         sz = h * -0.006920415 + 0.996539792
         szp = jnp.sqrt(1.0 - sz * sz)  # |sz| <= 0.99654, so the argument is >= 0.0069
-        gx, gy, gz = jnp.cos(theta) * szp, jnp.sin(theta) * szp, sz
+        sin, cos = _hashed_sin_cos(h, _PSRD3_STEP)
+        gx, gy, gz = cos * szp, sin * szp, sz
         w = jnp.maximum(0.5 - (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]), 0.0)
         out.append(_Corner(d, (gx, gy, gz), w, None))
     return out, 3, _PSRD3_SCALE
