@@ -38,10 +38,12 @@ size is a multiple of 8; elsewhere a tile's last column may differ by one float3
 min/max come from that first pass; the normal map is computed per tile from the finished height with a
 halo of 1 pixel (2 for the 5 x 5 stencils) taken with wrap-around (``normal.wrap = true``) or edge
 replication, so it equals ``normal_map`` of the full height. Host memory peaks at about 4 + 3 bytes per
-pixel (the float32 height and the RGB8 normals, while the normals are computed; the height's 1 or 2 byte
-PNG pixels, coded band by band, exist only while ``height.png`` is written, and the float height is freed
-before ``normal.png`` is); the render decodes ``normal.png``'s pixels band by band into the one mip level
-it reads (``_decoded_level``).
+pixel (the float32 height and the RGB8 normals, while the normals are computed), plus the height's 1 or
+2 byte PNG pixels (coded band by band) while ``height.png`` is written; the float height is freed before
+``normal.png`` is written. The PNG files are encoded on a thread of their own (Pillow's zlib encoder runs
+without the GIL), ``height.png`` while the normals are computed and ``normal.png`` while the scene is
+rendered: at 8192² the encoding was 8 of the export's 22 s. The render decodes ``normal.png``'s pixels
+band by band into the one mip level it reads (``_decoded_level``).
 
 Atomicity: every file is first written to a temporary file in ``out_dir`` (``files.atomic_path``);
 only when all of them are complete are they renamed onto their names. An error or Ctrl-C before that
@@ -57,6 +59,7 @@ import functools
 import json
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -192,7 +195,12 @@ def _decoded_level(rgb: np.ndarray, level: int, convention: str, band_texels: in
 def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
     """Encodes ``array`` (uint8 ``L``/``RGB``, or uint16 ``I;16``) as a PNG into ``path`` (a
     temporary file)."""
-    image = Image.fromarray(array)
+    shared = {"L": np.dtype(np.uint8), "I;16": np.dtype("<u2")}  # modes Pillow can read from the array itself
+    if mode in shared and array.dtype == shared[mode] and array.ndim == 2 and array.flags.c_contiguous:
+        # no copy: a 16384² height's pixels stay 512 MiB while they are encoded beside the normals
+        image = Image.frombuffer(mode, (array.shape[1], array.shape[0]), array, "raw", mode, 0, 1)
+    else:
+        image = Image.fromarray(array)
     if image.mode != mode:
         raise ValueError(f"_write_png: expected an array for mode {mode}, got {image.mode}")
     with open(path, "wb") as f:
@@ -336,6 +344,9 @@ def export_textures(
     try:
         with contextlib.ExitStack() as stack:
             tmp = {k: stack.enter_context(files.atomic_path(p)) for k, p in paths.items()}
+            # entered after the temporary files: on any exit it waits for the write in progress first
+            writer = stack.enter_context(ThreadPoolExecutor(max_workers=1, thread_name_prefix="asphaltfit-png"))
+            writes = []
             # pass 1: raw octave sum, global range
             bar.phase("noise")
             raw = raw_height_tiled(spec, params, size, tile=tile, on_tile=bar.advance)
@@ -344,10 +355,8 @@ def export_textures(
             height = _finish_tiled(spec, params, raw, lo, hi, tile, on_tile=bar.advance)
             del raw  # normalized in place
             coded = _coded_height(height, height_bits, tile)
-            bar.phase("height.png")
-            _write_png(tmp["height"], coded, "L" if height_bits == 8 else "I;16")
-            del coded
-            bar.advance(n_tiles / 4)
+            writes.append(writer.submit(_write_png, tmp["height"], coded, "L" if height_bits == 8 else "I;16"))
+            del coded  # the writer holds it until height.png is written
             # pass 2: normals from the finished height, tile by tile
             n_tile = min(tile, _NORMAL_TILE)
             per = (tile / n_tile) ** 2 if tile > n_tile else 1.0  # progress units: noise tiles' worth
@@ -359,9 +368,7 @@ def export_textures(
                 level = round(255 * roughness_from_shininess(cfg.photo.shininess))
                 _write_png(tmp["roughness"], np.full((size, size), level, np.uint8), "L")
             del height  # before encoding normal.png: at 16384², 1 GiB of the export's peak (3.1 -> 2.1 GiB)
-            bar.phase("normal.png")
-            _write_png(tmp["normal"], rgb, "RGB")
-            bar.advance(n_tiles / 4)
+            writes.append(writer.submit(_write_png, tmp["normal"], rgb, "RGB"))  # rgb is only read from here on
             if "glsl" in tmp:
                 bar.phase("glsl")
                 _write_text(
@@ -377,6 +384,10 @@ def export_textures(
             del normals
             bar.advance(n_tiles / 4)
             _write_png(tmp["render"], srgb_encode_u8(image), "RGB")
+            bar.phase("height.png, normal.png")
+            for write in writes:  # an error of the writer (a full disk) is raised here
+                write.result()
+                bar.advance(n_tiles / 4)
             _write_text(tmp["config"], _config_text(written, size))
             if "gltf" in tmp or "blender" in tmp:
                 _write_materials(cfg, tmp, paths, size)
