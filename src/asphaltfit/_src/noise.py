@@ -346,9 +346,10 @@ def _hashed_sin_cos(h, step: float):
     * the polynomials ``_SIN_POLY``, ``_COS_POLY`` at ``r``, corrected to first order by ``lo``, then picked
       and signed by the quadrant ``j mod 4``.
 
-    Against float64 sin and cos of the same float32 angle, over every angle the kernels hash and 400,000
-    more in [0, 1200] (``tests/test_noise.py``): at most 0.9 float32 ulp; XLA's own calls 0.56 ulp, at
-    about 10x the time. ``h`` is clipped to [0, 2047] first (the range where all of this holds), so every
+    Against float64 sin and cos of the same float32 angle, for every whole ``h`` in [0, 2048) and both
+    kernels' steps: at most 5.9e-8 (half an ulp of 1), 0.81 ulp of the value on the 289 hashes, which 95%
+    get correctly rounded (``tests/test_noise.py`` asserts one ulp of 1 and 90%); XLA's own calls: 3.2e-8
+    and 99%, at about 10x the time. ``h`` is clipped to [0, 2047] first (the range where all of this holds), so every
     finite input gives values in [-1, 1]; a NaN stays NaN. No derivative flows through here: the kernels'
     gradient vectors are constant inside a cell.
     """
@@ -380,8 +381,8 @@ def _hashed_sin_cos(h, step: float):
 def _psrd_mod289(x):
     """``x - 289 floor(x / 289)``, psrdnoise's ``mod(x, 289.0)``, for whole numbers ``|x| < 2^24``: with the
     reciprocal's product, which can put ``floor`` one off at a multiple of 289, corrected into [0, 289)
-    after; the same values as the true division (also exact there), which took ~10% of the periodic
-    kernels' time."""
+    after; the same values as the true division (also exact there), which cost the 3D kernel a third of its
+    time once its sines and cosines were fast (24 -> 16 ms at 1024², one measurement)."""
     r = x - 289.0 * jnp.floor(x * (1.0 / 289.0))
     r = jnp.where(r >= 289.0, r - 289.0, r)
     return jnp.where(r < 0.0, r + 289.0, r)
