@@ -349,9 +349,9 @@ def _hashed_sin_cos(h, step: float):
     Against float64 sin and cos of the same float32 angle, for every whole ``h`` in [0, 2048) and both
     kernels' steps: at most 5.9e-8 (half an ulp of 1), 0.81 ulp of the value on the 289 hashes, which 95%
     get correctly rounded (``tests/test_noise.py`` asserts one ulp of 1 and 90%); XLA's own calls: 3.2e-8
-    and 99%, at about 10x the time. ``h`` is clipped to [0, 2047] first (the range where all of this holds), so every
-    finite input gives values in [-1, 1]; a NaN stays NaN. No derivative flows through here: the kernels'
-    gradient vectors are constant inside a cell.
+    and 99%, and with them the periodic kernels took 2.5-4x as long. ``h`` is clipped to [0, 2047] first
+    (the range where all of this holds), so every finite input gives values in [-1, 1]; a NaN stays NaN.
+    No derivative flows through here: the kernels' gradient vectors are constant inside a cell.
     """
     if h.dtype == jnp.float64:
         angle = h * step
