@@ -241,14 +241,16 @@ def _bilinear(flat, u, v, rows, cols, offset):
     x0, x1 = _wrap_texel(x0, cols), _wrap_texel(x0 + 1, cols)
     y0, y1 = _wrap_texel(y0, rows), _wrap_texel(y0 + 1, rows)
     base0, base1 = offset + y0 * cols, offset + y1 * cols
-    fx, fy = fx[..., None], fy[..., None]
-    taps = [(base0 + x0, (1 - fx) * (1 - fy)), (base0 + x1, fx * (1 - fy)), (base1 + x0, (1 - fx) * fy)]
-    taps.append((base1 + x1, fx * fy))
+    idx = jnp.stack([base0 + x0, base0 + x1, base1 + x0, base1 + x1])
+    weights = jnp.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
+    # The taps' indices and weights once per pixel, in buffers of their own: fused into the [h, w, C] loop
+    # below, they were computed again for every channel.
+    idx, weights = (materialized(a, u.ravel()[0]) for a in (idx, weights))
     # Four gathers of [h, w] rows, not one of [h, w, 4]: on XLA CPU that one took 4.6-6.6 ms for a
     # 320 x 240 view, these 0.6 ms. Every index was wrapped into range above. Not einsum: no TF32 on GPUs.
     out = None
-    for idx, w in taps:
-        term = w * flat.at[idx].get(mode="promise_in_bounds")  # [h, w, C]
+    for k in range(4):
+        term = weights[k][..., None] * flat.at[idx[k]].get(mode="promise_in_bounds")  # [h, w, C]
         out = term if out is None else out + term
     return out
 
@@ -466,6 +468,8 @@ def _render(scene: Scene, tex, view, *, size, dtype):
     if "normal" in fetch:
         n_tan = safe_normalize(fetch["normal"], fallback=jnp.array([0.0, 0.0, 1.0], dtype))
         normal = shading.tangent_to_world(n_tan, t_axis, b_axis, n_axis)
+        if hit is not None:  # once per pixel: fused into the [h, w, 3] shading, it was normalized per channel
+            normal = materialized(normal, u[0, 0])
     else:
         normal = jnp.broadcast_to(n_axis, shape)
     base = jnp.broadcast_to(_vec(scene.base_color, dtype)[None, None, :], shape)
