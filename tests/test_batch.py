@@ -15,6 +15,7 @@ SCRIPT = textwrap.dedent(
     import jax, numpy as np
     from pathlib import Path
     from asphaltfit._src import config as config_lib
+    from asphaltfit._src.compile_cache import enable_compilation_cache
     from asphaltfit._src.batch import run_batch_fit
     from asphaltfit._src.fingerprint import write_fingerprint
     from asphaltfit._src.fit import make_fit
@@ -22,6 +23,7 @@ SCRIPT = textwrap.dedent(
     from asphaltfit._src.texture import texture_height
 
     tmp = Path(sys.argv[1])
+    enable_compilation_cache()  # the suite's cache (ASPHALTFIT_CACHE_DIR, set by conftest.py)
     assert len(jax.devices()) == 4, jax.devices()
     octs = [("3d", 1 / 16, 0.37), ("2d", 1 / 32, 0.0), ("2d", 1 / 8, 0.0)]
     def doc(amps):
