@@ -2,7 +2,8 @@
 a Heeger-Bergen baseline and the floor (another piece of the same road).
 
 Run ``python -m benchmarks.fidelity --out out/bench`` (``--quick``: fewer fit steps and ablations, a few
-minutes); ``python -m benchmarks.run`` includes it as a section of its full run. Writes ``fidelity.md``
+minutes; ``--steps N``: every config fitted for N steps, to see what steps buy); ``python -m
+benchmarks.run`` includes it as a section of its full run. Writes ``fidelity.md``
 (the tables), ``fidelity.json`` (every number) and ``fidelity_02.png`` / ``fidelity_04.png`` (scan | HB |
 fitted | seed heights, each shown on the same [0, 1] grey scale, not stretched).
 
@@ -387,11 +388,12 @@ def run(
     ablation_scans: tuple[str, ...] = ("asphalt_02",),
     number: str = "",
     configs: tuple[str, ...] = CONFIGS_COMPARED,
+    steps: int | None = None,
 ):
     """Runs the fidelity benchmark, writes fidelity.md/.json/_NN.png into ``out``; returns the Markdown.
 
     ``configs`` (files in configs/) are each fitted to every scan at their own fit.size; the first one's
-    weights are the ones ablated.
+    weights are the ones ablated. ``steps`` replaces every config's fit.steps (and ``quick``'s).
 
     ``number`` prefixes the section titles (``"5. "`` inside ``benchmarks.run``).
     """
@@ -414,7 +416,7 @@ def run(
     cfgs = {name: load_config(CONFIGS / name) for name in configs}
     first = configs[0]
     cfg = cfgs[first]
-    steps_of = {n: QUICK_STEPS if quick else c.fit.steps for n, c in cfgs.items()}
+    steps_of = {n: steps or (QUICK_STEPS if quick else c.fit.steps) for n, c in cfgs.items()}
     steps = steps_of[first]
     weights = tuple(cfg.fit.targets[0].weights)
     groups = [n for n, _ in weights]
@@ -681,6 +683,7 @@ def main(argv=None) -> int:
         default="asphalt_02",
         help="comma-separated scans to run the one-group-out ablations on (default asphalt_02; '' for none)",
     )
+    p.add_argument("--steps", type=int, help="fit steps for every config (default: each config's fit.steps)")
     p.add_argument(
         "--configs",
         default=",".join(CONFIGS_COMPARED),
@@ -695,7 +698,9 @@ def main(argv=None) -> int:
     unknown = [s for s in scans if s not in SCANS]
     if unknown:
         p.error(f"--ablate: unknown scans {unknown}; choose from {list(SCANS)}")
-    text = run(Path(a.out), quick=a.quick, ablation_scans=scans, configs=configs)
+    if a.steps is not None and a.steps < 1:
+        p.error(f"--steps: expected a positive integer, got {a.steps}")
+    text = run(Path(a.out), quick=a.quick, ablation_scans=scans, configs=configs, steps=a.steps)
     print(text)
     print(f"wrote {Path(a.out) / 'fidelity.md'}, fidelity.json, fidelity_02.png, fidelity_04.png", file=sys.stderr)
     return 0

@@ -86,7 +86,12 @@ def _parser() -> argparse.ArgumentParser:
         choices=("height", "normal", "photo"),
         help="what --reference is (default: a fingerprint's own kind; for an image, guessed from its colours)",
     )
-    f.add_argument("--steps", type=int, help="optimizer steps (default: fit.steps)")
+    f.add_argument(
+        "--steps",
+        type=int,
+        help="optimizer steps (default: fit.steps; 100 is a quick look, a third of the shipped configs' loop:"
+        " README, Fit figures)",
+    )
     f.add_argument("--size", type=int, help="fitting resolution in pixels (default: fit.size)")
     f.add_argument("--out", default="out/fit", help="output folder (default: out/fit)")
     f.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
