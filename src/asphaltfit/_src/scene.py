@@ -422,6 +422,10 @@ def _pinhole(scene, dtype):
     hit = (cos_y < -_HORIZON_EPS) & (pos[1] > 0)
     dy_safe = jnp.where(hit, dy, -jnp.ones_like(dy))
     dist = -pos[1] / dy_safe  # ray parameter of the hit (in units of d)
+    # Once per pixel, in a buffer of its own: each of the outputs below is a loop of its own on XLA CPU,
+    # and each computed the rays and the hit again.
+    packed = materialized(jnp.stack([d[..., 0], d[..., 1], d[..., 2], dy_safe, dist]), pos[1])
+    d, dy_safe, dist = jnp.stack([packed[0], packed[1], packed[2]], -1), packed[3], packed[4]
     repeat = jnp.asarray(scene.repeat, dtype)
     u = (pos[0] + dist * d[..., 0]) * repeat
     v = (pos[2] + dist * d[..., 2]) * repeat
