@@ -283,10 +283,28 @@ def _order_statistics(flat: jax.Array, ranks: np.ndarray) -> jax.Array:
     return lax.bitcast_convert_type(keys, flat.dtype)
 
 
-def _zero_with_unit_gradient(flat: jax.Array, x0: jax.Array) -> jax.Array:
-    """``flat - stop_gradient(flat)`` (``x0``): value 0 (also at +-inf), gradient 1 in every element. A
-    segment sum of it hands a group of elements' gradient to a value computed without one."""
-    return jnp.where(jnp.isfinite(x0), flat - x0, 0.0)
+@functools.partial(jax.custom_vjp, nondiff_argnums=(4,))
+def _group_gradient(flat, index, k, c, bins):
+    """Zeros like ``k``, whose gradient hands entry ``j``'s cotangent to the finite values of group ``k_j``
+    (``flat``'s elements with ``index`` equal to it: a histogram bin, or the values tied with an order
+    statistic), ``1 / c_j`` each (``c_j``: the values in the group). The forward pass is no work: written
+    as a segment sum of ``flat - stop_gradient(flat)``, its value 0 was a scatter of every pixel per
+    quantile statistic."""
+    return jnp.zeros(k.shape, flat.dtype)
+
+
+def _group_gradient_fwd(flat, index, k, c, bins):
+    return _group_gradient(flat, index, k, c, bins), (flat, index, k, c)
+
+
+def _group_gradient_bwd(bins, res, g):
+    flat, index, k, c = res
+    per_group = jnp.zeros(bins, g.dtype).at[k].add(g / c)
+    d = materialized(per_group[index], g[0])  # its own pass: a gather fused into the summed cotangent slows it
+    return jnp.where(jnp.isfinite(flat), d, 0), None, None, None
+
+
+_group_gradient.defvjp(_group_gradient_fwd, _group_gradient_bwd)
 
 
 def _attach(selected: jax.Array, flat: jax.Array) -> jax.Array:
@@ -296,13 +314,12 @@ def _attach(selected: jax.Array, flat: jax.Array) -> jax.Array:
     x0 = lax.stop_gradient(flat)
     m = selected.shape[0]
     j = jnp.clip(jnp.searchsorted(selected, x0), 0, m - 1)  # the first selected entry >= each element
-    match = (x0 == selected[j]).astype(flat.dtype)
-    count = jax.ops.segment_sum(match, j, num_segments=m)
-    share = match / jnp.maximum(count, 1)[j]
-    zero = _zero_with_unit_gradient(flat, x0)
-    delta = jax.ops.segment_sum(share * zero, j, num_segments=m)  # value 0, gradient the tie average
+    match = x0 == selected[j]
+    group = jnp.where(match, j, m)  # elements equal to no entry: group m, which no entry reads
+    count = jax.ops.segment_sum(match.astype(jnp.int32), j, num_segments=m)
     first = jnp.searchsorted(selected, selected)  # the entry whose group an equal entry shares
-    return selected + delta[first]
+    c = jnp.maximum(count[first], 1).astype(flat.dtype)
+    return selected + _group_gradient(flat, group, first, c, m + 1)
 
 
 # --------------------------------------------------------------------------------------- statistics
@@ -365,29 +382,7 @@ def _binned_quantiles(flat: jax.Array, ranks: np.ndarray, bins: int) -> jax.Arra
     c = counts[k].astype(flat.dtype)
     s = (k.astype(flat.dtype) + (place - (ends[k] - counts[k]).astype(flat.dtype)) / c) / bins
     s = jnp.clip(s, 0, 1)
-    return jnp.where(spread, (1 - s) * lo + s * hi, lo) + _bin_gradient(flat, index, k, c, bins)
-
-
-@functools.partial(jax.custom_vjp, nondiff_argnums=(4,))
-def _bin_gradient(flat, index, k, c, bins):
-    """Zeros like ``k``, whose gradient hands entry ``j``'s cotangent to the finite values of bin ``k_j``,
-    ``1 / c_j`` each (``c_j``: the values in the bin). The forward pass is no work: written as a segment
-    sum of ``flat - stop_gradient(flat)``, its value 0 was a scatter of every pixel per quantile statistic."""
-    return jnp.zeros(k.shape, flat.dtype)
-
-
-def _bin_gradient_fwd(flat, index, k, c, bins):
-    return _bin_gradient(flat, index, k, c, bins), (flat, index, k, c)
-
-
-def _bin_gradient_bwd(bins, res, g):
-    flat, index, k, c = res
-    per_bin = jnp.zeros(bins, g.dtype).at[k].add(g / c)
-    d = materialized(per_bin[index], g[0])  # its own pass: a gather fused into the summed cotangent slows it
-    return jnp.where(jnp.isfinite(flat), d, 0), None, None, None
-
-
-_bin_gradient.defvjp(_bin_gradient_fwd, _bin_gradient_bwd)
+    return jnp.where(spread, (1 - s) * lo + s * hi, lo) + _group_gradient(flat, index, k, c, bins)
 
 
 def level_histogram(values: jax.Array, *, levels: int = HISTOGRAM_LEVELS) -> jax.Array:
