@@ -40,9 +40,9 @@ halo of 1 pixel (2 for the 5 x 5 stencils) taken with wrap-around (``normal.wrap
 replication, so it equals ``normal_map`` of the full height. Host memory peaks at about 4 + 3 bytes per
 pixel (the float32 height and the RGB8 normals, while the normals are computed), plus the height's 1 or
 2 byte PNG pixels (coded band by band) while ``height.png`` is written; the float height is freed before
-``normal.png`` is written. The PNG files are encoded on a thread of their own (Pillow's zlib encoder runs
-without the GIL), ``height.png`` while the normals are computed and ``normal.png`` while the scene is
-rendered: at 8192² the encoding was 8 of the export's 22 s. The render decodes ``normal.png``'s pixels
+``normal.png`` is written. The PNG files are encoded on a thread of their own (``png.write_png``, which
+deflates bands of rows on every core without the GIL), ``height.png`` while the normals are computed and
+``normal.png`` while the scene is rendered. The render decodes ``normal.png``'s pixels
 band by band into the one mip level it reads (``_decoded_level``).
 
 Atomicity: every file is first written to a temporary file in ``out_dir`` (``files.atomic_path``);
@@ -65,7 +65,6 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from PIL import Image
 
 from asphaltfit._src import files
 from asphaltfit._src.blender_script import blender_script
@@ -77,6 +76,7 @@ from asphaltfit._src.gltf import gltf_document, roughness_from_shininess
 from asphaltfit._src.height import check_aliasing
 from asphaltfit._src.normals import HALO, decode_normals, encode_normals, normal_map
 from asphaltfit._src.photo import albedo_ramp, is_photo_material
+from asphaltfit._src.png import write_png
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.safe_text import comment_text
 from asphaltfit._src.scene import coarser_scene, finest_mip_level, mip_pyramid
@@ -86,9 +86,9 @@ __all__ = ["export_textures", "DEFAULT_TILE"]
 
 #: Tile side in pixels for the tiled passes: a 1024^2 tile of 7 octaves needs a few hundred MiB.
 DEFAULT_TILE = 1024
-# zlib level 3: noise textures barely compress; against Pillow's default 6, level 3 writes a 4096^2
+# zlib level 3: noise textures barely compress; against Pillow's default 6, level 3 wrote a 4096^2
 # 16-bit height and RGB normal map in 3.9 s instead of 10 s, for files 1% (height) and 24% (normal)
-# larger.
+# larger (Pillow's encoder; ours, png.py, is faster again at either level).
 _PNG_LEVEL = 3
 # Normal tiles are smaller than noise tiles: the 8-triangle stencil's temporaries ([8, h, w, 3]) fit
 # in cache at 256^2 and run at ~0.5 us/pixel, against ~1 us/pixel at 1024^2 (2 cores, XLA CPU).
@@ -194,17 +194,12 @@ def _decoded_level(rgb: np.ndarray, level: int, convention: str, band_texels: in
 
 def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
     """Encodes ``array`` (uint8 ``L``/``RGB``, or uint16 ``I;16``) as a PNG into ``path`` (a
-    temporary file)."""
-    shared = {"L": np.dtype(np.uint8), "I;16": np.dtype("<u2")}  # modes Pillow can read from the array itself
-    if mode in shared and array.dtype == shared[mode] and array.ndim == 2 and array.flags.c_contiguous:
-        # no copy: a 16384² height's pixels stay 512 MiB while they are encoded beside the normals
-        image = Image.frombuffer(mode, (array.shape[1], array.shape[0]), array, "raw", mode, 0, 1)
-    else:
-        image = Image.fromarray(array)
-    if image.mode != mode:
-        raise ValueError(f"_write_png: expected an array for mode {mode}, got {image.mode}")
+    temporary file), deflated on every core (:mod:`asphaltfit._src.png`)."""
+    expected = {"L": (np.uint8, 2), "I;16": (np.uint16, 2), "RGB": (np.uint8, 3)}[mode]
+    if (array.dtype, array.ndim) != (np.dtype(expected[0]), expected[1]) or (mode == "RGB" and array.shape[-1] != 3):
+        raise ValueError(f"_write_png: expected an array for mode {mode}, got {array.dtype} {array.shape}")
     with open(path, "wb") as f:
-        image.save(f, format="PNG", compress_level=_PNG_LEVEL)
+        write_png(f, array, level=_PNG_LEVEL)
         files.sync(f)
 
 
