@@ -31,6 +31,7 @@ from asphaltfit._src import config as config_lib
 from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import fit_targets, make_fit
+from asphaltfit._src.png import write_png
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.stats import DEFAULT_STATS
 
@@ -239,8 +240,9 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
 
 def write_png_rgb(path: Path, rgb8: np.ndarray) -> None:
     """Writes an [H, W, 3] uint8 array as an RGB PNG, atomically."""
-    from PIL import Image
-
+    rgb8 = np.asarray(rgb8, dtype=np.uint8)
+    if rgb8.ndim != 3 or rgb8.shape[-1] != 3:
+        raise ValueError(f"write_png_rgb: expected [H, W, 3], got shape {rgb8.shape}")
     buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgb8, dtype=np.uint8), mode="RGB").save(buf, format="PNG")
+    write_png(buf, rgb8)
     files.write_bytes(path, buf.getvalue())
