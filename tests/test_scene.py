@@ -364,6 +364,23 @@ def test_jaxpr_holds_only_the_effects_asked_for():
     assert with_albedo["gather"] > mapped["gather"]
 
 
+def test_view_geometry_computes_only_what_the_effects_read():
+    """The pinhole's own program returns hit, u and v, plus the view vector ([h, w, 3]) with specular and
+    the four footprint planes with mip-mapping: each output is a pass over the image."""
+    normal_only = {"normal": _textures()["normal"]}
+
+    def pinhole_outputs(effects):
+        jaxpr = jax.make_jaxpr(lambda t: render(_scene(effects), t))(normal_only).jaxpr
+        (eqn,) = [e for e in jaxpr.eqns if e.primitive.name in ("pjit", "jit") and e.params["name"] == "_pinhole"]
+        return [v.aval.shape for v in eqn.outvars]
+
+    h, w = H, W
+    assert pinhole_outputs(("normal_map", "diffuse")) == [(h, w)] * 3
+    assert pinhole_outputs(("normal_map", "diffuse", "specular")) == [(h, w)] * 3 + [(h, w, 3)]
+    assert pinhole_outputs(("normal_map", "diffuse", "mipmap")) == [(h, w)] * 7
+    assert pinhole_outputs(EFFECTS) == [(h, w)] * 3 + [(h, w, 3)] + [(h, w)] * 4
+
+
 def test_normal_texture_unused_without_normal_map():
     tex = _textures()
     scene = _scene(("diffuse", "specular"))

@@ -303,7 +303,7 @@ def finest_mip_level(scene: Scene, texture_shape: tuple[int, int]) -> int:
         return 0
     rows, cols = (int(v) for v in texture_shape)
     # jnp.dtype, as render passes it: the class jnp.float32 is another static key (a second compile)
-    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = _view_geometry(scene, jnp.dtype(jnp.float32))
+    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = _view_geometry(scene, jnp.dtype(jnp.float32), False, True)
     hit = np.asarray(hit)
     if not hit.any():
         return 0
@@ -387,7 +387,10 @@ def render(scene: Scene, textures: Mapping[str, jax.Array]) -> jax.Array:
     # The view geometry is its own program where sampled textures are shaded (_view_geometry); a render
     # that shades none (ambient only: its normals are unused) stays one program, one dispatch.
     shaded = "albedo" in tex or ("normal" in tex and bool({"diffuse", "specular"} & set(scene.effects)))
-    view = _view_geometry(scene, jnp.dtype(dtype)) if scene.camera.kind != "topdown" and shaded else None
+    view = None
+    if scene.camera.kind != "topdown" and shaded:
+        effects = scene.effects
+        view = _view_geometry(scene, jnp.dtype(dtype), "specular" in effects, "mipmap" in effects)
     return _render(scene, tex, view, size=size, dtype=jnp.dtype(dtype))
 
 
@@ -403,8 +406,9 @@ def _lights(scene, dtype):
     return dirs, cols
 
 
-def _pinhole(scene, dtype):
-    """Per pixel: ``hit [h, w]``, ``u, v [h, w]``, ``to_view [h, w, 3]`` and the UV footprint."""
+def _pinhole(scene, dtype, to_view: bool = True, footprint: bool = True):
+    """Per pixel: ``hit [h, w]``, ``u, v [h, w]``, ``to_view [h, w, 3]`` and the UV footprint; ``to_view``
+    and ``footprint`` (static) False give ``None`` in their place."""
     cam, hgt, wid = scene.camera, scene.height, scene.width
     pos = _vec(cam.position, dtype)
     view = shading.view_matrix(pos, _vec(cam.look_at, dtype))
@@ -437,18 +441,18 @@ def _pinhole(scene, dtype):
         k = e[1] / dy_safe
         return (repeat * dist * (e[0] - d[..., 0] * k), repeat * dist * (e[2] - d[..., 2] * k))
 
-    dudx, dvdx = step(e_x)
-    dudy, dvdy = step(e_y)
-    to_view = safe_normalize(-d)
-    return hit, u, v, to_view, (dudx, dvdx, dudy, dvdy)
+    planes = (*step(e_x), *step(e_y)) if footprint else None  # (du/dx, dv/dx, du/dy, dv/dy)
+    return hit, u, v, safe_normalize(-d) if to_view else None, planes
 
 
 #: The pinhole's rays, UVs and footprint as their own program, computed once per render. The scene's
 #: numbers are traced (no retrace per camera), and inside one program XLA recomputed the rays and the
 #: bilinear weights in every consumer of the sampled textures: the diffuse road at 320 x 240 took 4.8 ms,
 #: 2.3 ms with the scene folded in as constants. XLA CPU drops ``optimization_barrier``; a program
-#: boundary keeps them computed once. Under an outer ``jit`` (a fit's loss) it is inlined again.
-_view_geometry = jax.jit(_pinhole, static_argnums=1)
+#: boundary keeps them computed once. Under an outer ``jit`` (a fit's loss) it is inlined again. It
+#: computes only what the scene's effects read (``to_view``: specular; ``footprint``: mipmap): each output
+#: is a pass over the image, and the diffuse road's unused four took about a third of its render.
+_view_geometry = jax.jit(_pinhole, static_argnums=(1, 2, 3))
 
 
 @functools.partial(jax.jit, static_argnames=("size", "dtype"))
