@@ -193,3 +193,24 @@ def test_stats_guesses_the_kind_and_measures_at_the_default_sizes_the_image_hold
     for kind in ((), ("--kind", "height")):  # guessed or given: the reader's one line either way
         code, _, err = _run(["stats", str(tmp_path / "none.png"), "--out", str(out), *kind], capsys)
         assert code == 2 and "none.png: file not found" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_command_runs_with_fewer_collections_and_restores_the_collector(monkeypatch):
+    """main() raises the young generation's threshold and freezes the imports' objects (cli._fewer_collections)
+    for the command, then puts the collector back as it found it: in-process callers keep their own."""
+    import gc
+
+    from asphaltfit._src import cli
+
+    seen = {}
+
+    def probe(args, interrupt):
+        seen["threshold"], seen["frozen"] = gc.get_threshold(), gc.get_freeze_count()
+        return 0
+
+    monkeypatch.setitem(cli.COMMANDS, "config-reference", probe)
+    before = gc.get_threshold()
+    assert main(["config-reference"]) == 0
+    assert seen["threshold"] == (10_000, *before[1:])
+    assert seen["frozen"] > 10_000  # the objects of the modules imported so far
+    assert gc.get_threshold() == before and gc.get_freeze_count() == 0

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import gc
 import importlib
 import os
 import sys
@@ -525,7 +526,7 @@ _LOOPS = ("fit", "batch", "bench")
 def main(argv: list[str] | None = None) -> int:
     # Signals are taken at safe points from the first line (``interrupts.py``), start-up's imports included;
     # argparse's own exits pass through.
-    with interrupts.deferred() as stop:
+    with interrupts.deferred() as stop, _fewer_collections():
         try:
             with interrupts.starting(stop, _STARTING):
                 args = _parser().parse_args(argv)
@@ -555,6 +556,27 @@ def _start(args) -> None:
         modules += _EXPORT_MODULES
     for module in modules:
         importlib.import_module(module)
+    gc.freeze()  # the imported modules' objects: see _fewer_collections
+
+
+@contextlib.contextmanager
+def _fewer_collections():
+    """Python's cyclic garbage collector tuned for one command, and restored after it.
+
+    Tracing JAX programs allocates objects by the hundred thousand, and at the default threshold (a young
+    collection every 700 net allocations, a full one every 100 young) a warm ``fit`` ran some 700
+    collections, 0.4-0.7 s of them. So: a young collection every 10,000, and the objects of the imports
+    (some 150,000: JAX, NumPy, matplotlib) frozen once they are loaded (``_start``), so that full
+    collections no longer walk them. Measured with ``gc.callbacks`` on a warm ``fit configs/asphalt.toml``:
+    0.43-0.67 s of collections -> 0.18 s; ``export``: 0.13-0.22 -> 0.09 s before the threshold.
+    """
+    threshold = gc.get_threshold()
+    gc.set_threshold(10_000, *threshold[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*threshold)
+        gc.unfreeze()
 
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # src/asphaltfit
