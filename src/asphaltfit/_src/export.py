@@ -158,7 +158,10 @@ def _normals_tiled(cfg: Config, height: np.ndarray, tile: int, convention: str, 
     for r0, r1 in _bands(n_rows, tile):
         rows = index(r0, r1, n_rows)
         for c0, c1 in _bands(n_cols, tile):
-            block = height[np.ix_(rows, index(c0, c1, n_cols))]
+            if halo <= r0 and r1 + halo <= n_rows and halo <= c0 and c1 + halo <= n_cols:
+                block = height[r0 - halo : r1 + halo, c0 - halo : c1 + halo]  # inside: a slice (ix_ took 10x)
+            else:
+                block = height[np.ix_(rows, index(c0, c1, n_cols))]
             out[r0:r1, c0:c1] = np.asarray(
                 _encoded_normals(block, depth, stencil=cfg.stencil, wrap=cfg.wrap, halo=halo, convention=convention)
             )
