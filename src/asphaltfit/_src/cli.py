@@ -568,7 +568,8 @@ def _fewer_collections():
     collections, 0.4-0.7 s of them. So: a young collection every 10,000, and the objects of the imports
     (some 150,000: JAX, NumPy, matplotlib) frozen once they are loaded (``_start``), so that full
     collections no longer walk them. Measured with ``gc.callbacks`` on a warm ``fit configs/asphalt.toml``:
-    0.43-0.67 s of collections -> 0.18 s; ``export``: 0.13-0.22 -> 0.09 s before the threshold.
+    645 / 58 / 4 collections (young / middle / full) in 0.43-0.67 s -> 62 / 5 / 0 in 0.17 s; ``export``
+    0.13-0.22 -> 0.05 s (the commands' wall times moved within this machine's noise).
     """
     threshold = gc.get_threshold()
     gc.set_threshold(10_000, *threshold[1:])

@@ -451,7 +451,7 @@ def _pinhole(scene, dtype, to_view: bool = True, footprint: bool = True):
 #: 2.3 ms with the scene folded in as constants. XLA CPU drops ``optimization_barrier``; a program
 #: boundary keeps them computed once. Under an outer ``jit`` (a fit's loss) it is inlined again. It
 #: computes only what the scene's effects read (``to_view``: specular; ``footprint``: mipmap): each output
-#: is a pass over the image, and the diffuse road's unused four took about a third of its render.
+#: is a pass over the image, and the diffuse road's unused five took a fifth to a quarter of its render.
 _view_geometry = jax.jit(_pinhole, static_argnums=(1, 2, 3))
 
 
