@@ -146,3 +146,29 @@ def test_libpng_reads_the_file_without_a_fix(tmp_path, shape, dtype):
     done = subprocess.run(["pngfix", str(path)], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr  # 0: read, no error to fix (CRC, zlib, lengths)
     assert " OK " in done.stdout
+
+
+def test_a_failed_write_stops_the_deflating(monkeypatch):
+    """A full disk mid-file raises its OSError, and the bands not yet started are dropped, not deflated."""
+    import time
+
+    from asphaltfit._src import png
+
+    started = []
+    real = png._deflated_band
+
+    def slow_band(*args):
+        started.append(1)
+        time.sleep(0.005)
+        return real(*args)
+
+    class FullDisk(io.BytesIO):
+        def write(self, data):
+            if self.tell() > 100:
+                raise OSError(28, "No space left on device")
+            return super().write(data)
+
+    monkeypatch.setattr(png, "_deflated_band", slow_band)
+    with pytest.raises(OSError, match="No space"):
+        write_png(FullDisk(), np.zeros((400, 100), np.uint8), band_bytes=100, workers=2)  # 400 bands
+    assert len(started) < 100, len(started)

@@ -124,7 +124,9 @@ def write_png(
 
     n_workers = min(len(starts), workers or os.cpu_count() or 1)
     with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="asphaltfit-deflate") as pool:
-        for data, band_adler, length in pool.map(band, starts):  # in order: the stream is their concatenation
+        # in order, the stream being their concatenation; an error here (a full disk) ends the iterator,
+        # which cancels the bands not yet started
+        for data, band_adler, length in pool.map(band, starts):
             f.write(_chunk(b"IDAT", data))
             adler = adler32_combine(adler, band_adler, length)
     f.write(_chunk(b"IDAT", struct.pack(">I", adler)))
