@@ -381,6 +381,25 @@ def test_view_geometry_computes_only_what_the_effects_read():
     assert pinhole_outputs(EFFECTS) == [(h, w)] * 3 + [(h, w, 3)] + [(h, w)] * 4
 
 
+def test_finest_mip_level_and_the_render_share_one_view_geometry_program(monkeypatch):
+    """The exporter asks finest_mip_level for the scene's footprint, then renders it: both call the view
+    geometry with the same static arguments, so the second call reuses the first one's program."""
+    from asphaltfit._src import scene as scene_lib
+
+    calls = []
+    real = scene_lib._view_geometry
+
+    def recording(scene, *static):
+        calls.append(static)
+        return real(scene, *static)
+
+    monkeypatch.setattr(scene_lib, "_view_geometry", recording)
+    scene = _scene(EFFECTS)  # every effect: the view vector too
+    scene_lib.finest_mip_level(scene, (256, 256))
+    render(scene, {"normal": _textures()["normal"]})
+    assert len(calls) == 2 and calls[0] == calls[1], calls
+
+
 def test_normal_texture_unused_without_normal_map():
     tex = _textures()
     scene = _scene(("diffuse", "specular"))

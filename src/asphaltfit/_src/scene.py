@@ -302,8 +302,10 @@ def finest_mip_level(scene: Scene, texture_shape: tuple[int, int]) -> int:
     if scene.camera.kind != "pinhole" or "mipmap" not in scene.effects:
         return 0
     rows, cols = (int(v) for v in texture_shape)
-    # jnp.dtype, as render passes it: the class jnp.float32 is another static key (a second compile)
-    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = _view_geometry(scene, jnp.dtype(jnp.float32), False, True)
+    # the static arguments render passes (jnp.dtype, not the class jnp.float32; the view vector where the
+    # scene has specular): the render of this scene then reuses this program instead of tracing another
+    view = _view_geometry(scene, jnp.dtype(jnp.float32), "specular" in scene.effects, True)
+    hit, _, _, _, (dudx, dvdx, dudy, dvdy) = view
     hit = np.asarray(hit)
     if not hit.any():
         return 0
