@@ -33,10 +33,19 @@ _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _COLOUR_TYPE = {1: 0, 2: 4, 3: 2, 4: 6}
 _UP = 2  # PNG filter type 2: byte minus the byte above (the row above the first is zero)
 _ADLER_BASE = 65521  # the largest prime below 2^16
-#: Raw bytes per band: big enough that deflate's 32 KiB window loses nothing worth counting at a band's
-#: start, small enough that a band's filtered copy stays in cache-friendly pieces and both cores get work
-#: from a 512² texture (768 KiB as RGB) only when it is worth a thread.
+#: Raw bytes per band: at this size a band's fresh start (deflate's empty 32 KiB window) costs well under
+#: 1% of the file. An image smaller than one band (a 512² RGB texture is 768 KiB) is one band, one thread.
 DEFAULT_BAND_BYTES = 8 << 20
+#: Default threads at most: each holds a band and its filtered copy (16 MiB), so on a many-core machine the
+#: encoder's own memory stays near 128 MiB.
+MAX_WORKERS = 8
+
+
+def _usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask, where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
 
 
 def adler32_combine(adler_a: int, adler_b: int, length_b: int) -> int:
@@ -94,7 +103,8 @@ def write_png(
       pixels: ``[H, W]`` or ``[H, W, C]`` (C in 1-4) ``uint8`` or ``uint16`` array, H and W at least 1.
       level: zlib level, 0-9.
       band_bytes: raw bytes per independently deflated band (at least one row).
-      workers: threads deflating bands; ``None``: one per CPU core.
+      workers: threads deflating bands; ``None``: one per CPU core this process may use, at most
+        :data:`MAX_WORKERS`.
 
     Example:
       >>> with open("grey.png", "wb") as f:
@@ -122,7 +132,7 @@ def write_png(
         block = _row_bytes(pixels[max(r0 - 1, 0) : r0 + per_band])
         return _deflated_band(block[1:] if r0 else block, block[0] if r0 else None, int(level), r0 + per_band >= height)
 
-    n_workers = min(len(starts), workers or os.cpu_count() or 1)
+    n_workers = min(len(starts), workers or min(_usable_cores(), MAX_WORKERS))
     with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="asphaltfit-deflate") as pool:
         # in order, the stream being their concatenation; an error here (a full disk) ends the iterator,
         # which cancels the bands not yet started
