@@ -88,10 +88,12 @@ __all__ = ["export_textures", "DEFAULT_TILE"]
 DEFAULT_TILE = 1024
 # zlib level 3: noise textures barely compress; against Pillow's default 6, level 3 wrote a 4096^2
 # 16-bit height and RGB normal map in 3.9 s instead of 10 s, for files 1% (height) and 24% (normal)
-# larger (Pillow's encoder; ours, png.py, is faster again at either level).
+# larger (measured with Pillow's encoder; png.py's docstring has our encoder's figures at level 3).
 _PNG_LEVEL = 3
-# Normal tiles are smaller than noise tiles: the 8-triangle stencil's temporaries ([8, h, w, 3]) fit
-# in cache at 256^2 and run at ~0.5 us/pixel, against ~1 us/pixel at 1024^2 (2 cores, XLA CPU).
+#: The arrays ``_write_png`` takes, by the PNG mode the caller means: (dtype, shape of one pixel).
+_PNG_MODES = {"L": (np.dtype(np.uint8), ()), "I;16": (np.dtype(np.uint16), ()), "RGB": (np.dtype(np.uint8), (3,))}
+# Normal tiles are smaller than noise tiles: the 8-triangle stencil's per-face buffers stay in cache. Over
+# 4096^2 of tiles (2 cores, XLA CPU, 2026-12-24): 52 ns/pixel at 256^2 and at 512^2, 82 at 1024^2.
 _NORMAL_TILE = 256  # every other stencil reads the 3 x 3 neighbourhood
 
 
@@ -198,8 +200,8 @@ def _decoded_level(rgb: np.ndarray, level: int, convention: str, band_texels: in
 def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
     """Encodes ``array`` (uint8 ``L``/``RGB``, or uint16 ``I;16``) as a PNG into ``path`` (a
     temporary file), deflated on every core (:mod:`asphaltfit._src.png`)."""
-    expected = {"L": (np.uint8, 2), "I;16": (np.uint16, 2), "RGB": (np.uint8, 3)}[mode]
-    if (array.dtype, array.ndim) != (np.dtype(expected[0]), expected[1]) or (mode == "RGB" and array.shape[-1] != 3):
+    dtype, pixel = _PNG_MODES[mode]
+    if array.dtype != dtype or array.ndim != 2 + len(pixel) or array.shape[2:] != pixel:
         raise ValueError(f"_write_png: expected an array for mode {mode}, got {array.dtype} {array.shape}")
     with open(path, "wb") as f:
         write_png(f, array, level=_PNG_LEVEL)
