@@ -1,5 +1,6 @@
 """The command line through argv: user errors are one line and exit 2, never a traceback."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -102,6 +103,40 @@ def test_console_script_is_installed():
     exe = Path(sys.executable).with_name("asphaltfit")
     r = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith("asphaltfit ")
+
+
+_RUN = """
+import atexit, sys
+class Teardown:
+    def __del__(self):
+        print("interpreter teardown", file=sys.stderr)
+teardown = Teardown()  # destroyed when the interpreter tears __main__ down, which os._exit skips
+atexit.register(lambda: print("exit functions ran"))  # to stdout, a pipe: only a flush after them sends it
+sys.argv = ["asphaltfit", *sys.argv[1:]]
+from asphaltfit._src.cli import run
+run()
+"""
+
+
+def test_run_keeps_the_status_the_output_and_the_exit_functions_but_skips_teardown(tmp_path, capsys):
+    """``run`` (the console script) ends the process with ``os._exit`` once ``main`` returns: the status is
+    main's, the output piped to the parent (block-buffered) arrives whole, exit functions run, and the
+    interpreter's teardown does not."""
+    assert main(["config-reference"]) == 0
+    reference = capsys.readouterr().out
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # stdout block-buffered, as in a pipe
+    ok = subprocess.run([sys.executable, "-c", _RUN, "config-reference"], capture_output=True, text=True, env=env)
+    assert ok.returncode == 0 and ok.stdout == reference + "exit functions ran\n" and len(reference) > 5_000
+    assert "interpreter teardown" not in ok.stderr
+    missing = tmp_path / "missing.toml"
+    bad = subprocess.run(
+        [sys.executable, "-c", _RUN, "export", str(missing), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert bad.returncode == 2 and f"{missing}: config file not found" in bad.stderr
+    assert bad.stdout == "exit functions ran\n" and "Traceback" not in bad.stderr
 
 
 def test_our_warnings_are_ours_and_theirs_keep_their_name():

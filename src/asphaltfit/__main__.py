@@ -1,7 +1,5 @@
 """``python -m asphaltfit``: the command line (``asphaltfit._src.cli``)."""
 
-import sys
+from asphaltfit._src.cli import run
 
-from asphaltfit._src.cli import main
-
-sys.exit(main())
+run()

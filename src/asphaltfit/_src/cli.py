@@ -17,6 +17,7 @@ Every verb that writes into an output folder (``fit``, ``export``) holds its loc
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
 import errno
 import gc
@@ -647,5 +648,29 @@ def _run(args, stop: interrupts.Interrupt) -> int:
             return 1
 
 
+def run() -> None:
+    """The console script and ``python -m asphaltfit``: :func:`main`, then a quick exit.
+
+    When ``main`` returns, every output is in place (written to a temporary file and renamed) and every
+    thread of ours has ended. What is left is the interpreter's teardown: each module's objects and the
+    C++ objects under JAX (the CPU client, its thread pools, the loaded programs) destroyed one by one,
+    for memory the process is about to give back anyway. That took 0.15-0.25 s of every command: a warm
+    ``export configs/asphalt.toml`` 1.67-1.83 s command to exit -> 1.52-1.59 s, ``preview`` 2.77-2.87 ->
+    2.50-2.63 s (alternating runs, 2026-12-24). So the exit functions run (``atexit``: JAX's wait for its
+    pending effects and its backends' shutdown, or a coverage tool's report), stdout and stderr are
+    flushed, and the process ends with ``os._exit``. ``main`` itself returns normally, for callers in
+    Python."""
+    code = main()
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe (``| head``) or a closed stream: nothing more to say
+                pass
+        os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
