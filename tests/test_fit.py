@@ -106,6 +106,23 @@ def test_fit_loss_sorts_nothing_its_quantiles_come_from_bins():
         assert len(counts) == 2, (size, len(counts))  # quantiles and slope_quantiles
 
 
+def test_decode_of_the_start_gives_back_the_configs_values():
+    """``decode`` (one jitted program, read back on the host) of the start's free parameters returns the
+    config's own amplitudes, frequencies, z and tone curve, read from the config in float64."""
+    x = np.linspace(0.0, 1.0, 17)
+    curve = 0.1 + 0.8 * (0.5 * x + 0.5 * x**2)  # every secant at least half the mean: the fit's floor keeps it
+    doc = {**DOC, "tone": {"curve": [float(v) for v in curve]}}
+    doc["octaves"] = [dict(o, z=0.37 + 0.1 * k) for k, o in enumerate(DOC["octaves"])]
+    cfg = _with_target(_cfg(doc, free=["amplitudes", "tone", "z"]))
+    fit = make_fit(cfg, ref_stats=[_stats_of(_cfg())])
+    values = fit.decode(fit.init().params)
+    np.testing.assert_allclose(values["amplitude"], [o["amplitude"] for o in DOC["octaves"]], rtol=1e-6)
+    np.testing.assert_allclose(values["frequency"], [o["frequency"] for o in DOC["octaves"]], rtol=1e-7)
+    np.testing.assert_allclose(values["z"], [o["z"] for o in doc["octaves"]], rtol=1e-7)
+    np.testing.assert_allclose(values["tone"], curve, atol=2e-6)
+    assert all(isinstance(v, float) for k in ("amplitude", "frequency", "z", "tone") for v in values[k])
+
+
 def test_recovers_known_coefficients(known_fit):
     fit = known_fit
     state = fit.init()

@@ -334,28 +334,42 @@ class _Parametrization:
         return PhotoParams(**values)
 
     def decode(self, p: dict) -> dict:
-        hp = self.octaves(p, jax.random.PRNGKey(0), total=float(self.amplitudes0.sum()))
+        """The config values of free parameters ``p``, as plain Python numbers."""
+        hp, curve, ph = jax.device_get(self._decoded(p))
         out = {
-            "amplitude": [float(v) for v in np.asarray(hp.amplitude)],
-            "frequency": [float(v) for v in np.asarray(hp.frequency)],
-            "z": [float(v) for v in np.asarray(hp.z)],
+            "amplitude": [float(v) for v in hp.amplitude],
+            "frequency": [float(v) for v in hp.frequency],
+            "z": [float(v) for v in hp.z],
         }
         if "tone" in p:
-            out["tone"] = [round(float(v), 6) for v in np.asarray(tone.curve_from_logits(p["tone"]))]
+            out["tone"] = [round(float(v), 6) for v in curve]
         if "log_depth" in p:
             out["depth"] = float(np.exp(np.asarray(p["log_depth"])))
         if "shape_jitter" in p:
             for name in SHAPE_BOUNDS:
-                out[name] = [float(v) for v in np.asarray(getattr(hp, name))]
-        if self.free & set(config_lib.PHOTO_FREE):
-            ph = self.photo(p)
+                out[name] = [float(v) for v in getattr(hp, name)]
+        if ph is not None:
             out["photo"] = {
-                "elevation_deg": float(np.degrees(np.asarray(ph.elevation))),
-                "azimuth_deg": float(np.mod(np.degrees(np.asarray(ph.azimuth)), 360.0)),
-                **{k: float(np.asarray(getattr(ph, k))) for k in ("ambient", "diffuse", "specular", "shininess")},
+                "elevation_deg": float(np.degrees(ph.elevation)),
+                "azimuth_deg": float(np.mod(np.degrees(ph.azimuth), 360.0)),
+                **{k: float(getattr(ph, k)) for k in ("ambient", "diffuse", "specular", "shininess")},
                 "albedo": [[round(float(v), 6) for v in knot] for knot in np.asarray(ph.albedo)],
             }
         return out
+
+    @functools.cached_property
+    def _decoded(self):
+        """``decode``'s arrays as one program: run eagerly, its dozen small operations (softmax, exp,
+        the tone curve) were each a program of its own, compiled on every run of a command (too quick to
+        compile for the persistent cache to keep them)."""
+
+        def arrays(p):
+            hp = self.octaves(p, jax.random.PRNGKey(0), total=float(self.amplitudes0.sum()))
+            curve = tone.curve_from_logits(p["tone"]) if "tone" in p else None
+            ph = self.photo(p) if self.free & set(config_lib.PHOTO_FREE) else None
+            return hp, curve, ph
+
+        return jax.jit(arrays)
 
 
 def make_fit(
@@ -486,6 +500,7 @@ def make_fit(
             return target_images(spec, par.texture(p, key0), kinds, size, basis=each[0])
         return target_images(spec, _own_realization(par, p), kinds, size)
 
+    @jax.jit  # one program: eager, the optimizer's zeros, the counters and the key were one each
     def init() -> FitState:
         return FitState(params0, tx.init(params0), jnp.zeros((), jnp.int32), jax.random.PRNGKey(fc.seed))
 
