@@ -137,6 +137,15 @@ def test_run_keeps_the_status_the_output_and_the_exit_functions_but_skips_teardo
     )
     assert bad.returncode == 2 and f"{missing}: config file not found" in bad.stderr
     assert bad.stdout == "exit functions ran\n" and "Traceback" not in bad.stderr
+    # under a profiler the usual exit: cProfile writes its report once the program has returned
+    report = tmp_path / "profile.out"
+    prof = subprocess.run(
+        [sys.executable, "-m", "cProfile", "-o", str(report), "-m", "asphaltfit", "config-reference"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert prof.returncode == 0 and prof.stdout == reference and report.stat().st_size > 0
 
 
 def test_our_warnings_are_ours_and_theirs_keep_their_name():

@@ -659,8 +659,12 @@ def run() -> None:
     2.50-2.63 s (alternating runs, 2026-12-24). So the exit functions run (``atexit``: JAX's wait for its
     pending effects and its backends' shutdown, or a coverage tool's report), stdout and stderr are
     flushed, and the process ends with ``os._exit``. ``main`` itself returns normally, for callers in
-    Python."""
+    Python. Under a profiler, a tracer or a debugger (``cProfile``, ``coverage``, ``pdb``: a hook in
+    ``sys.getprofile()`` or ``sys.gettrace()``) the process exits the usual way, so that the tool can
+    write its report after the program."""
     code = main()
+    if sys.gettrace() is not None or sys.getprofile() is not None:
+        sys.exit(code)
     try:
         atexit._run_exitfuncs()
     finally:
