@@ -298,8 +298,14 @@ def _normals_and_grads(groups):
             n = normal_map(h, depth=depth, stencil=stencil, wrap=wrap)
             return jnp.sum(w * n), n
 
-        f = jax.value_and_grad(one, argnums=(0, 1), has_aux=True)
-        return jax.vmap(jax.vmap(f, in_axes=(None, 0, None)), in_axes=(0, None, None))
+        f = jax.vmap(jax.value_and_grad(one, argnums=(0, 1), has_aux=True), in_axes=(0, 0, None))
+
+        def every_case_at_every_depth(h, depths, w):  # one vmap over the (case, depth) pairs: a second
+            cases, d = h.shape[0], depths.shape[0]  # nested vmap doubled the tracing
+            out = f(jnp.repeat(h, d, axis=0), jnp.tile(depths, cases), w)
+            return jax.tree_util.tree_map(lambda v: v.reshape(cases, d, *v.shape[1:]), out)
+
+        return every_case_at_every_depth
 
     def grid(heights, weights_, depths):
         return [
