@@ -666,7 +666,7 @@ def run() -> None:
     if sys.gettrace() is not None or sys.getprofile() is not None:
         sys.exit(code)
     try:
-        atexit._run_exitfuncs()
+        atexit._run_exitfuncs()  # CPython's runner of the registered functions, the one its shutdown calls
     finally:
         for stream in (sys.stdout, sys.stderr):
             try:
