@@ -32,6 +32,7 @@ from asphaltfit import __version__
 from asphaltfit._src import files, interrupts
 from asphaltfit._src.errors import ConfigErrors, UserError
 from asphaltfit._src.malloc import keep_freed_memory
+from asphaltfit._src.xla_flags import make_reproducible
 
 # Each verb's examples, run in this order in a fresh clone by tests/test_examples.py (exit 0, no
 # warning): every path they read is in the repository or written by an earlier example.
@@ -544,7 +545,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _start(args) -> None:
-    """The compilation cache and the imports of the verb's modules (JAX among them)."""
+    """Reproducible FFTs, the compilation cache and the imports of the verb's modules (JAX among them)."""
+    make_reproducible()  # before JAX creates its CPU client (xla_flags.py)
     warnings.simplefilter("default")
     if args.verb in _LOOPS:
         keep_freed_memory()  # before JAX creates its CPU client (malloc.py)
