@@ -675,7 +675,7 @@ def run() -> None:
                 stream.flush()
             except (OSError, ValueError):  # a closed pipe (``| head``) or a closed stream: nothing more to say
                 pass
-        os._exit(code)
+        os._exit(code or 0)  # as sys.exit takes a verb's None
 
 
 if __name__ == "__main__":
