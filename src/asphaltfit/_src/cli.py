@@ -532,11 +532,11 @@ def main(argv: list[str] | None = None) -> int:
         try:
             with interrupts.starting(stop, _STARTING):
                 args = _parser().parse_args(argv)
-                _start(args)
+                programs = _start(args)
         except KeyboardInterrupt:
             print(_STARTING, file=sys.stderr)
             return 128 + (stop.signum or 2)
-        with _own_warnings():
+        with _own_warnings(), _keeping_programs(programs):
             code = _run(args, stop)
         if stop.requested and code == 0:  # the signal came after the last safe point: the outputs are complete
             print("asphaltfit: interrupted after the outputs were complete; they are written", file=sys.stderr)
@@ -544,22 +544,40 @@ def main(argv: list[str] | None = None) -> int:
         return code
 
 
-def _start(args) -> None:
-    """Reproducible FFTs, the compilation cache and the imports of the verb's modules (JAX among them)."""
+def _start(args) -> Path | None:
+    """Reproducible FFTs, the compilation cache and the imports of the verb's modules (JAX among them);
+    returns the folder of the whole programs kept beside the compilation cache (``program_cache.py``),
+    or None where the cache is off."""
     make_reproducible()  # before JAX creates its CPU client (xla_flags.py)
     warnings.simplefilter("default")
     if args.verb in _LOOPS:
         keep_freed_memory()  # before JAX creates its CPU client (malloc.py)
+    programs = None
     if not args.no_cache and args.verb != "config-reference":
         from asphaltfit._src.compile_cache import enable_compilation_cache
 
-        enable_compilation_cache()  # a second run of the same command loads what the first compiled
+        folder = enable_compilation_cache()  # a second run of the same command loads what the first compiled
+        programs = None if folder is None else folder / _PROGRAMS
     modules = _START_MODULES[args.verb]
     if args.verb == "fit" and not args.no_export:
         modules += _EXPORT_MODULES
     for module in modules:
         importlib.import_module(module)
     gc.freeze()  # the imported modules' objects: see _fewer_collections
+    return programs
+
+
+#: The whole programs' folder, inside the compilation cache's (``program_cache.py``).
+_PROGRAMS = "programs"
+
+
+def _keeping_programs(folder: Path | None):
+    """``program_cache.using(folder)``, imported only where there is a folder (the module imports JAX)."""
+    if folder is None:
+        return contextlib.nullcontext()
+    from asphaltfit._src import program_cache
+
+    return program_cache.using(folder)
 
 
 @contextlib.contextmanager

@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import json
 import math
 import os
@@ -66,7 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import files
+from asphaltfit._src import files, program_cache
 from asphaltfit._src.blender_script import blender_script
 from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.config import Config, config_document, dump_config
@@ -115,24 +114,24 @@ def _finish_tiled(spec, params, raw: np.ndarray, lo, hi, tile: int, on_tile=None
 
 #: Each tiled pass runs one program per tile shape: eager, their few dozen operations were as many
 #: programs to trace and load on every export (about 3 s of a 512² export's 7.7 s).
-_finish_band = jax.jit(finish_height, static_argnums=0)
+_finish_band = program_cache.program(finish_height, static_argnums=(0,))
 
 
-@functools.partial(jax.jit, static_argnames=("stencil", "wrap", "halo", "convention"))
+@program_cache.program(static_argnames=("stencil", "wrap", "halo", "convention"))
 def _encoded_normals(block, depth, *, stencil, wrap, halo, convention):
     """RGB8 normals of the centre of ``block`` (a tile with a ``halo``-pixel border)."""
     n = normal_map(block, depth=depth, stencil=stencil, wrap=wrap)[halo:-halo, halo:-halo]
     return encode_normals(n, bits=8, convention=convention)
 
 
-@functools.partial(jax.jit, static_argnames=("level", "convention"))
+@program_cache.program(static_argnames=("level", "convention"))
 def _decoded_mip(rgb, *, level, convention):
     """Mip level ``level`` of the float normals that RGB8 ``rgb`` decodes to."""
     decoded = decode_normals(rgb, convention=convention, bits=8)
     return decoded if level == 0 else mip_pyramid(decoded, levels=level + 1)[level]
 
 
-_albedo_band = jax.jit(albedo_ramp)
+_albedo_band = program_cache.program(albedo_ramp)
 
 
 def _coded_height(height: np.ndarray, bits: int, tile: int) -> np.ndarray:

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import bases, noise
+from asphaltfit._src import bases, noise, program_cache
 from asphaltfit._src.numerics import host_array, materialized, safe_ratio
 
 __all__ = [
@@ -290,7 +290,7 @@ def check_aliasing(spec: HeightSpec, frequencies: Sequence[float], width: int) -
 _BROADCAST_KINDS = frozenset({"2d", "3d"})
 
 
-@functools.partial(jax.jit, static_argnames=("spec", "width", "window"))
+@program_cache.program(static_argnames=("spec", "width", "window"))
 def _noise_window(params: HeightParams, spec: HeightSpec, r0, c0, *, width: int, window: tuple[int, int]):
     """Each octave's unit noise on pixel rows ``r0 .. r0 + h``, columns ``c0 .. c0 + w`` of a grid
     ``width`` pixels wide: (K, h, w). ``r0``, ``c0`` are traced int32 (moving the window does not

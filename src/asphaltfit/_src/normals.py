@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from asphaltfit._src import program_cache
 from asphaltfit._src.numerics import max_last, sum_last
 
 __all__ = [
@@ -166,7 +167,7 @@ def normal_map(height, *, depth=1.0, stencil: str = "triangles8", wrap: bool = T
     return _normal_map(height, depth, stencil=choice, wrap=wrap)
 
 
-@functools.partial(jax.jit, static_argnames=("stencil", "wrap"))
+@program_cache.program(static_argnames=("stencil", "wrap"))
 def _normal_map(height, depth, *, stencil: Stencil, wrap: bool):
     if stencil is Stencil.TRIANGLES8:
         return _triangles8(height, depth, wrap)
@@ -258,7 +259,7 @@ def encode_normals(normals, *, bits: int = 8, convention: str = "opengl") -> jax
     return _encode(normals, bits=bits, convention=convention)
 
 
-@functools.partial(jax.jit, static_argnames=("bits", "convention"))
+@program_cache.program(static_argnames=("bits", "convention"))
 def _encode(normals, *, bits: int, convention: str):
     # one program (its five operations, run one by one, compiled five: about 0.25 s of a preview)
     top = float(2**bits - 1)

@@ -30,7 +30,6 @@ traced at all.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Mapping
 
@@ -38,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import shading, validate
+from asphaltfit._src import program_cache, shading, validate
 from asphaltfit._src.normals import safe_normalize
 from asphaltfit._src.numerics import materialized, sum_last
 
@@ -454,10 +453,10 @@ def _pinhole(scene, dtype, to_view: bool = True, footprint: bool = True):
 #: boundary keeps them computed once. Under an outer ``jit`` (a fit's loss) it is inlined again. It
 #: computes only what the scene's effects read (``to_view``: specular; ``footprint``: mipmap): each output
 #: is a pass over the image, and the diffuse road's unused five took a fifth to a quarter of its render.
-_view_geometry = jax.jit(_pinhole, static_argnums=(1, 2, 3))
+_view_geometry = program_cache.program(_pinhole, static_argnums=(1, 2, 3))
 
 
-@functools.partial(jax.jit, static_argnames=("size", "dtype"))
+@program_cache.program(static_argnames=("size", "dtype"))
 def _render(scene: Scene, tex, view, *, size, dtype):
     effects = scene.effects
     t_axis, b_axis, n_axis = shading.road_tangent_frame(dtype)

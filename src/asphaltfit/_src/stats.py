@@ -138,7 +138,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from asphaltfit._src import pyramid
+from asphaltfit._src import program_cache, pyramid
 from asphaltfit._src.color import luminance
 from asphaltfit._src.numerics import materialized, safe_ratio, safe_sqrt
 
@@ -757,6 +757,17 @@ for _name in pyramid.STAT_NAMES:
         )
     )
 
+#: The statistics this module defines, as registered: only their programs are kept on disk
+#: (``program_cache``), since a statistic registered or replaced at run time is code the cache key
+#: does not cover.
+_BUILTIN_STATISTICS = dict(STATISTICS)
+
+
+def _builtin(which: tuple[str, ...]) -> bool:
+    """Whether every statistic of ``which`` is one of this module's, as it defined it."""
+    return all(STATISTICS.get(n) is _BUILTIN_STATISTICS.get(n) is not None for n in which)
+
+
 KINDS = ("height", "normal", "photo")
 
 
@@ -800,7 +811,9 @@ def _validate(image, kind: str, which: tuple[str, ...]) -> None:
         _check_image(probe, ndim, name)
 
 
-@functools.partial(jax.jit, static_argnames=("which", "window", "rgb_photo", "bins"))
+@program_cache.program(
+    static_argnames=("which", "window", "rgb_photo", "bins"), cacheable=lambda s: _builtin(s["which"])
+)
 def _image_stats(image, *, which, window, rgb_photo, bins):
     shared: dict = {}
     if rgb_photo:  # scalar statistics see the luminance, colour statistics the RGB

@@ -23,7 +23,6 @@ windows join bit for bit.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -31,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from asphaltfit._src import program_cache
 from asphaltfit._src import tone as tone_lib
 from asphaltfit._src.height import (
     HeightParams,
@@ -212,7 +212,7 @@ def texture_height(cfg, size: int | None = None, *, dtype=jnp.float32) -> jax.Ar
     return _finished_height(spec, params, noise_basis(params.height, spec.height, size))
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@program_cache.program(static_argnums=(0,))
 def _finished_height(spec: TextureSpec, params: TextureParams, basis: jax.Array) -> jax.Array:
     """``target_images``' height from a noise basis, as one program: eager, its sum, normalization and
     tone were some forty dispatches, each a program to trace and load on every command. The noise is
