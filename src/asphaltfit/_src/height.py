@@ -459,7 +459,7 @@ _weighted_sum.defvjp(lambda a, b: (_weighted_sum(a, b), (a, b)), _weighted_sum_b
 #: ``combine`` as one program (``blends`` static), for callers outside a trace: eager, its sum of K
 #: octaves was 2K dispatches and as many programs to load on every command. The noise stays its own
 #: program (``noise_basis``), shared with the fit's.
-combine_jit = jax.jit(combine, static_argnums=2)
+combine_jit = program_cache.program(combine, static_argnums=(2,))
 
 
 @jax.jit
