@@ -80,6 +80,27 @@ def test_programs_that_jax_loaded_from_its_own_cache_are_kept_whole(tmp_path):
     assert loaded["hits"] == 3 and loaded["traced"] == 0 and loaded["digest"] == plain["digest"], loaded
 
 
+def test_a_kept_program_that_fails_to_run_is_removed_and_the_call_still_answers(tmp_path):
+    """The failure the fresh compile avoids, made on purpose: kept from JAX's cache (``_compiling_afresh``
+    replaced by a no-op in a child), the noise program loads but fails when run. The next command's call
+    must still give the right bytes, through jax.jit, and remove the file."""
+    folder, jax_cache = tmp_path / "programs", tmp_path / "jax"
+    plain = _child("-", jax_cache=jax_cache)
+    broken = _CHILD.replace(
+        "folder, dtype,", "program_cache._compiling_afresh = __import__('contextlib').nullcontext\nfolder, dtype,", 1
+    )
+    args = [str(folder), "float32", "48", "3.0", str(jax_cache), str(CONFIG)]
+    subprocess.run([sys.executable, "-c", broken, *args], capture_output=True, text=True, check=True)
+    assert len(list(folder.glob("*.program"))) == 3
+    after = _child(folder, jax_cache=jax_cache)
+    if after["bad"] == 0:
+        pytest.skip("XLA now serializes an executable loaded from JAX's cache whole: no kept program fails")
+    assert after["digest"] == plain["digest"], after
+    assert len(list(folder.glob("*.program"))) == 3 - after["bad"]  # the failing ones removed
+    again = _child(folder, jax_cache=jax_cache)  # compiled afresh and kept whole
+    assert again["bad"] == 0 and again["misses"] == after["bad"] and again["digest"] == plain["digest"], again
+
+
 def test_another_shape_is_another_program_and_another_number_the_same(tmp_path):
     folder = tmp_path / "programs"
     _child(folder)

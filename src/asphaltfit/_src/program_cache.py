@@ -21,7 +21,8 @@ A hit loads the executable (``jax.experimental.serialize_executable``) and calls
 compiles it with JAX's compilation cache off (an executable that JAX loaded from there does not
 serialize whole: XLA CPU refused the sort's comparator, and a kept noise program failed when run,
 "Function wrapped_gather not found"), then writes it atomically, with a SHA-256 of its bytes that a load
-checks. A program that XLA cannot serialize leaves an empty ``.unkept`` file, and later runs call it
+checks; a loaded program whose first run fails in XLA is removed and the call goes through
+``jax.jit``. A program that XLA cannot serialize leaves an empty ``.unkept`` file, and later runs call it
 through ``jax.jit`` (and JAX's cache). A program this process compiled already through ``jax.jit`` is
 used as it is and not written. A traced call (inside another ``jit``, ``grad`` or ``vmap``) goes to the
 jitted function.
@@ -41,6 +42,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import importlib.metadata
 import inspect
 import os
 import pickle
@@ -109,7 +111,7 @@ def _environment() -> bytes:
     parts = (
         sys.version,
         jax.__version__,
-        jax.lib.__version__ if hasattr(jax.lib, "__version__") else "",
+        importlib.metadata.version("jaxlib"),
         np.__version__,
         platform.machine(),
         _cpu_flags(),
@@ -217,7 +219,16 @@ def program(
                 else:  # JAX handed back a program this process had compiled, maybe loaded from its cache
                     stats["uncached"] += 1
             else:
+                try:  # its first run: a kept program that does not run (XLA could not load it whole) ...
+                    out = jax.block_until_ready(compiled(*dyn_args, **dyn_kwargs))  # errors surface here
+                except jax.errors.JaxRuntimeError:  # ... is removed, and this call goes through jax.jit
+                    stats["bad"] += 1
+                    with contextlib.suppress(OSError):
+                        path.unlink()
+                    return jitted(*args, **kwargs)
                 stats["hits"] += 1
+                loaded[key] = compiled
+                return out
             loaded[key] = compiled
         return compiled(*dyn_args, **dyn_kwargs)
 
