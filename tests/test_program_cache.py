@@ -4,9 +4,11 @@ gets the jitted function's bits, and recompiles whatever the key says changed or
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import jax
@@ -53,12 +55,22 @@ def _child(folder, dtype="float32", size=48, depth=3.0, jax_cache=None) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def _digest(**kwargs) -> str:
-    """The same computation with no kept programs (the plain jitted functions), in a child of its own."""
-    return _child("-", **kwargs)["digest"]
+@functools.cache
+def _digest(dtype="float32", size=48, depth=3.0) -> str:
+    """The child's computation here, through the plain jitted functions (no kept programs): the oracle."""
+    import hashlib
+
+    from asphaltfit._src.config import load_config
+    from asphaltfit._src.texture import texture_height
+
+    with warnings.catch_warnings():  # asphalt.toml's finest octaves alias at 40-48 px, as in the child
+        warnings.simplefilter("ignore", UserWarning)
+        h = texture_height(load_config(CONFIG), size)
+    n = np.asarray(normal_map(h.astype(dtype), depth=depth, stencil="triangles8", wrap=True))
+    return hashlib.sha256(np.asarray(h).tobytes() + n.tobytes()).hexdigest()
 
 
-def test_a_second_process_loads_the_programs_untraced_with_the_same_bits(tmp_path):
+def test_a_second_process_loads_the_programs_untraced_another_shape_is_another_program(tmp_path):
     folder = tmp_path / "programs"
     first = _child(folder)
     assert first["misses"] == 3 and first["hits"] == 0 and first["traced"] >= 3, first
@@ -66,6 +78,13 @@ def test_a_second_process_loads_the_programs_untraced_with_the_same_bits(tmp_pat
     second = _child(folder)
     assert second["hits"] == 3 and second["misses"] == 0 and second["traced"] == 0, second
     assert first["digest"] == second["digest"] == _digest()  # the plain jitted functions' bytes
+    other = _child(folder, size=40)
+    assert other["misses"] == 3 and other["hits"] == 0 and other["digest"] == _digest(size=40), other
+    assert len(list(folder.glob("*.program"))) == 6
+    # depth is traced (a number, not a static argument): the same programs with another value
+    deeper = _child(folder, depth=7.0)
+    assert deeper["hits"] == 3 and deeper["misses"] == 0, deeper
+    assert deeper["digest"] == _digest(depth=7.0) != _digest()
 
 
 def test_programs_that_jax_loaded_from_its_own_cache_are_kept_whole(tmp_path):
@@ -99,18 +118,6 @@ def test_a_kept_program_that_fails_to_run_is_removed_and_the_call_still_answers(
     assert len(list(folder.glob("*.program"))) == 3 - after["bad"]  # the failing ones removed
     again = _child(folder, jax_cache=jax_cache)  # compiled afresh and kept whole
     assert again["bad"] == 0 and again["misses"] == after["bad"] and again["digest"] == plain["digest"], again
-
-
-def test_another_shape_is_another_program_and_another_number_the_same(tmp_path):
-    folder = tmp_path / "programs"
-    _child(folder)
-    other = _child(folder, size=40)
-    assert other["misses"] == 3 and other["hits"] == 0 and other["digest"] == _digest(size=40), other
-    assert len(list(folder.glob("*.program"))) == 6
-    # depth is traced (a number, not a static argument): the same programs with another value
-    deeper = _child(folder, depth=7.0)
-    assert deeper["hits"] == 3 and deeper["misses"] == 0, deeper
-    assert deeper["digest"] == _digest(depth=7.0) != _digest()
 
 
 def test_a_damaged_file_is_compiled_again_and_rewritten(tmp_path):
