@@ -4,7 +4,8 @@ XLA compiles every jitted program on first use; on 2 CPU cores the fit step, the
 and the render take most of a short command's time. JAX can keep the compiled executables on disk,
 keyed by the program, its shapes, the JAX/XLA version and the device: a second ``asphaltfit fit``,
 ``export`` or ``preview`` of the same config (or of another config with the same structure and size)
-loads them instead. Tracing still happens each run; only the XLA compile is saved.
+loads them instead. Only the XLA compile is saved: each run still traces and lowers every program
+to find it (``program_cache.py`` keeps the texture programs whole, so that a repeated command skips that).
 
 The folder (first match):
 
