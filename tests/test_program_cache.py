@@ -161,6 +161,7 @@ def test_a_key_covers_the_call_and_refuses_unstable_or_user_code(tmp_path, monke
     assert key({"n": 2}, 1.0) != key({"n": 2}, np.float32(1.0))  # a weak-typed Python number
     assert key({"n": 2}, (x, x)) != key({"n": 2}, [x, x])  # the tree structure
     assert key({"f": lambda: 0}, x) is None  # a repr with an address is no stable value
+    assert key({"names": frozenset({"a", "b"})}, x) is None  # nor one whose order is the hash seed's
     # a statistic replaced at run time is code the key cannot see: its programs are not kept
     assert stats._builtin(("quantiles", "level_histogram"))
     monkeypatch.setitem(stats.STATISTICS, "quantiles", dataclasses.replace(stats.STATISTICS["quantiles"]))

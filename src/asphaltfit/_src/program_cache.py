@@ -30,7 +30,7 @@ jitted function.
 A key is sound only if the program depends on nothing else: so only module-level functions of their
 arguments are wrapped (the noise window, the finished height, the normal map and its encoding, the
 view geometry and the render, the export's tiled passes, the statistics), and a call is not kept where
-a static argument's ``repr`` holds an object address (no stable value) or the wrapper's ``cacheable``
+a static argument's ``repr`` is no stable value (an object address, a frozenset) or the wrapper's ``cacheable``
 refuses it (the statistics: a statistic registered or replaced at run time is code the key does not
 cover). A file that cannot be read or loaded is compiled again and rewritten. Entries are never removed
 automatically; deleting the folder is always safe. As with JAX's cache, loading an entry runs what it
@@ -143,9 +143,11 @@ def _cpu_flags() -> str:
 
 def _key(where: str, fixed: dict, dyn_args: tuple, dyn_kwargs: dict) -> bytes | None:
     """The key of a call of ``where`` (module and name) with static arguments ``fixed`` (by name) and these
-    dynamic ones (module docstring); None where a static argument's ``repr`` holds an object address."""
+    dynamic ones (module docstring); None where a static argument's ``repr`` is no stable value: it holds
+    an object address, or a frozenset (whose order follows string hashes, salted per process: every run
+    would miss, and compile afresh)."""
     described = repr(sorted(fixed.items()))
-    if " at 0x" in described:
+    if " at 0x" in described or "frozenset(" in described:
         return None
     leaves, tree = jax.tree_util.tree_flatten((dyn_args, dyn_kwargs))
     h = hashlib.sha256(_environment())
