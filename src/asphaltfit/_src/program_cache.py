@@ -279,10 +279,11 @@ def _load(path: Path):
 
 
 def _store(path: Path, compiled) -> None:
-    """Writes ``compiled`` to ``path``. A program that XLA cannot serialize (on CPU, one with a sort:
-    "`LessThan` is not serializable") gets an empty ``.unkept`` file instead, so that later runs call
-    it through ``jax.jit`` and JAX's cache rather than compile it afresh each time; a failed write is
-    skipped (the next run tries again)."""
+    """Writes ``compiled`` to ``path``. A program that XLA cannot serialize (as it refused the sort of an
+    executable loaded from JAX's cache: "`LessThan` is not serializable"; compiled afresh, every program
+    wrapped today serializes) gets an empty ``.unkept`` file instead, so that later runs call it through
+    ``jax.jit`` and JAX's cache rather than compile it afresh each time; a failed write is skipped (the
+    next run tries again)."""
     from jax.experimental.serialize_executable import serialize
 
     try:
