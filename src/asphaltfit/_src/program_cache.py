@@ -61,7 +61,7 @@ __all__ = ["enabled", "program", "using", "stats"]
 _PACKAGE = Path(__file__).resolve().parents[1]  # src/asphaltfit
 _FORMAT = b"asphaltfit-program-1\n"
 _folder: Path | None = None
-#: Loads, writes and refusals of this process (for tests and the benchmarks).
+#: Loads, writes and refusals of this process (what the tests read).
 stats = {"hits": 0, "misses": 0, "uncached": 0, "bad": 0}
 #: XLA compiles of this process (JAX's backend-compile events; with JAX's cache off, each is a real one).
 _compiles = [0]
