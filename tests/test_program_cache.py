@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import inspect
 import json
 import subprocess
 import sys
@@ -58,8 +60,6 @@ def _child(folder, dtype="float32", size=48, depth=3.0, jax_cache=None) -> dict:
 @functools.cache
 def _digest(dtype="float32", size=48, depth=3.0) -> str:
     """The child's computation here, through the plain jitted functions (no kept programs): the oracle."""
-    import hashlib
-
     from asphaltfit._src.config import load_config
     from asphaltfit._src.texture import texture_height
 
@@ -70,7 +70,7 @@ def _digest(dtype="float32", size=48, depth=3.0) -> str:
     return hashlib.sha256(np.asarray(h).tobytes() + n.tobytes()).hexdigest()
 
 
-def test_a_second_process_loads_the_programs_untraced_another_shape_is_another_program(tmp_path):
+def test_a_second_process_loads_the_programs_untraced_with_the_traced_values_it_is_given(tmp_path):
     folder = tmp_path / "programs"
     first = _child(folder)
     assert first["misses"] == 3 and first["hits"] == 0 and first["traced"] >= 3, first
@@ -78,61 +78,103 @@ def test_a_second_process_loads_the_programs_untraced_another_shape_is_another_p
     second = _child(folder)
     assert second["hits"] == 3 and second["misses"] == 0 and second["traced"] == 0, second
     assert first["digest"] == second["digest"] == _digest()  # the plain jitted functions' bytes
-    other = _child(folder, size=40)
-    assert other["misses"] == 3 and other["hits"] == 0 and other["digest"] == _digest(size=40), other
-    assert len(list(folder.glob("*.program"))) == 6
     # depth is traced (a number, not a static argument): the same programs with another value
     deeper = _child(folder, depth=7.0)
-    assert deeper["hits"] == 3 and deeper["misses"] == 0, deeper
+    assert deeper["hits"] == 3 and deeper["misses"] == 0 and deeper["traced"] == 0, deeper
     assert deeper["digest"] == _digest(depth=7.0) != _digest()
 
 
+def _lookup(table, x):
+    """A small program with a gather, kept by the cheap child below: as the noise program did, it loses
+    its fused kernels' code when JAX's cache loaded it ("Function bitcast_multiply_fusion not found" when
+    kept so and run)."""
+    i = jnp.clip((x * table.shape[0]).astype(jnp.int32), 0, table.shape[0] - 1)
+    return table[i] * x
+
+
+# A cheap child (no config, one small program): ``_lookup`` on (size, size) values, through the programs
+# kept in argv[1], JAX's compilation cache in argv[2] where not "-"; argv[4] "broken" keeps programs as
+# they come from JAX's cache (``_compiling_afresh`` a no-op: the failure it guards against, on purpose).
+_LOOKUP_CHILD = (
+    """
+import contextlib, hashlib, json, sys
+import jax, jax.numpy as jnp, numpy as np
+from asphaltfit._src import program_cache
+from asphaltfit._src.compile_cache import enable_compilation_cache
+folder, jax_cache, size, mode = sys.argv[1:5]
+if jax_cache != "-":
+    enable_compilation_cache(jax_cache, min_compile_seconds=0.0)
+if mode == "broken":
+    program_cache._compiling_afresh = contextlib.nullcontext
+"""
+    + inspect.getsource(_lookup)
+    + """
+table, x = (jnp.asarray(np.random.default_rng(s).random(n), jnp.float32) for s, n in ((0, 256), (1, (int(size),) * 2)))
+with program_cache.using(None if folder == "-" else folder):
+    y = np.asarray(program_cache.program(_lookup)(table, x))
+print(json.dumps({"digest": hashlib.sha256(y.tobytes()).hexdigest(), **program_cache.stats}))
+"""
+)
+
+
+def _lookup_child(folder, jax_cache=None, size=64, mode="-") -> dict:
+    args = [str(folder), str(jax_cache or "-"), str(size), mode]
+    r = subprocess.run([sys.executable, "-c", _LOOKUP_CHILD, *args], capture_output=True, text=True, check=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@functools.cache
+def _lookup_digest(size=64) -> str:
+    """The cheap child's computation here, through ``jax.jit``: its oracle."""
+    table, x = (jnp.asarray(np.random.default_rng(s).random(n), jnp.float32) for s, n in ((0, 256), (1, (size,) * 2)))
+    return hashlib.sha256(np.asarray(jax.jit(_lookup)(table, x)).tobytes()).hexdigest()
+
+
 def test_programs_that_jax_loaded_from_its_own_cache_are_kept_whole(tmp_path):
-    """Kept from an executable that JAX's compilation cache had loaded, the noise program failed when
-    run ("Function wrapped_gather not found"): a program to keep is compiled afresh."""
+    """Kept from an executable that JAX's compilation cache had loaded, a program fails when run (the
+    noise program: "Function wrapped_gather not found"): a program to keep is compiled afresh."""
     folder, jax_cache = tmp_path / "programs", tmp_path / "jax"
-    plain = _child("-", jax_cache=jax_cache)  # fills JAX's cache only
-    assert any(jax_cache.iterdir()) and plain["misses"] == 0
-    kept = _child(folder, jax_cache=jax_cache)
-    assert kept["misses"] == 3 and kept["digest"] == plain["digest"], kept
-    loaded = _child(folder, jax_cache=jax_cache)
-    assert loaded["hits"] == 3 and loaded["traced"] == 0 and loaded["digest"] == plain["digest"], loaded
+    plain = _lookup_child("-", jax_cache)  # fills JAX's cache only
+    assert any(jax_cache.iterdir()) and plain["misses"] == 0 and plain["digest"] == _lookup_digest()
+    kept = _lookup_child(folder, jax_cache)
+    assert kept["misses"] == 1 and kept["digest"] == plain["digest"], kept
+    loaded = _lookup_child(folder, jax_cache)
+    assert loaded["hits"] == 1 and loaded["bad"] == 0 and loaded["digest"] == plain["digest"], loaded
 
 
 def test_a_kept_program_that_fails_to_run_is_removed_and_the_call_still_answers(tmp_path):
-    """The failure the fresh compile avoids, made on purpose: kept from JAX's cache (``_compiling_afresh``
-    replaced by a no-op in a child), the noise program loads but fails when run. The next command's call
-    must still give the right bytes, through jax.jit, and remove the file."""
+    """The failure the fresh compile avoids, made on purpose: kept as JAX's cache loaded it, the program
+    loads but fails when run. The next command's call must still give the right bytes, through jax.jit,
+    and remove the file."""
     folder, jax_cache = tmp_path / "programs", tmp_path / "jax"
-    plain = _child("-", jax_cache=jax_cache)
-    broken = _CHILD.replace(
-        "folder, dtype,", "program_cache._compiling_afresh = __import__('contextlib').nullcontext\nfolder, dtype,", 1
-    )
-    args = [str(folder), "float32", "48", "3.0", str(jax_cache), str(CONFIG)]
-    subprocess.run([sys.executable, "-c", broken, *args], capture_output=True, text=True, check=True)
-    assert len(list(folder.glob("*.program"))) == 3
-    after = _child(folder, jax_cache=jax_cache)
+    _lookup_child("-", jax_cache)
+    assert _lookup_child(folder, jax_cache, mode="broken")["misses"] == 1
+    assert len(list(folder.glob("*.program"))) == 1
+    after = _lookup_child(folder, jax_cache)
     if after["bad"] == 0:
         pytest.skip("XLA now serializes an executable loaded from JAX's cache whole: no kept program fails")
-    assert after["digest"] == plain["digest"], after
-    assert len(list(folder.glob("*.program"))) == 3 - after["bad"]  # the failing ones removed
-    again = _child(folder, jax_cache=jax_cache)  # compiled afresh and kept whole
-    assert again["bad"] == 0 and again["misses"] == after["bad"] and again["digest"] == plain["digest"], again
+    assert after["bad"] == 1 and after["digest"] == _lookup_digest(), after
+    assert not any(folder.glob("*.program"))  # the failing one removed
+    again = _lookup_child(folder, jax_cache)  # compiled afresh and kept whole
+    assert again["misses"] == 1 and again["bad"] == 0 and again["digest"] == _lookup_digest(), again
+    assert _lookup_child(folder, jax_cache)["hits"] == 1
 
 
-def test_a_damaged_file_is_compiled_again_and_rewritten(tmp_path):
+def test_a_damaged_file_is_compiled_again_and_another_shape_is_another_program(tmp_path):
     folder = tmp_path / "programs"
-    _child(folder)
-    path = sorted(folder.glob("*.program"))[0]
+    _lookup_child(folder)
+    (path,) = folder.glob("*.program")
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x40
     path.write_bytes(bytes(data))
-    again = _child(folder)
-    assert again["bad"] == 1 and again["misses"] == 1 and again["hits"] == 2, again
-    assert again["digest"] == _digest()
+    again = _lookup_child(folder)
+    assert again["bad"] == 1 and again["misses"] == 1 and again["digest"] == _lookup_digest(), again
     path.write_bytes(path.read_bytes()[:100])  # truncated
-    assert _child(folder)["bad"] == 1
-    assert _child(folder)["hits"] == 3  # rewritten whole
+    assert _lookup_child(folder)["bad"] == 1
+    assert _lookup_child(folder)["hits"] == 1  # rewritten whole
+    other = _lookup_child(folder, size=48)
+    assert other["misses"] == 1 and other["hits"] == 0 and other["digest"] == _lookup_digest(48), other
+    assert len(list(folder.glob("*.program"))) == 2
 
 
 def test_off_by_default_and_traced_calls_pass_through(tmp_path):
