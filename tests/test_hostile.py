@@ -34,6 +34,7 @@ from asphaltfit._src.fit_loop import run_fit
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 32
+BIG = 4096  # pixels of the export that the real-process test interrupts
 TEMP = re.compile(r"^\..+\.tmp$")  # any hidden temporary, ours or not
 
 
@@ -643,12 +644,17 @@ def _interrupt_batch(out: Path, *args: str) -> tuple[_Child, int, str]:
 
 
 def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
-    """Real processes, two at a time: Ctrl-C once a 1024-pixel export has begun (its temporaries exist), at a
+    """Real processes, two at a time: Ctrl-C once a 4096-pixel export has begun (its temporaries exist), at a
     random moment up to 1 s later; during start-up, right after a random one of the third-party imports (JAX's,
     jaxlib's nanobind modules among them), once and twice; and a batch fit once both references have a
-    checkpoint. Every one exits 130 with one line and no traceback or crash (139), the old outputs intact, no
-    temporary left; the batch keeps every reference's fit. The second export starts after the first, so that it
-    loads the programs the first compiled."""
+    checkpoint. Every one exits 130 with one line and no traceback or crash (139), no temporary left; an export
+    leaves its old outputs intact, or, where the signal came after its last safe point, the complete new ones
+    and says so; the batch keeps every reference's fit. The second export starts after the first, so that it
+    loads the programs the first compiled.
+
+    The export is 4096 pixels so that the signal lands inside it: at 1024 a run that loads its programs wrote
+    everything 0.28 s after its first temporary appeared (2026-12-24), and a signal at 0.52 s found the new
+    outputs written, which this test once took for lost old ones."""
     rng = random.Random(130)
     ok = str(work / "ok.toml")
     outs = []
@@ -665,7 +671,7 @@ def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
     # long.toml's loss sorts (quantiles, as in the default loss), so a fit with a sort in its step is
     # interrupted here too
     batch_args = (str(work / "long.toml"), "--reference", str(refs), "--no-export")
-    big = (ok, "--size", "1024")
+    big = (ok, "--size", str(BIG))
     with concurrent.futures.ThreadPoolExecutor(2) as pool:  # the machine's two cores
         writing = [pool.submit(_interrupt_once_writing, outs[0], rng.uniform(0.0, 1.0), *big)]
         batch = pool.submit(_interrupt_batch, batch_out, *batch_args)
@@ -681,11 +687,22 @@ def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
             pool.submit(_interrupt_starting, at, signals, *quick, str(tmp_path / f"s{i}"))
             for i, (at, signals) in enumerate(moments)
         ]
+        kept_old = 0
         for out, future in zip(outs, writing, strict=True):
             _, code, err = future.result()
             assert code == 130, err
-            assert "Traceback" not in err and "Fatal Python error" not in err
-            assert (out / "height.png").read_bytes() == b"old" and not _temporaries(out)
+            assert "Traceback" not in err and "Fatal Python error" not in err and len(err.strip().splitlines()) == 1
+            assert not _temporaries(out)
+            if "they are written" in err:  # the signal came after the last safe point: the whole new export
+                assert {"height.png", "normal.png", "render.png", "asphaltfit.toml"} <= {p.name for p in out.iterdir()}
+                with Image.open(out / "height.png") as png:
+                    assert png.size == (BIG, BIG)
+                    png.load()  # the whole file decodes
+            else:
+                assert "old outputs are as they were" in err, err
+                assert _snapshot(out) == {"height.png": b"old"}
+                kept_old += 1
+        assert kept_old >= 1, "no export was interrupted before its outputs were written: make BIG larger"
         for future in starting:
             child, code, err = future.result()
             assert child.sent, child.imports  # the moment was reached
