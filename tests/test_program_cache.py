@@ -23,32 +23,46 @@ from asphaltfit._src.normals import normal_map
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "asphalt.toml"
 
-# A child process: the height (the noise and its finish, one program each) of asphalt.toml at argv[3]
-# pixels and its normals in dtype argv[2] at depth argv[4], through the programs kept in argv[1] (JAX's
-# compilation cache in argv[5] too, where given); prints the results' bytes (a digest), the cache's
-# counters and how many times the wrapped functions were traced (JAX's own trace events).
-_CHILD = """
-import hashlib, json, sys
-import jax, jax.numpy as jnp, numpy as np
+
+def _pipeline(config, dtype: str, size: int, depth: float) -> str:
+    """The digest of the bytes of ``config``'s height at ``size`` pixels (the noise and its finish, one
+    program each) and of its normals in ``dtype`` at ``depth``: run by the child through its kept
+    programs, and here through the plain jitted functions (the oracle)."""
+    from asphaltfit._src.config import load_config
+    from asphaltfit._src.texture import texture_height
+
+    with warnings.catch_warnings():  # asphalt.toml's finest octaves alias at 40-48 px
+        warnings.simplefilter("ignore", UserWarning)
+        h = texture_height(load_config(config), size)
+    n = np.asarray(normal_map(h.astype(dtype), depth=depth, stencil="triangles8", wrap=True))
+    return hashlib.sha256(np.asarray(h).tobytes() + n.tobytes()).hexdigest()
+
+
+# A child process: ``_pipeline`` of argv[6] at argv[3] pixels, dtype argv[2], depth argv[4], through the
+# programs kept in argv[1] (JAX's compilation cache in argv[5] too, where given); prints the digest, the
+# cache's counters and how many times the wrapped functions were traced (JAX's own trace events).
+_CHILD = (
+    """
+import hashlib, json, sys, warnings
+import jax, numpy as np
 from asphaltfit._src import program_cache
 from asphaltfit._src.compile_cache import enable_compilation_cache
-from asphaltfit._src.config import load_config
 from asphaltfit._src.normals import normal_map
-from asphaltfit._src.texture import texture_height
-folder, dtype, size, depth, jax_cache = sys.argv[1:6]
+folder, dtype, size, depth, jax_cache, config = sys.argv[1:7]
 if jax_cache != "-":
     enable_compilation_cache(jax_cache, min_compile_seconds=0.0)
 traced = []
 jax.monitoring.register_event_duration_secs_listener(
     lambda name, d, **kw: traced.append(kw.get("fun_name")) if name.endswith("jaxpr_trace_duration") else None)
-with program_cache.using(None if folder == "-" else folder):
-    h = texture_height(load_config(sys.argv[6]), int(size))
-    n = np.asarray(normal_map(h.astype(dtype), depth=float(depth), stencil="triangles8", wrap=True))
-digest = hashlib.sha256(np.asarray(h).tobytes() + n.tobytes()).hexdigest()
-wrapped = ("_noise_window", "_finished_height", "_normal_map")
-print(json.dumps({"digest": digest, "dtype": str(n.dtype), "traced": sum(traced.count(w) for w in wrapped),
-                  **program_cache.stats}))
 """
+    + inspect.getsource(_pipeline)
+    + """
+with program_cache.using(None if folder == "-" else folder):
+    digest = _pipeline(config, dtype, int(size), float(depth))
+wrapped = ("_noise_window", "_finished_height", "_normal_map")
+print(json.dumps({"digest": digest, "traced": sum(traced.count(w) for w in wrapped), **program_cache.stats}))
+"""
+)
 
 
 def _child(folder, dtype="float32", size=48, depth=3.0, jax_cache=None) -> dict:
@@ -60,14 +74,7 @@ def _child(folder, dtype="float32", size=48, depth=3.0, jax_cache=None) -> dict:
 @functools.cache
 def _digest(dtype="float32", size=48, depth=3.0) -> str:
     """The child's computation here, through the plain jitted functions (no kept programs): the oracle."""
-    from asphaltfit._src.config import load_config
-    from asphaltfit._src.texture import texture_height
-
-    with warnings.catch_warnings():  # asphalt.toml's finest octaves alias at 40-48 px, as in the child
-        warnings.simplefilter("ignore", UserWarning)
-        h = texture_height(load_config(CONFIG), size)
-    n = np.asarray(normal_map(h.astype(dtype), depth=depth, stencil="triangles8", wrap=True))
-    return hashlib.sha256(np.asarray(h).tobytes() + n.tobytes()).hexdigest()
+    return _pipeline(CONFIG, dtype, size, depth)
 
 
 def test_a_second_process_loads_the_programs_untraced_with_the_traced_values_it_is_given(tmp_path):
@@ -92,9 +99,17 @@ def _lookup(table, x):
     return table[i] * x
 
 
-# A cheap child (no config, one small program): ``_lookup`` on (size, size) values, through the programs
-# kept in argv[1], JAX's compilation cache in argv[2] where not "-"; argv[4] "broken" keeps programs as
-# they come from JAX's cache (``_compiling_afresh`` a no-op: the failure it guards against, on purpose).
+def _lookup_run(fn, size: int) -> str:
+    """The digest of the bytes of ``fn`` (``_lookup``, kept by the cache or jitted) on a 256-entry table and
+    (size, size) values: run by the cheap child and here (the oracle)."""
+    table = jnp.asarray(np.random.default_rng(0).random(256), jnp.float32)
+    x = jnp.asarray(np.random.default_rng(1).random((size, size)), jnp.float32)
+    return hashlib.sha256(np.asarray(fn(table, x)).tobytes()).hexdigest()
+
+
+# A cheap child (no config, one small program): ``_lookup_run`` of ``_lookup`` through the programs kept
+# in argv[1], JAX's compilation cache in argv[2] where not "-"; argv[4] "broken" keeps programs as they
+# come from JAX's cache (``_compiling_afresh`` a no-op: the failure it guards against, on purpose).
 _LOOKUP_CHILD = (
     """
 import contextlib, hashlib, json, sys
@@ -108,11 +123,11 @@ if mode == "broken":
     program_cache._compiling_afresh = contextlib.nullcontext
 """
     + inspect.getsource(_lookup)
+    + inspect.getsource(_lookup_run)
     + """
-table, x = (jnp.asarray(np.random.default_rng(s).random(n), jnp.float32) for s, n in ((0, 256), (1, (int(size),) * 2)))
 with program_cache.using(None if folder == "-" else folder):
-    y = np.asarray(program_cache.program(_lookup)(table, x))
-print(json.dumps({"digest": hashlib.sha256(y.tobytes()).hexdigest(), **program_cache.stats}))
+    digest = _lookup_run(program_cache.program(_lookup), int(size))
+print(json.dumps({"digest": digest, **program_cache.stats}))
 """
 )
 
@@ -126,8 +141,7 @@ def _lookup_child(folder, jax_cache=None, size=64, mode="-") -> dict:
 @functools.cache
 def _lookup_digest(size=64) -> str:
     """The cheap child's computation here, through ``jax.jit``: its oracle."""
-    table, x = (jnp.asarray(np.random.default_rng(s).random(n), jnp.float32) for s, n in ((0, 256), (1, (size,) * 2)))
-    return hashlib.sha256(np.asarray(jax.jit(_lookup)(table, x)).tobytes()).hexdigest()
+    return _lookup_run(jax.jit(_lookup), size)
 
 
 def test_programs_that_jax_loaded_from_its_own_cache_are_kept_whole(tmp_path):
