@@ -27,7 +27,7 @@ SCENE_KEYS = (
 )
 FIT_KEYS = (
     "steps, size, optimizer, learning_rate, schedule, free, realization, realizations, seed, checkpoint_seconds,"
-    " targets"
+    " pattern, search, search_seconds, targets"
 )
 HEIGHT_STATS = (
     "band_power_db, hann_band_power_db, quantiles, level_histogram, slope_quantiles, pyramid_var_db, pyramid_skew,"
@@ -36,7 +36,10 @@ HEIGHT_STATS = (
 )
 EFFECTS = '"normal_map", "diffuse", "specular", "mipmap"'
 FREE = ", ".join(f'"{f}"' for f in config_lib.FREE)  # the message lists every parameter name
-KINDS_4D = 'octaves[0].kind: got "4d"; expected one of "2d", "3d", "ridged", "billow", "cracks", "plates", "spots"'
+KINDS_4D = (
+    'octaves[0].kind: got "4d"; expected one of "2d", "3d", "ridged", "billow", "cracks", "plates", "spots",'
+    ' "patches"'
+)
 WHOLE_2D = "an even whole number of cells across texture.size for a periodic 2d octave"
 
 # (config text, the one problem it has: "<dotted.key>: <what was wrong>; expected <what>[; try <TOML>]")
@@ -262,6 +265,9 @@ CASES = [
     ),
     ("[fit]\nseed = -1\n" + OCT, "fit.seed: got -1; expected an integer >= 0"),
     ("[fit]\ncheckpoint_seconds = 0\n" + OCT, "fit.checkpoint_seconds: got 0; expected a number > 0"),
+    ('[fit]\npattern = "photo"\n' + OCT, 'fit.pattern: got "photo"; expected one of "config", "reference"'),
+    ("[fit]\nsearch = 1\n" + OCT, "fit.search: got 1; expected true or false"),
+    ("[fit]\nsearch_seconds = -1\n" + OCT, "fit.search_seconds: got -1; expected a number in [0, 86400]"),
     ("[fit]\ntargets = 3\n" + OCT, "fit.targets: got 3; expected an array of tables [[fit.targets]]"),
     ("[fit]\ntargets = [3]\n" + OCT, "fit.targets[0]: got 3; expected a table"),
     (

@@ -172,6 +172,13 @@ frequency = 0.25
 amplitude = 0.1
 periodic = true
 blend = "min"
+[[octaves]]
+kind = "patches"
+frequency = 0.0625
+amplitude = 0.3
+width = 0.15
+warp = 0.2
+periodic = true
 """
 
 

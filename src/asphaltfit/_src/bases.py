@@ -29,6 +29,9 @@ kind        field                                                               
             heights, bounded by steps where cracks would run
 ``spots``   ``1 - smoothstep(0, width, F1)``: round bumps of radius ``width`` cells at    [0, 1]
             the feature points (pebbles, aggregate tops)
+``patches`` ``smoothstep(-width, width, n)`` of a 2D simplex ``n``: flat raised patches    [0, 1]
+            (1) on a flat base (0), about half the area each, their rounded edges
+            ``2 width`` wide in noise units (repairs, worn and raised areas of a road)
 ==========  =========================================================================  ===========
 
 ``|n|_e = sqrt(n^2 + 1e-6) - 1e-3`` and the cellular field are ``cellular.py``'s (F1, F2: distances to
@@ -91,6 +94,8 @@ class NoiseBasis:
       glsl_call: ``(xy, octave, period, variant) -> str``: the GLSL expression of the unit field at the
         ``vec2`` expression ``xy`` for ``height.Octave`` ``octave`` (``period``: ``(px, py)`` cells,
         ``(0, 0)`` = not periodic).
+      shaped: its field depends on a shape parameter (jitter, width or sharpness), so that a fit
+        freeing ``"shape"`` moves it.
     """
 
     kind: str
@@ -99,6 +104,7 @@ class NoiseBasis:
     even_period: bool
     glsl_source: str
     glsl_call: Callable[[str, object, int, str], str]
+    shaped: bool = False
 
 
 def _simplex2_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
@@ -130,6 +136,11 @@ def _billow_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
 def _smoothstep(edge, t):
     u = jnp.clip(t / edge, 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
+
+
+def _patches_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
+    n = _simplex2_kernel(x, y, z, period, shape, periodic=periodic, variant=variant)
+    return _smoothstep(2.0 * shape.width, n + shape.width)
 
 
 def _cracks_kernel(x, y, z, period, shape, *, periodic: bool, variant: str):
@@ -366,6 +377,10 @@ def _spots_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     return f"asphalt_spots({w}, {glsl_float(octave.width)})"
 
 
+def _patches_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
+    return f"asphalt_patches({_simplex2_glsl(xy, octave, period, variant)}, {glsl_float(octave.width)})"
+
+
 def _plates_glsl(xy: str, octave, period: tuple[int, int], variant: str) -> str:
     return f"asphalt_worley2({xy}, {glsl_float(octave.jitter)}, {_period_vec2(period)}).z"
 
@@ -392,6 +407,17 @@ float asphalt_spots(vec3 w, float width) {
 #endif
 """
 
+_PATCHES_GLSL = """\
+#ifndef ASPHALT_PATCHES
+#define ASPHALT_PATCHES
+// patches: smoothstep(-width, width, n) of a 2D simplex value n, as bases._patches_kernel
+float asphalt_patches(float n, float width) {
+    float u = clamp((n + width) / (2.0 * width), 0.0, 1.0);
+    return u * u * (3.0 - 2.0 * u);
+}
+#endif
+"""
+
 _WARP_GLSL = f"""\
 #ifndef ASPHALT_WARP
 #define ASPHALT_WARP
@@ -411,11 +437,16 @@ _CELLULAR = cellular_glsl.glsl_snippets()
 BASES: dict[str, NoiseBasis] = {
     "2d": NoiseBasis("2d", 2, _simplex2_kernel, True, _SIMPLEX_GLSL, _simplex2_glsl),
     "3d": NoiseBasis("3d", 3, _simplex3_kernel, False, _SIMPLEX_GLSL, _simplex3_glsl),
-    "ridged": NoiseBasis("ridged", 2, _ridged_kernel, True, _CELLULAR["ridged"], _ridged_glsl),
+    "ridged": NoiseBasis("ridged", 2, _ridged_kernel, True, _CELLULAR["ridged"], _ridged_glsl, shaped=True),
     "billow": NoiseBasis("billow", 2, _billow_kernel, True, _CELLULAR["billow"], _billow_glsl),
-    "cracks": NoiseBasis("cracks", 2, _cracks_kernel, False, _CELLULAR["worley2"] + _CRACKS_GLSL, _cracks_glsl),
-    "plates": NoiseBasis("plates", 2, _plates_kernel, False, _CELLULAR["worley2"], _plates_glsl),
-    "spots": NoiseBasis("spots", 2, _spots_kernel, False, _CELLULAR["worley2"] + _SPOTS_GLSL, _spots_glsl),
+    "cracks": NoiseBasis(
+        "cracks", 2, _cracks_kernel, False, _CELLULAR["worley2"] + _CRACKS_GLSL, _cracks_glsl, shaped=True
+    ),
+    "plates": NoiseBasis("plates", 2, _plates_kernel, False, _CELLULAR["worley2"], _plates_glsl, shaped=True),
+    "spots": NoiseBasis(
+        "spots", 2, _spots_kernel, False, _CELLULAR["worley2"] + _SPOTS_GLSL, _spots_glsl, shaped=True
+    ),
+    "patches": NoiseBasis("patches", 2, _patches_kernel, True, _PATCHES_GLSL, _patches_glsl, shaped=True),
 }
 
 

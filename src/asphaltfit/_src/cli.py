@@ -194,6 +194,8 @@ def _cmd_fit(a, interrupt) -> int:
             interrupt=interrupt,
         )
         out = Path(a.out)
+        if result.search:
+            print(result.search)
         _print_fit_summary(result.history, result.steps, result.seconds)
         if result.stopped:
             print(f"asphaltfit: {result.stopped}", file=sys.stderr)

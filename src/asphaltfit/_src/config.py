@@ -54,6 +54,10 @@ A config describes a texture (octaves, tone curve, normal map), a scene, and opt
     realizations = 4              # how many, for "several": the fit matches their expected statistics
     seed = 0
     checkpoint_seconds = 5.0
+    pattern = "config"            # "config": the octaves' offsets as written | "reference": drawn from
+                                  # the reference's content, so fits of different surfaces differ
+    search = false                # true: a structure search drops the layers the reference lacks first
+    search_seconds = 30.0         # no search round starts after this much time
 
     [[fit.targets]]
     reference = "../references/asphalt_02_height.json"   # an image or a fingerprint JSON
@@ -103,6 +107,8 @@ PHOTO_FREE = ("light_direction", "ambient", "diffuse", "specular", "shininess", 
 FREE = ("amplitudes", "tone", "frequencies", "z", "depth", "shape", *PHOTO_FREE)
 KINDS = ("height", "normal", "photo")
 REALIZATIONS = ("fixed", "several", "random")
+#: fit.pattern: the octaves' offsets as the config writes them, or drawn from the reference (``fit_loop``).
+PATTERNS = ("config", "reference")
 
 TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "photo", "fit")
 TEXTURE_KEYS = ("size", "variant", "supersample")
@@ -134,6 +140,9 @@ FIT_KEYS = (
     "realizations",
     "seed",
     "checkpoint_seconds",
+    "pattern",
+    "search",
+    "search_seconds",
     "targets",
 )
 TARGET_KEYS = ("reference", "kind", "weights")
@@ -169,6 +178,9 @@ class FitConfig:
     realizations: int = 4
     seed: int = 0
     checkpoint_seconds: float = 5.0
+    pattern: str = "config"
+    search: bool = False
+    search_seconds: float = 30.0
     targets: tuple[Target, ...] = ()
 
 
@@ -535,6 +547,11 @@ def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave])
         checkpoint_seconds=c.value(
             fit, "checkpoint_seconds", w, validate.number(lo=0, lo_open=True), default=d.checkpoint_seconds
         ),
+        pattern=c.value(fit, "pattern", w, validate.one_of(PATTERNS), default=d.pattern),
+        search=c.value(fit, "search", w, validate.boolean, default=d.search),
+        search_seconds=c.value(
+            fit, "search_seconds", w, validate.number(lo=0, hi=86400), default=d.search_seconds
+        ),
     )
     targets = []
     for where, t in c.tables(fit, "targets", w):
@@ -657,6 +674,9 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
             "realizations": fc.realizations,
             "seed": fc.seed,
             "checkpoint_seconds": float(fc.checkpoint_seconds),
+            "pattern": fc.pattern,
+            "search": bool(fc.search),
+            "search_seconds": float(fc.search_seconds),
             "targets": [
                 {
                     "reference": _reference(t.reference, folder),

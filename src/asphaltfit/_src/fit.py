@@ -64,6 +64,7 @@ import optax
 
 from asphaltfit._src import config as config_lib
 from asphaltfit._src import tone
+from asphaltfit._src.bases import BASES, basis
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.height import HeightParams, check_aliasing, combine_jit, height_params, noise_basis
 from asphaltfit._src.numerics import host_array
@@ -158,12 +159,11 @@ def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> Non
         raise UserError(
             cfg.path, "fit.free: 'frequencies' but every octave is periodic (periods are whole cells, fixed)"
         )
-    shaped = [o for o in cfg.octaves if o.kind in ("cracks", "plates", "spots", "ridged") or o.warp > 0]
+    shaped = [o for o in cfg.octaves if basis(o.kind).shaped or o.warp > 0]
     if "shape" in free and not shaped:
+        kinds = ", ".join(k for k, b in BASES.items() if b.shaped)
         raise UserError(
-            cfg.path,
-            "fit.free: 'shape', but no octave has shape parameters"
-            " (a cracks, plates, spots or ridged octave, or a warp)",
+            cfg.path, f"fit.free: 'shape', but no octave has shape parameters (an octave of kind {kinds}, or a warp)"
         )
     if "depth" in free and not any(t.kind in ("normal", "photo") for t in targets):
         raise UserError(cfg.path, "fit.free: 'depth' only matters for normal or photo targets")

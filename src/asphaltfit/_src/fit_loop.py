@@ -26,7 +26,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from asphaltfit._src import checkpoint, files, interrupts
+from asphaltfit._src import checkpoint, files, interrupts, search
 from asphaltfit._src import config as config_lib
 from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.errors import UserError
@@ -49,6 +49,7 @@ class FitResult:
     write_error: str | None = None  # "PATH: reason" when a write failed (the fit stopped; fitted is in memory)
     checkpoint_step: int = 0  # the step of the last checkpoint written to disk (0: none)
     photo: Path | None = None  # photo.png, written for a photo target
+    search: str | None = None  # the structure search's summary line, when the config asked for one
 
 
 def replacement_target(cfg: config_lib.Config, reference, kind: str) -> config_lib.Target:
@@ -161,6 +162,11 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
     bar = Progress(total_steps, "fit", enabled=progress)  # the loop stops on a signal, rather than raising
     ckpt = out / "checkpoint.npz"
     try:
+        if fc.pattern == "reference" or fc.search:
+            bar.phase("structure search" if fc.search else "drawing the pattern")
+            cfg, searched = search.prepare_start(cfg, reference=reference, kind=kind)
+        else:
+            searched = None
         bar.phase("measuring the reference, noise")
         fit = make_fit(cfg, size=size, steps=total_steps, reference=reference, kind=kind)
         state = fit.init()
@@ -235,6 +241,7 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
         write_error=write_error,
         checkpoint_step=checkpoint_step,
         photo=photo,
+        search=None if searched is None else searched.summary(),
     )
 
 
