@@ -9,7 +9,9 @@ cache between runs in that folder (``make test`` sets it to ``.cache/jax-tests``
 cores took 3 min 31 s against 9 min 14 s, 2026-12-24), emptied at the start of a run once it holds
 more than TEST_CACHE_MAX_BYTES (it grows with every change of the code); without it the cache is a
 temporary folder, removed at the end.
-``ASPHALTFIT_TEST_NO_CACHE=1`` runs without one (as a first run of every command would).
+``ASPHALTFIT_TEST_NO_CACHE=1`` runs without one (as a first run of every command would). The program
+cache's secret key (``program_cache.key_file``) is kept beside that folder (``XDG_STATE_HOME``), never in
+the user's ``~/.local/state``.
 """
 
 import os
@@ -44,6 +46,14 @@ elif "PYTEST_XDIST_WORKER" not in os.environ:  # the controller (or a run withou
     if _kept and Path(_kept).is_dir() and _folder_bytes(_kept) > TEST_CACHE_MAX_BYTES:
         shutil.rmtree(_kept, ignore_errors=True)
     os.environ["ASPHALTFIT_CACHE_DIR"] = _kept or _OWN_CACHE
+_OWN_STATE = None  # the temporary state folder this process made (the program cache's key; removed at the end)
+if "PYTEST_XDIST_WORKER" not in os.environ:  # the program cache's secret key: never the user's own
+    _cache = os.environ.get("ASPHALTFIT_CACHE_DIR")
+    if _cache:  # beside the test cache, so that a kept cache's programs stay valid between runs
+        os.environ["XDG_STATE_HOME"] = str(Path(_cache).parent / (Path(_cache).name + "-state"))
+    else:
+        _OWN_STATE = tempfile.mkdtemp(prefix="asphaltfit-test-state-")
+        os.environ["XDG_STATE_HOME"] = _OWN_STATE
 if os.environ.get("ASPHALTFIT_TEST_NO_CACHE") != "1":
     os.environ.pop("ASPHALTFIT_NO_CACHE", None)
     enable_compilation_cache(os.environ["ASPHALTFIT_CACHE_DIR"], min_compile_seconds=0.0)
@@ -52,6 +62,9 @@ if os.environ.get("ASPHALTFIT_TEST_NO_CACHE") != "1":
 def pytest_unconfigure(config):
     if _OWN_CACHE is not None:
         shutil.rmtree(_OWN_CACHE, ignore_errors=True)
+        shutil.rmtree(_OWN_CACHE + "-state", ignore_errors=True)
+    if _OWN_STATE is not None:
+        shutil.rmtree(_OWN_STATE, ignore_errors=True)
 
 
 REFERENCES = Path(

@@ -20,8 +20,8 @@ is looked up by a key computed without tracing:
 A hit loads the executable (``jax.experimental.serialize_executable``) and calls it. A miss lowers and
 compiles it with JAX's compilation cache off (an executable that JAX loaded from there does not
 serialize whole: XLA CPU refused the sort's comparator, and a kept noise program failed when run,
-"Function wrapped_gather not found"), then writes it atomically, with a SHA-256 of its bytes that a load
-checks; a loaded program whose first run fails in XLA is removed and the call goes through
+"Function wrapped_gather not found"), then writes it atomically, with an HMAC-SHA256 of its key and bytes
+that a load checks (below); a loaded program whose first run fails in XLA is removed and the call goes through
 ``jax.jit``. A program that XLA cannot serialize leaves an empty ``.unkept`` file, and later runs call it
 through ``jax.jit`` (and JAX's cache). A program this process compiled already through ``jax.jit`` is
 used as it is and not written. A traced call (inside another ``jit``, ``grad`` or ``vmap``) goes to the
@@ -33,8 +33,19 @@ view geometry and the render, the export's tiled passes, the statistics), and a 
 a static argument's ``repr`` is no stable value (an object address, a frozenset) or the wrapper's ``cacheable``
 refuses it (the statistics: a statistic registered or replaced at run time is code the key does not
 cover). A file that cannot be read or loaded is compiled again and rewritten. Entries are never removed
-automatically; deleting the folder is always safe. As with JAX's cache, loading an entry runs what it
-holds: the folder must be the user's own.
+automatically; deleting the folder is always safe.
+
+Integrity: a kept program is a pickle (JAX's ``serialize_executable`` format) of machine code, and loading
+one runs what it holds. So a file is loaded only when it carries an HMAC-SHA256, over the format line, the
+call's key and the bytes, made with a per-user secret that the cache folder cannot hold: 32 random bytes
+in ``$XDG_STATE_HOME/asphaltfit/program-cache.key`` (else ``~/.local/state/asphaltfit/``), made on first
+use with mode 0600, and used only while it is a regular file of one name, owned by this user and
+readable by no one else. Someone who can write the cache folder (but is not this user) cannot make a
+file that passes; a file that fails is not unpickled, is removed where it is ours, and the program is
+compiled afresh. A cache file not owned by this user is ignored (and left). Without a usable key,
+programs are not kept (a warning says why) and every call goes through ``jax.jit``. This covers the
+whole programs only: JAX's own compilation cache, in the folder above, holds compiled code too and has
+no such check.
 """
 
 from __future__ import annotations
@@ -42,12 +53,16 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import hmac
 import importlib.metadata
 import inspect
 import os
 import pickle
 import platform
+import secrets
+import stat
 import sys
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -56,11 +71,12 @@ import numpy as np
 
 from asphaltfit._src import files
 
-__all__ = ["enabled", "program", "using", "stats"]
+__all__ = ["enabled", "key_file", "program", "using", "stats"]
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # src/asphaltfit
-_FORMAT = b"asphaltfit-program-1\n"
+_FORMAT = b"asphaltfit-program-2\n"  # 1: a SHA-256 of the bytes, which anyone could recompute
 _folder: Path | None = None
+_secret: bytes | None = None  # the HMAC key while _folder is set
 #: Loads, writes and refusals of this process (what the tests read).
 stats = {"hits": 0, "misses": 0, "uncached": 0, "bad": 0}
 #: XLA compiles of this process (JAX's backend-compile events; with JAX's cache off, each is a real one).
@@ -82,21 +98,90 @@ def enabled() -> Path | None:
 
 @contextlib.contextmanager
 def using(folder: str | os.PathLike | None) -> Iterator[Path | None]:
-    """Keeps programs in ``folder`` (``None``: not at all) for the duration of the ``with`` block."""
-    global _folder
-    previous = _folder
-    path = None
+    """Keeps programs in ``folder`` (``None``: not at all) for the duration of the ``with`` block; not at
+    all where the secret key cannot be used (module docstring: a warning says why)."""
+    global _folder, _secret
+    previous = _folder, _secret
+    path = secret = None
     if folder is not None:
         path = Path(folder)
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError:
             path = None
-    _folder = path
+    if path is not None:
+        secret = _read_secret(key_file())
+        if isinstance(secret, str):
+            warnings.warn(f"compiled programs are not kept: {secret}", stacklevel=1)
+            path = secret = None
+    _folder, _secret = path, secret
     try:
         yield path
     finally:
-        _folder = previous
+        _folder, _secret = previous
+
+
+def key_file(environ=None) -> Path:
+    """The secret key's file (module docstring), outside every cache folder."""
+    env = os.environ if environ is None else environ
+    base = Path(env["XDG_STATE_HOME"]).expanduser() if env.get("XDG_STATE_HOME") else Path.home() / ".local" / "state"
+    return base / "asphaltfit" / "program-cache.key"
+
+
+_KEY_BYTES = 32
+
+
+@functools.cache
+def _read_secret(path: Path) -> bytes | str:
+    """The secret key in ``path`` (made there if missing), or why it cannot be used."""
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        except FileNotFoundError:
+            why = _make_secret(path)
+            if why:
+                return why
+            continue
+        except OSError as e:
+            return f"{path}: {e.strerror or e}"
+        try:
+            info = os.fstat(fd)
+            if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+                return f"{path} is not a regular file of one name"
+            if info.st_uid != os.geteuid() or info.st_mode & 0o077:
+                return f"{path} must be this user's and readable by no one else (chmod 600)"
+            data = os.read(fd, _KEY_BYTES + 1)
+        finally:
+            os.close(fd)
+        return data if len(data) == _KEY_BYTES else f"{path} does not hold a key of {_KEY_BYTES} bytes"
+    return f"{path} could not be made"
+
+
+def _make_secret(path: Path) -> str:
+    """Makes the key file, mode 0600, all at once (a second process racing to make it uses the first's);
+    returns why it could not, or ``""``."""
+    try:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
+        try:
+            os.write(fd, secrets.token_bytes(_KEY_BYTES))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        try:
+            os.link(tmp, path)  # the whole key appears at once, or another process's is there already
+        except FileExistsError:
+            pass
+        finally:
+            os.unlink(tmp)
+    except OSError as e:
+        return f"{path}: cannot make the key ({e.strerror or e})"
+    return ""
+
+
+def _mac(secret: bytes, key: bytes, body: bytes) -> bytes:
+    return hmac.new(secret, _FORMAT + key + body, hashlib.sha256).digest()
 
 
 @functools.cache
@@ -207,7 +292,7 @@ def program(
         compiled = loaded.get(key)
         if compiled is None:
             path = _folder / f"{key.hex()}.program"
-            compiled = _load(path)
+            compiled = _load(path, key)
             if compiled is None:
                 if path.with_suffix(".unkept").exists():  # it cannot be kept: JAX's cache, as before
                     stats["uncached"] += 1
@@ -216,7 +301,7 @@ def program(
                 with _compiling_afresh():
                     compiled = jitted.lower(*bound.args, **bound.kwargs).compile()
                 if _compiles[0] > compiles:
-                    _store(path, compiled)
+                    _store(path, key, compiled)
                     stats["misses"] += 1
                 else:  # JAX handed back a program this process had compiled, maybe loaded from its cache
                     stats["uncached"] += 1
@@ -258,17 +343,29 @@ def _compiling_afresh():
         reset_cache()
 
 
-def _load(path: Path):
-    """The compiled program in ``path``, or ``None`` where there is none or it cannot be used."""
+def _load(path: Path, key: bytes):
+    """The compiled program of ``key`` in ``path``, or ``None`` where there is none or it cannot be used:
+    a file not owned by this user is left alone; one of ours whose HMAC fails is removed, unread."""
     from jax.experimental.serialize_executable import deserialize_and_load
 
     try:
-        data = path.read_bytes()
-    except OSError:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except FileNotFoundError:
         return None
-    head, digest, body = data[: len(_FORMAT)], data[len(_FORMAT) : len(_FORMAT) + 32], data[len(_FORMAT) + 32 :]
-    if head != _FORMAT or hashlib.sha256(body).digest() != digest:
+    except OSError:  # a symlink (ELOOP), unreadable
         stats["bad"] += 1
+        return None
+    with os.fdopen(fd, "rb") as f:  # checked and read through one descriptor: what is checked is what is read
+        info = os.fstat(f.fileno())
+        if not stat.S_ISREG(info.st_mode) or info.st_uid != os.geteuid():
+            stats["bad"] += 1
+            return None
+        data = f.read()
+    head, mac, body = data[: len(_FORMAT)], data[len(_FORMAT) : len(_FORMAT) + 32], data[len(_FORMAT) + 32 :]
+    if _secret is None or head != _FORMAT or not hmac.compare_digest(mac, _mac(_secret, key, body)):
+        stats["bad"] += 1
+        with contextlib.suppress(OSError):
+            path.unlink()
         return None
     try:
         payload, in_tree, out_tree = pickle.loads(body)
@@ -278,7 +375,7 @@ def _load(path: Path):
         return None
 
 
-def _store(path: Path, compiled) -> None:
+def _store(path: Path, key: bytes, compiled) -> None:
     """Writes ``compiled`` to ``path``. A program that XLA cannot serialize (as it refused the sort of an
     executable loaded from JAX's cache: "`LessThan` is not serializable"; compiled afresh, every program
     wrapped today serializes) gets an empty ``.unkept`` file instead, so that later runs call it through
@@ -294,4 +391,4 @@ def _store(path: Path, compiled) -> None:
         if body is None:
             files.write_bytes(path.with_suffix(".unkept"), b"")
         else:
-            files.write_bytes(path, _FORMAT + hashlib.sha256(body).digest() + body)
+            files.write_bytes(path, _FORMAT + _mac(_secret, key, body) + body)
