@@ -23,6 +23,7 @@ from asphaltfit._src import config as config_lib
 from asphaltfit._src import files
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import FitState
+from asphaltfit._src.safe_text import terminal_text
 
 __all__ = ["check_overwrite", "fit_digest", "load_checkpoint", "read_digest", "save_checkpoint"]
 
@@ -94,7 +95,7 @@ def check_overwrite(ckpt: Path, digest: str, *, resume: bool, force: bool) -> No
             " or replace it with --force",
         )
     print(
-        f"asphaltfit: starting over in {ckpt.parent}: its checkpoint of this fit will be replaced"
+        f"asphaltfit: starting over in {terminal_text(ckpt.parent)}: its checkpoint of this fit will be replaced"
         " (--resume continues it instead)",
         file=sys.stderr,
     )

@@ -9,6 +9,10 @@ A config's problems are collected first and raised together as one :class:`Confi
 the file in front of each line::
 
     configs/x.toml: texture.varient: unknown key; expected one of size, variant, supersample; try variant = "glm"
+
+The text of every error is terminal-safe (``safe_text.terminal_text``): a path or key holding a newline,
+``ESC`` or another control character shows it as an escape (``\\n``, ``\\x1b``), so an error stays on its
+line and sends nothing to the terminal but text.
 """
 
 from __future__ import annotations
@@ -16,15 +20,18 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
+from asphaltfit._src.safe_text import terminal_text
+
 __all__ = ["ConfigErrors", "Problem", "UserError"]
 
 
 class UserError(Exception):
-    """A problem with user input, reported as one line: ``where: what``."""
+    """A problem with user input, reported as one line: ``where: what``, each escaped for a terminal
+    (``where`` and ``what`` are kept so)."""
 
     def __init__(self, where: str, what: str):
-        self.where = str(where)
-        self.what = str(what)
+        self.where = terminal_text(where)
+        self.what = terminal_text(what)
         super().__init__(f"{self.where}: {self.what}" if self.where else self.what)
 
 
@@ -47,7 +54,7 @@ class Problem:
 
     def __str__(self) -> str:
         text = f"{self.key}: {self.what}; expected {self.expected}"
-        return f"{text}; try {self.hint}" if self.hint else text
+        return terminal_text(f"{text}; try {self.hint}" if self.hint else text)
 
 
 class ConfigErrors(UserError):
@@ -65,9 +72,8 @@ class ConfigErrors(UserError):
             raise ValueError("ConfigErrors needs at least one problem")
         self.details = tuple(problems)
         self.problems = [str(p) for p in self.details]
-        self.lines = [f"{path}: {p}" for p in self.problems]
-        if len(self.problems) == 1:
-            what = self.problems[0]
-        else:
-            what = f"{len(self.problems)} problems:\n" + "\n".join(self.lines)
-        super().__init__(path, what)
+        self.lines = [f"{terminal_text(path)}: {p}" for p in self.problems]
+        super().__init__(path, self.problems[0] if len(self.problems) == 1 else f"{len(self.problems)} problems")
+        if len(self.problems) > 1:  # one line per problem, each escaped
+            self.what = f"{len(self.problems)} problems:\n" + "\n".join(self.lines)
+            self.args = (f"{self.where}: {self.what}",)

@@ -16,6 +16,8 @@ import sys
 
 from tqdm import tqdm
 
+from asphaltfit._src.safe_text import terminal_text
+
 __all__ = ["Progress"]
 
 
@@ -28,7 +30,7 @@ class Progress:
         # disable=None: tqdm turns itself off when the stream is not a terminal
         self._bar = tqdm(
             total=total,
-            desc=label,
+            desc=terminal_text(label),  # a file name in it: no escape sequence reaches the terminal
             file=stream,
             disable=None if enabled else True,
             leave=True,
@@ -59,7 +61,7 @@ class Progress:
         """Shows what is being done now."""
         self.check()
         if not self._bar.disable:
-            self._bar.set_postfix_str(text)
+            self._bar.set_postfix_str(terminal_text(text))
 
     def check(self) -> None:
         """Raises ``KeyboardInterrupt`` if the ``interrupt`` given records a signal (module docstring)."""

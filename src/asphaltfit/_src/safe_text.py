@@ -1,4 +1,5 @@
-"""User text (a config's path or name) made safe to embed in the files we generate.
+"""User text (a config's path or name) made safe to embed in the files we generate, and in the lines we
+print.
 
 A newline in a config path or name, written as is into a ``//`` comment of the GLSL, a ``#`` comment of
 ``asphaltfit.toml`` or the docstring of the Blender script, ends the comment and turns the rest of the
@@ -6,6 +7,12 @@ line into code: the GLSL stops compiling and the TOML stops parsing. These funct
 the way Python's ``repr`` does (``\\n``, ``\\x1b``, ``\\u2028``), so it stays readable and stays on its
 line. Config values that are *names* (``name``, octave names) are refused with control characters
 instead (``config.py``); paths cannot be refused, so they are escaped.
+
+The same holds for a terminal: a file name with a newline breaks the one-line rule of an error, and one
+with ``ESC`` or ``BEL`` sends escape sequences to the terminal (a title change, a colour, a cleared
+screen). ``terminal_text`` escapes those and the invisible format characters (category ``Cf``: the
+bidirectional overrides that reorder what a line seems to say); every error, warning and note that shows
+a path, a key or other user text passes it through (``errors.py``, ``cli.py``).
 
 Line breaks are every character that ``str.splitlines`` breaks at, and other control characters
 (Unicode category ``Cc``, tab included).
@@ -15,7 +22,7 @@ from __future__ import annotations
 
 import unicodedata
 
-__all__ = ["comment_text", "docstring_text", "has_control"]
+__all__ = ["comment_text", "docstring_text", "has_control", "terminal_text"]
 
 
 def has_control(text: str) -> bool:
@@ -55,6 +62,20 @@ def comment_text(text: str, *, ascii_only: bool = False) -> str:
         else:
             out.append(ch)
     return "".join(out)
+
+
+def terminal_text(text) -> str:
+    """``str(text)`` safe to print on a terminal, on one line: control characters, line breaks and
+    format characters (``Cf``) as escapes (``\\n``, ``\\x1b``, ``\\x07``, ``\\u202e``).
+
+    Example:
+      >>> terminal_text("no\\nsuch\\x1b]0;pwned\\x07.png")
+      'no\\\\nsuch\\\\x1b]0;pwned\\\\x07.png'
+    """
+    text = str(text)
+    if text.isprintable():  # the common case: nothing to escape (isprintable is false for Cc, Zl, Zp, Cf)
+        return text
+    return "".join(_escape(ch) if _is_control(ch) or unicodedata.category(ch) == "Cf" else ch for ch in text)
 
 
 def docstring_text(text: str) -> str:
