@@ -11,7 +11,13 @@ before ``main`` (under 0.1 s; there Python's handler prints ``KeyboardInterrupt`
 Anything else is a bug in asphaltfit: its traceback is printed with how to report it, exit status 1.
 
 Every verb that writes into an output folder (``fit``, ``export``) holds its lock
-(``files.output_folder``) while it runs: a second command writing into the same folder is refused.
+(``files.output_folder``) while it runs: a second command writing into the same folder is refused; a
+batch fit holds the lock of each reference's folder too. Each verb names the files it reads
+(``files.reading``), and no output replaces one of them (``files.check_target``): an output that would
+is refused before the work starts where its name is known then.
+
+Every line printed that shows a path, a key or other user text shows it through
+``safe_text.terminal_text`` (user errors are so already, ``errors.py``): one line, no escape sequence.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from asphaltfit import __version__
 from asphaltfit._src import files, interrupts
 from asphaltfit._src.errors import ConfigErrors, UserError
 from asphaltfit._src.malloc import keep_freed_memory
+from asphaltfit._src.safe_text import terminal_text
 from asphaltfit._src.xla_flags import make_reproducible
 
 # Each verb's examples, run in this order in a fresh clone by tests/test_examples.py (exit 0, no
@@ -161,26 +168,50 @@ def _parser() -> argparse.ArgumentParser:
 
 def _cmd_fit(a, interrupt) -> int:
     from asphaltfit._src.config import load_config
-    from asphaltfit._src.fit_loop import run_fit
-    from asphaltfit._src.images import guess_kind
-    from asphaltfit._src.references import is_fingerprint
 
     cfg = load_config(a.config)
     if a.steps is not None and a.steps < 1:
         raise UserError("--steps", f"expected a positive integer, got {a.steps}")
     if a.size is not None and not 16 <= a.size <= 8192:
         raise UserError("--size", f"expected 16..8192 pixels, got {a.size}")
-    if a.reference is not None and (Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")):
-        return _batch_fit(cfg, a, interrupt)
+    seed = Path(a.config).resolve().parent / "seed.toml"  # the preview's "before" (_export_after_fit)
+    targets = [t.reference for t in cfg.fit.targets] if cfg.fit else []
+    with files.reading(a.config, a.reference, seed if seed.exists() else None, *targets):
+        if a.reference is not None and (Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")):
+            return _batch_fit(cfg, a, interrupt)
+        return _single_fit(cfg, a, interrupt)
+
+
+def _check_fit_outputs(out: Path, *, export: bool) -> None:
+    """Refuses, before a fit starts, one whose outputs in ``out`` would replace an input of the command or
+    a special file (``files.check_target``): the fit's own files, and with ``export`` its textures and
+    preview."""
+    from asphaltfit._src import fit_loop
+
+    names = list(fit_loop.OUTPUT_NAMES)
+    if export:
+        from asphaltfit._src.export import OUTPUT_NAMES
+
+        names += [*OUTPUT_NAMES.values(), "preview.png"]
+    for name in names:
+        files.check_target(out / name)
+
+
+def _single_fit(cfg, a, interrupt) -> int:
+    from asphaltfit._src.fit_loop import run_fit
+    from asphaltfit._src.images import guess_kind
+    from asphaltfit._src.references import is_fingerprint
+
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
     kind = a.kind
     if a.reference is not None and kind is None and not is_fingerprint(a.reference):
         kind, why = guess_kind(a.reference)
-        print(f"asphaltfit: {a.reference}: taken as a {kind} ({why}); --kind overrides", file=sys.stderr)
+        print(f"asphaltfit: {terminal_text(a.reference)}: taken as a {kind} ({why}); --kind overrides", file=sys.stderr)
     if a.reference is None and kind is not None:
         raise UserError("--kind", "says what --reference is; give --reference too")
     with files.output_folder(a.out):
+        _check_fit_outputs(Path(a.out), export=not a.no_export)
         result = run_fit(
             cfg,
             a.out,
@@ -196,7 +227,7 @@ def _cmd_fit(a, interrupt) -> int:
         out = Path(a.out)
         _print_fit_summary(result.history, result.steps, result.seconds)
         if result.stopped:
-            print(f"asphaltfit: {result.stopped}", file=sys.stderr)
+            print(f"asphaltfit: {terminal_text(result.stopped)}", file=sys.stderr)
         if result.write_error:
             return _report_failed_write(result, out)
         written = [out / "fitted.toml", out / "history.csv", out / "checkpoint.npz"]
@@ -207,15 +238,18 @@ def _cmd_fit(a, interrupt) -> int:
                 written += _export_after_fit(out, a.config, a.reference, a.quiet, interrupt)
             except KeyboardInterrupt:
                 print(
-                    f"asphaltfit: interrupted while writing the textures; the fit is kept in {out / 'fitted.toml'}",
+                    "asphaltfit: interrupted while writing the textures; the fit is kept in"
+                    f" {terminal_text(out / 'fitted.toml')}",
                     file=sys.stderr,
                 )
                 return 128 + (interrupt.signum or 2)
             except (UserError, OSError) as e:
                 print(f"asphaltfit: error: {_one_line(e)}", file=sys.stderr)
                 print(
-                    f"asphaltfit: the fit is kept in {out / 'fitted.toml'}; write its textures with:"
-                    f" asphaltfit export {out / 'fitted.toml'} --out {out}",
+                    terminal_text(
+                        f"asphaltfit: the fit is kept in {out / 'fitted.toml'}; write its textures with:"
+                        f" asphaltfit export {out / 'fitted.toml'} --out {out}"
+                    ),
                     file=sys.stderr,
                 )
                 return 2
@@ -241,7 +275,7 @@ def _report_failed_write(result, out: Path) -> int:
     """A write failed mid-fit: say what, where the last good checkpoint is, and print the parameters."""
     from asphaltfit._src.config import dump_config
 
-    print(f"asphaltfit: error: {result.write_error}", file=sys.stderr)
+    print(f"asphaltfit: error: {terminal_text(result.write_error)}", file=sys.stderr)
     kept = (
         f"the last good checkpoint on disk is step {result.checkpoint_step} (continue with --resume once it can be"
         " written)"
@@ -253,7 +287,10 @@ def _report_failed_write(result, out: Path) -> int:
         " (a complete config: save it as fitted.toml)",
         file=sys.stderr,
     )
-    print(f"# asphaltfit fit: parameters at step {result.steps} (could not be written to {out / 'fitted.toml'})")
+    print(
+        f"# asphaltfit fit: parameters at step {result.steps} (could not be written to"
+        f" {terminal_text(out / 'fitted.toml')})"
+    )
     print(dump_config(result.fitted), end="")
     return 2
 
@@ -266,7 +303,12 @@ def _batch_fit(cfg, a, interrupt) -> int:
     if os.environ.get("ASPHALTFIT_DISTRIBUTED") == "1":
         jax.distributed.initialize()  # coordinator, process count and id from the environment
     refs = expand_references(a.reference)
-    with files.output_folder(a.out):
+    out = Path(a.out)
+    with files.reading(*refs), contextlib.ExitStack() as locks:
+        locks.enter_context(files.output_folder(a.out))
+        for ref in refs:  # each result folder is locked as a single fit into it locks it
+            locks.enter_context(files.output_folder(out / ref.stem))
+            _check_fit_outputs(out / ref.stem, export=not a.no_export)
         res = run_batch_fit(
             cfg,
             refs,
@@ -281,9 +323,9 @@ def _batch_fit(cfg, a, interrupt) -> int:
         for name in res["names"]:
             h = res["history"][name]
             if h:
-                print(f"{name}: loss {h[0]['loss']:.4g} -> {h[-1]['loss']:.4g} ({len(h)} steps)")
+                print(f"{terminal_text(name)}: loss {h[0]['loss']:.4g} -> {h[-1]['loss']:.4g} ({len(h)} steps)")
         if res["write_error"]:
-            print(f"asphaltfit: error: {res['write_error']}", file=sys.stderr)
+            print(f"asphaltfit: error: {terminal_text(res['write_error'])}", file=sys.stderr)
             print(
                 "asphaltfit: the batch stopped; each reference's last good checkpoint is in its folder"
                 " (continue with --resume once it can be written)",
@@ -299,7 +341,7 @@ def _batch_fit(cfg, a, interrupt) -> int:
                     written += _export_after_fit(folder, a.config, str(ref), a.quiet, interrupt)
                 except (UserError, OSError) as e:
                     print(f"asphaltfit: error: {_one_line(e)}", file=sys.stderr)
-                    print(f"asphaltfit: the fits are kept in {Path(a.out)}/*/fitted.toml", file=sys.stderr)
+                    print(f"asphaltfit: the fits are kept in {terminal_text(a.out)}/*/fitted.toml", file=sys.stderr)
                     return 2
     _print_written(written)
     if res["interrupted"]:
@@ -312,35 +354,40 @@ def _print_written(paths, *, next_line: str = "") -> None:
     """The files a verb wrote (path, pixels, what), then the next step if there is one."""
     from asphaltfit._src.summary import describe_outputs
 
-    lines = describe_outputs(paths)
+    lines = [terminal_text(line) for line in describe_outputs(paths)]
     print(f"wrote {len(lines)} file{'s' if len(lines) != 1 else ''}:")
     print("\n".join(lines))
     if next_line:
-        print(next_line)
+        print(terminal_text(next_line))
 
 
 def _export_after_fit(out: Path, config: str, reference: str | None, quiet: bool, interrupt) -> list[Path]:
-    """Textures and a preview beside fitted.toml: before = seed.toml beside the config, else the config."""
+    """Textures and a preview beside fitted.toml: before = seed.toml beside the config, else the config.
+
+    The textures and ``preview.png`` are renamed into place together (one ``files.transaction``): an
+    error or a signal before the end leaves the previous set, preview included."""
     from asphaltfit._src.config import load_config
     from asphaltfit._src.export import export_textures
     from asphaltfit._src.preview import write_preview
 
     fitted = load_config(out / "fitted.toml")
-    paths = export_textures(fitted, out, progress=not quiet, interrupt=interrupt)
     seed_path = Path(config).resolve().parent / "seed.toml"
     before = load_config(seed_path if seed_path.exists() else config)
     ref = reference
     if ref is None and fitted.fit and fitted.fit.targets:
         ref = fitted.fit.targets[0].reference
-    preview = write_preview(
-        out / "preview.png",
-        fitted,
-        reference=ref,
-        compare=before,
-        history=out / "history.csv",
-        progress=not quiet,
-        interrupt=interrupt,
-    )
+    with files.transaction() as commit:
+        paths = export_textures(fitted, out, progress=not quiet, interrupt=interrupt, transaction=commit)
+        preview = write_preview(
+            out / "preview.png",
+            fitted,
+            reference=ref,
+            compare=before,
+            history=out / "history.csv",
+            progress=not quiet,
+            interrupt=interrupt,
+            transaction=commit,
+        )
     return [*paths.values(), preview]
 
 
@@ -357,12 +404,21 @@ def _sizes(text: str) -> tuple[int, ...]:
 
 
 def _output_file(path: str, flag: str, what: str) -> None:
-    """Refuses a folder where a file is to be written."""
+    """Refuses, before the work starts, an output file that may not be written: the empty path, a folder,
+    a device node, FIFO or socket, or an input of the command (``files.check_target``)."""
+    if path == "":
+        raise UserError(flag, f"is empty; name the {what} to write")
     if Path(path).is_dir():
         raise UserError(path, f"is a folder; {flag} names the {what} to write")
+    files.check_target(path)
 
 
 def _cmd_stats(a, interrupt) -> int:
+    with files.reading(a.image):
+        return _stats(a, interrupt)
+
+
+def _stats(a, interrupt) -> int:
     from asphaltfit._src.fingerprint import DEFAULT_SIZES, fingerprint_from_image, write_fingerprint
     from asphaltfit._src.images import guess_kind
 
@@ -371,7 +427,7 @@ def _cmd_stats(a, interrupt) -> int:
     kind = a.kind
     if kind is None:
         kind, why = guess_kind(a.image)
-        print(f"asphaltfit: {a.image}: measured as a {kind} ({why}); --kind overrides", file=sys.stderr)
+        print(f"asphaltfit: {terminal_text(a.image)}: measured as a {kind} ({why}); --kind overrides", file=sys.stderr)
     prov = {
         "source": os.path.basename(a.image),
         "licence": a.licence,
@@ -392,7 +448,7 @@ def _cmd_stats(a, interrupt) -> int:
     interrupt.check()
     write_fingerprint(a.out, fp)
     measured = sorted(int(k) for k in fp["stats"])
-    print(f"wrote {a.out} ({kind}, sizes {', '.join(map(str, measured))})")
+    print(f"wrote {terminal_text(a.out)} ({kind}, sizes {', '.join(map(str, measured))})")
     left = [s for s in DEFAULT_SIZES if s not in measured] if sizes is None else []
     if left:
         print(
@@ -410,17 +466,23 @@ def _cmd_stats(a, interrupt) -> int:
 
 def _cmd_export(a, interrupt) -> int:
     from asphaltfit._src.config import load_config
-    from asphaltfit._src.export import export_textures
 
     cfg = load_config(a.config)
     if a.size is not None and not 4 <= a.size <= 65536:
         raise UserError("--size", f"expected 4..65536 pixels, got {a.size}")
     render_size = None if a.render_size is None else _width_by_height(a.render_size, "--render-size")
-    if a.glsl is not None:
-        _output_file(a.glsl, "--glsl", "GLSL file")
-        parent = Path(a.glsl).parent
-        if not parent.exists():
-            print(f"asphaltfit: --glsl: creating the folder {parent}", file=sys.stderr)
+    with files.reading(a.config):
+        if a.glsl is not None:
+            _output_file(a.glsl, "--glsl", "GLSL file")
+            parent = Path(a.glsl).parent
+            if not parent.exists():
+                print(f"asphaltfit: --glsl: creating the folder {terminal_text(parent)}", file=sys.stderr)
+        return _export(cfg, a, render_size, interrupt)
+
+
+def _export(cfg, a, render_size, interrupt) -> int:
+    from asphaltfit._src.export import export_textures
+
     with files.output_folder(a.out):
         paths = export_textures(
             cfg,
@@ -457,17 +519,18 @@ def _cmd_preview(a, interrupt) -> int:
         raise UserError(a.reference, "reference not found")
     if a.history is not None and not Path(a.history).exists():
         raise UserError(a.history, "history not found")
-    _output_file(a.out, "--out", "preview sheet")
-    write_preview(
-        a.out,
-        cfg,
-        reference=a.reference,
-        compare=compare,
-        history=a.history,
-        size=a.size,
-        progress=not a.quiet,
-        interrupt=interrupt,
-    )
+    with files.reading(a.config, a.compare, a.reference, a.history):
+        _output_file(a.out, "--out", "preview sheet")
+        write_preview(
+            a.out,
+            cfg,
+            reference=a.reference,
+            compare=compare,
+            history=a.history,
+            size=a.size,
+            progress=not a.quiet,
+            interrupt=interrupt,
+        )
     _print_written([a.out])
     return 0
 
@@ -495,7 +558,7 @@ def _cmd_config_reference(a, interrupt) -> int:
         print(reference_markdown(), end="")
     else:
         changed = write_reference(a.write)
-        print(f"{'updated' if changed else 'unchanged'}: {a.write}")
+        print(f"{'updated' if changed else 'unchanged'}: {terminal_text(a.write)}")
     return 0
 
 
@@ -611,8 +674,8 @@ def _own_warnings():
     original = warnings.formatwarning
 
     def format_warning(message, category, filename, lineno, line=None):
-        if Path(filename).resolve().is_relative_to(_PACKAGE):
-            return f"asphaltfit: warning: {message}\n"
+        if Path(filename).resolve().is_relative_to(_PACKAGE):  # one line: a path in it is escaped
+            return f"asphaltfit: warning: {terminal_text(message)}\n"
         return original(message, category, filename, lineno, line)
 
     warnings.formatwarning = format_warning
@@ -632,9 +695,9 @@ def _one_line(e: BaseException) -> str:
     if isinstance(e, OSError) and not isinstance(e, UserError):
         reason = e.strerror or errno.errorcode.get(e.errno or 0, "") or str(e) or type(e).__name__
         if e.filename is not None and e.filename2 is not None:
-            return f"{e.filename} -> {e.filename2}: {reason}"
-        return f"{e.filename}: {reason}" if e.filename is not None else reason
-    return str(e)
+            return terminal_text(f"{e.filename} -> {e.filename2}: {reason}")
+        return terminal_text(f"{e.filename}: {reason}" if e.filename is not None else reason)
+    return terminal_text(e)
 
 
 def _run(args, stop: interrupts.Interrupt) -> int:

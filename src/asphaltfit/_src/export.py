@@ -46,9 +46,10 @@ deflates bands of rows on every core without the GIL), ``height.png`` while the 
 band by band into the one mip level it reads (``_decoded_level``).
 
 Atomicity: every file is first written to a temporary file in ``out_dir`` (``files.atomic_path``);
-only when all of them are complete are they renamed onto their names. An error or Ctrl-C before that
-leaves ``out_dir`` as it was (no partial file, no temporary left behind); exporting again replaces
-the files.
+only when all of them are complete are they renamed onto their names, as one ``files.transaction``. An
+error or Ctrl-C before that leaves ``out_dir`` as it was (no partial file, no temporary left behind);
+exporting again replaces the files. Given the caller's ``transaction``, the renames are left to it (a
+fit's textures and its ``preview.png`` are committed together).
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ from asphaltfit._src.safe_text import comment_text
 from asphaltfit._src.scene import coarser_scene, finest_mip_level, mip_pyramid
 from asphaltfit._src.texture import finish_height, raw_height_tiled, texture_params, texture_render, texture_spec
 
-__all__ = ["export_textures", "DEFAULT_TILE"]
+__all__ = ["export_textures", "DEFAULT_TILE", "OUTPUT_NAMES"]
 
 #: Tile side in pixels for the tiled passes: a 1024^2 tile of 7 octaves needs a few hundred MiB.
 DEFAULT_TILE = 1024
@@ -243,6 +244,19 @@ def _write_materials(cfg: Config, tmp: dict[str, Path], paths: dict[str, Path], 
         _write_text(tmp["blender"], script)
 
 
+#: The names of the files an export may write in its folder, by the keys of ``export_textures``'s result.
+OUTPUT_NAMES = {
+    "height": "height.png",
+    "normal": "normal.png",
+    "render": "render.png",
+    "config": "asphaltfit.toml",
+    "albedo": "albedo.png",
+    "roughness": "roughness.png",
+    "gltf": "material.gltf",
+    "blender": "material.py",
+}
+
+
 def export_textures(
     cfg: Config,
     out_dir: str | os.PathLike,
@@ -257,6 +271,7 @@ def export_textures(
     progress: bool = True,
     tile: int = DEFAULT_TILE,
     interrupt=None,
+    transaction: files.Transaction | None = None,
 ) -> dict[str, Path]:
     """Writes ``height.png``, ``normal.png``, ``render.png`` and ``asphaltfit.toml`` (module
     docstring).
@@ -279,6 +294,8 @@ def export_textures(
       tile: tile side of the tiled passes (results do not depend on it).
       interrupt: an ``interrupts.Interrupt``: after a signal, ``KeyboardInterrupt`` is raised at the next
         tile or phase (never inside a computation) and nothing is renamed into place.
+      transaction: a ``files.Transaction`` that renames the files into place when the caller's block
+        ends (with other files of the caller's); by default the export commits its own.
 
     Returns:
       ``{"height": path, "normal": path, "render": path, "config": path}`` (and ``"albedo"``,
@@ -316,23 +333,18 @@ def export_textures(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(str(out), f"cannot create the output folder ({e.strerror})") from None
-    paths = {
-        "height": out / "height.png",
-        "normal": out / "normal.png",
-        "render": out / "render.png",
-        "config": out / "asphaltfit.toml",
-    }
+    paths = {k: out / OUTPUT_NAMES[k] for k in ("height", "normal", "render", "config")}
     if is_photo_material(cfg):
-        paths["albedo"] = out / "albedo.png"
-        paths["roughness"] = out / "roughness.png"
+        paths["albedo"] = out / OUTPUT_NAMES["albedo"]
+        paths["roughness"] = out / OUTPUT_NAMES["roughness"]
     if glsl is not None:
         paths["glsl"] = Path(glsl)
         if paths["glsl"].is_dir():
             raise UserError(str(glsl), "is a folder; --glsl names the GLSL file to write")
     if gltf:
-        paths["gltf"] = out / "material.gltf"
+        paths["gltf"] = out / OUTPUT_NAMES["gltf"]
     if blender:
-        paths["blender"] = out / "material.py"
+        paths["blender"] = out / OUTPUT_NAMES["blender"]
 
     n_tiles = math.ceil(size / tile) ** 2
     n_bands = math.ceil(size / tile)
@@ -342,7 +354,8 @@ def export_textures(
     bar = Progress(2 * n_tiles + n_bands + n_tiles + 1, f"export {size}x{size}", enabled=show, interrupt=interrupt)
     try:
         with contextlib.ExitStack() as stack:
-            tmp = {k: stack.enter_context(files.atomic_path(p)) for k, p in paths.items()}
+            commit = transaction if transaction is not None else stack.enter_context(files.transaction())
+            tmp = {k: stack.enter_context(files.atomic_path(p, transaction=commit)) for k, p in paths.items()}
             # entered after the temporary files: on any exit it waits for the write in progress first
             writer = stack.enter_context(ThreadPoolExecutor(max_workers=1, thread_name_prefix="asphaltfit-png"))
             writes = []
@@ -392,8 +405,8 @@ def export_textures(
                 _write_materials(cfg, tmp, paths, size)
             bar.advance(n_tiles / 4 + 1)
             bar.check()  # the last safe point: a signal until here leaves the old files
-            # leaving the stack renames every temporary file onto its name (or removes them all on
-            # error)
+            # leaving the stack renames every temporary file onto its name, all together (or removes
+            # them all on error); with the caller's transaction, its block does
     except OSError as e:
         where = e.filename if e.filename is not None else out
         raise UserError(str(where), f"cannot write the export ({e.strerror or e})") from None

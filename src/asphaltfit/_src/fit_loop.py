@@ -33,9 +33,21 @@ from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import fit_targets, make_fit
 from asphaltfit._src.png import write_png
 from asphaltfit._src.progress import Progress
+from asphaltfit._src.safe_text import terminal_text
 from asphaltfit._src.stats import DEFAULT_STATS
 
-__all__ = ["FitResult", "run_fit", "fitted_config", "fitted_document", "replacement_target", "write_history"]
+__all__ = [
+    "FitResult",
+    "OUTPUT_NAMES",
+    "run_fit",
+    "fitted_config",
+    "fitted_document",
+    "replacement_target",
+    "write_history",
+]
+
+#: The files a fit writes in its folder (``photo.png`` for a photo target only).
+OUTPUT_NAMES = ("fitted.toml", "history.csv", "checkpoint.npz", "photo.png")
 
 
 @dataclasses.dataclass
@@ -171,7 +183,7 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
         if resume and ckpt.exists():
             state, history = checkpoint.load_checkpoint(ckpt, state, digest)
         elif resume:
-            print(f"asphaltfit: no checkpoint in {out}; starting a new fit", file=sys.stderr)
+            print(f"asphaltfit: no checkpoint in {terminal_text(out)}; starting a new fit", file=sys.stderr)
         bar.phase("compiling")
     except BaseException:  # the bar's line ends before the error is printed
         bar.close()

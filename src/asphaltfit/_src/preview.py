@@ -434,12 +434,15 @@ def _margins(width: float, height: float, rows: int) -> dict:
 PREVIEW_FORMATS = {".png": "png", ".jpg": "jpeg", ".jpeg": "jpeg", ".pdf": "pdf", ".svg": "svg"}
 
 
-def write_preview(path: str | os.PathLike, cfg: Config, **kwargs) -> Path:
+def write_preview(
+    path: str | os.PathLike, cfg: Config, *, transaction: files.Transaction | None = None, **kwargs
+) -> Path:
     """Saves ``preview_figure(cfg, **kwargs)`` at ``path``, atomically, in the format of its suffix
     (:data:`PREVIEW_FORMATS`: PNG, JPEG, PDF, SVG); returns the path.
 
     ``interrupt`` (an ``interrupts.Interrupt``): after a signal, ``KeyboardInterrupt`` before the sheet is
-    drawn or written, so an interrupted preview leaves the old file.
+    drawn or written, so an interrupted preview leaves the old file. ``transaction`` (a
+    ``files.Transaction``): the rename is left to it, to commit the sheet with other files.
 
     Raises:
       UserError: an unknown suffix or a folder at ``path`` (before anything is computed).
@@ -462,7 +465,7 @@ def write_preview(path: str | os.PathLike, cfg: Config, **kwargs) -> Path:
             fig.savefig(buf, format=fmt, dpi=100)
             data = buf.getvalue()
         bar.check()
-        files.write_bytes(path, data)
+        files.write_bytes(path, data, transaction=transaction)
     return Path(path)
 
 
