@@ -185,7 +185,7 @@ class Transaction:
                     try:
                         os.link(target, backup, follow_symlinks=False)
                         backups.append(backup)
-                    except OSError:  # no hard links on this file system: this one cannot be put back
+                    except (OSError, NotImplementedError):  # no hard links here: this one cannot be put back
                         backup = target
                 os.replace(tmp, target)
                 done.append((target, backup))
