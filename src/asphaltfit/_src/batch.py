@@ -19,6 +19,7 @@ import glob
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -124,6 +125,8 @@ def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, d
     kind = fc.targets[0].kind if fc.targets else "height"
     size = int(size or fc.size)
     steps = int(steps or fc.steps)
+    if fc.search:  # one structure (and one pattern, the config's) for the whole vmapped batch
+        warnings.warn(f"{cfg.path}: fit.search applies to single fits; a batch fit keeps every layer", stacklevel=2)
     names = [r.stem for r in references]
     folders = [out / name for name in names]
     bar = Progress(steps, "batch fit", enabled=progress)  # the loop stops on a signal, rather than raising

@@ -87,7 +87,8 @@ MEANINGS: dict[str, str] = {
     "fit.realizations": "how many realizations for several",
     "fit.seed": "random seed of the drawn offsets",
     "fit.checkpoint_seconds": "seconds between checkpoints",
-    "fit.pattern": "octave offsets: as written, or drawn from the reference's content (a pattern per surface)",
+    "fit.pattern": "octave offsets: as written, or drawn from the reference's content (a pattern per surface;"
+    " single fits: a batch shares the config's)",
     "fit.search": "drop the layers the reference lacks (structure search) before the fit",
     "fit.search_seconds": "no search round starts after this many seconds",
     "fit.targets[].reference": "an image or a fingerprint JSON (relative to this file)",
