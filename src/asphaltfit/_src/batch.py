@@ -30,7 +30,13 @@ from asphaltfit._src import checkpoint, files, interrupts
 from asphaltfit._src import config as config_lib
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import make_fit
-from asphaltfit._src.fit_loop import fitted_document, replacement_target, write_history
+from asphaltfit._src.fit_loop import (
+    COMPILING_USUALLY,
+    MEASURING_USUALLY,
+    fitted_document,
+    replacement_target,
+    write_history,
+)
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.references import reference_stats
 
@@ -126,8 +132,20 @@ def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, d
     steps = int(steps or fc.steps)
     names = [r.stem for r in references]
     folders = [out / name for name in names]
-    bar = Progress(steps, "batch fit", enabled=progress)  # the loop stops on a signal, rather than raising
-    bar.phase("measuring the references")
+    # the loop stops on a signal, rather than raising; piped, a line per phase (progress.py)
+    bar = Progress(steps, "batch fit", enabled=progress, lines=True)
+    try:
+        return _run_batch(
+            cfg, references, kind, size, steps, names, folders, resume, force, progress, devices, interrupt, bar
+        )
+    finally:
+        bar.close()
+
+
+def _run_batch(cfg, references, kind, size, steps, names, folders, resume, force, progress, devices, interrupt, bar):
+    """The batch fit after the checks, its progress shown on ``bar`` (closed by the caller)."""
+    fc = cfg.fit
+    bar.phase("measuring the references, evaluating the noise", usually=MEASURING_USUALLY)
     first = make_fit(cfg, size=size, steps=steps, reference=str(references[0]))
     weights_names = tuple(n.split(".", 1)[1] for n in first.names)
     stats = []
@@ -176,7 +194,7 @@ def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, d
             checkpoint.save_checkpoint(folder / "checkpoint.npz", one, history[name], digest)
             write_history(folder / "history.csv", history[name], first.names)
 
-    bar.phase("compiling")
+    bar.phase("compiling the fit step", usually=COMPILING_USUALLY)
     t0 = time.perf_counter()
     offsets = {name: (rows[-1]["seconds"] if rows else 0.0) for name, rows in history.items()}
     last_ckpt = time.monotonic()

@@ -347,7 +347,7 @@ def export_textures(
             writer = stack.enter_context(ThreadPoolExecutor(max_workers=1, thread_name_prefix="asphaltfit-png"))
             writes = []
             # pass 1: raw octave sum, global range
-            bar.phase("noise")
+            bar.phase("noise (the first tile compiles it)", usually="2-15 s before the first tile")
             raw = raw_height_tiled(spec, params, size, tile=tile, on_tile=bar.advance)
             lo, hi = float(raw.min()), float(raw.max())
             bar.phase("height")

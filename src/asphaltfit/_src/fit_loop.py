@@ -19,7 +19,6 @@ import csv
 import dataclasses
 import io
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -35,7 +34,22 @@ from asphaltfit._src.png import write_png
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.stats import DEFAULT_STATS
 
-__all__ = ["FitResult", "run_fit", "fitted_config", "fitted_document", "replacement_target", "write_history"]
+__all__ = [
+    "COMPILING_USUALLY",
+    "MEASURING_USUALLY",
+    "FitResult",
+    "run_fit",
+    "fitted_config",
+    "fitted_document",
+    "replacement_target",
+    "write_history",
+]
+
+
+#: How long the phases that cannot count usually take, as the progress display says it (the first run of a
+#: config compiles its programs; later runs load them from the cache folder: README, Command line).
+MEASURING_USUALLY = "2-20 s"
+COMPILING_USUALLY = "5-40 s the first time, 1-5 s once cached"
 
 
 @dataclasses.dataclass
@@ -158,10 +172,11 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
     total_steps = int(steps or fc.steps)
-    bar = Progress(total_steps, "fit", enabled=progress)  # the loop stops on a signal, rather than raising
+    # the loop stops on a signal, rather than raising; piped, a line per phase (progress.py)
+    bar = Progress(total_steps, "fit", enabled=progress, lines=True)
     ckpt = out / "checkpoint.npz"
     try:
-        bar.phase("measuring the reference, noise")
+        bar.phase("measuring the reference, evaluating the noise", usually=MEASURING_USUALLY)
         fit = make_fit(cfg, size=size, steps=total_steps, reference=reference, kind=kind)
         state = fit.init()
         interrupt.check()  # a signal before the first step: nothing to keep yet
@@ -171,8 +186,8 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
         if resume and ckpt.exists():
             state, history = checkpoint.load_checkpoint(ckpt, state, digest)
         elif resume:
-            print(f"asphaltfit: no checkpoint in {out}; starting a new fit", file=sys.stderr)
-        bar.phase("compiling")
+            bar.write(f"asphaltfit: no checkpoint in {out}; starting a new fit")
+        bar.phase("compiling the fit step", usually=COMPILING_USUALLY)
     except BaseException:  # the bar's line ends before the error is printed
         bar.close()
         raise
