@@ -194,7 +194,7 @@ def _cmd_fit(a, interrupt) -> int:
             interrupt=interrupt,
         )
         out = Path(a.out)
-        _print_fit_summary(result.history, result.steps, result.seconds)
+        _print_fit_summary(result.history, result.steps, result.fitted)
         if result.stopped:
             print(f"asphaltfit: {result.stopped}", file=sys.stderr)
         if result.write_error:
@@ -219,22 +219,24 @@ def _cmd_fit(a, interrupt) -> int:
                     file=sys.stderr,
                 )
                 return 2
-    from asphaltfit._src.summary import next_step
+    from asphaltfit._src.summary import next_step, program_name
 
-    _print_written(written, next_line=next_step(out / "fitted.toml") if not result.interrupted else "")
+    next_line = "" if result.interrupted else next_step(out / "fitted.toml", program=program_name())
+    _print_written(written, next_line=next_line)
     if result.interrupted:
         print("asphaltfit: interrupted; kept what was reached (continue with --resume)", file=sys.stderr)
         return 128 + (interrupt.signum or 2)
     return 1 if result.stopped else 0
 
 
-def _print_fit_summary(history: list[dict], steps: int, seconds: float) -> None:
-    if history:
-        first, last = history[0], history[-1]
-        names = [k for k in last if k not in ("step", "loss", "seconds")]
-        print(f"fit: {steps} steps in {seconds:.1f} s; loss {first['loss']:.4g} -> {last['loss']:.4g}")
-        for n in names:
-            print(f"  {n:32s} {first[n]:10.4g} -> {last[n]:10.4g}")
+def _print_fit_summary(history: list[dict], steps: int, fitted: dict) -> None:
+    """The fit's verdict per statistic group, with suggestions (``summary.fit_report``)."""
+    from asphaltfit._src.summary import fit_report
+
+    targets = (fitted.get("fit") or {}).get("targets") or []
+    weights = {f"{t['kind']}.{n}": w for t in targets for n, w in (t.get("weights") or {}).items()}
+    for line in fit_report(history, weights=weights, steps=steps):
+        print(line)
 
 
 def _report_failed_write(result, out: Path) -> int:
@@ -326,6 +328,8 @@ def _export_after_fit(out: Path, config: str, reference: str | None, quiet: bool
     from asphaltfit._src.preview import write_preview
 
     fitted = load_config(out / "fitted.toml")
+    if not quiet and not sys.stderr.isatty():  # piped: the fit's own lines end here (progress.py)
+        print(f"fit: writing the textures and the preview into {out}", file=sys.stderr, flush=True)
     paths = export_textures(fitted, out, progress=not quiet, interrupt=interrupt)
     seed_path = Path(config).resolve().parent / "seed.toml"
     before = load_config(seed_path if seed_path.exists() else config)

@@ -151,8 +151,50 @@ def fit_targets(
     ]
 
 
+#: Target kind -> what it is called and the shipped config that fits it (``configs/`` of the repository).
+KIND_CONFIGS: dict[str, tuple[str, str]] = {
+    "height": ("height map", "structured.toml"),
+    "normal": ("normal map", "asphalt.toml"),
+    "photo": ("photo", "photo.toml"),
+}
+_CONFIGS = Path(__file__).resolve().parents[3] / "configs"  # beside src/ in a checkout
+
+
+def _shipped_config(name: str) -> str:
+    """A shipped config's path as typed from the current folder (``configs/NAME`` where there is none)."""
+    path = _CONFIGS / name
+    if not path.is_file():
+        return f"configs/{name}"
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _check_kind(cfg: config_lib.Config, targets: list[config_lib.Target]) -> None:
+    """A config that frees photo parameters (or the normal depth) for a reference that has none: say what
+    the reference is, what the config fits, and which config fits it instead (one line, exit 2)."""
+    free = set(cfg.fit.free)
+    kinds = {t.kind for t in targets}
+    photo_free = [n for n in cfg.fit.free if n in config_lib.PHOTO_FREE] if "photo" not in kinds else []
+    depth = ["depth"] if "depth" in free and not kinds & {"normal", "photo"} else []
+    if not photo_free and not depth:
+        return
+    first = targets[0]
+    what, config = KIND_CONFIGS[first.kind]
+    fits = "photos" if photo_free else "normal maps or photos"
+    raise UserError(
+        cfg.path,
+        f"fit.free frees {', '.join(photo_free + depth)}, which a {what} cannot move, and the reference"
+        f" {Path(first.reference).name} is a {what}: this config fits {fits}; for a {what} try"
+        f" {_shipped_config(config)}"
+        + (" (or --kind photo, if the reference is a photo)" if first.kind != "photo" else ""),
+    )
+
+
 def _check_free(cfg: config_lib.Config, targets: list[config_lib.Target]) -> None:
     """Free parameters that this fit cannot move (some depend on the targets, known only with --reference)."""
+    _check_kind(cfg, targets)
     free = set(cfg.fit.free)
     if "frequencies" in free and all(cfg.spec.periodic):
         raise UserError(
