@@ -1,6 +1,8 @@
 # Two commands set everything up on a fresh machine with Python 3.11 and pip:
-#   make demo   -- create .venv, install asphaltfit, fit the bundled default config (structured.toml) into out/demo/
+#   make demo   -- create .venv, install asphaltfit (no test extras), fit the bundled default config
+#                  (structured.toml) into out/demo/; then run .venv/bin/asphaltfit, or `. .venv/bin/activate`
 #   make test   -- create .venv, install asphaltfit with its test extras, run the whole suite
+# Each step says what it does before it starts, and pip shows its progress (no -q on the installs).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -8,15 +10,27 @@ BIN := $(VENV)/bin
 .PHONY: demo test test-blender bench lint clean
 
 $(BIN)/python:
+	@echo "make: creating the virtual environment $(VENV) with $(PYTHON)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
+	@echo "make: upgrading pip in $(VENV)"
+	$(BIN)/python -m pip install --upgrade pip
 
+# asphaltfit and what it runs on (JAX, NumPy, matplotlib, ...): what `make demo` needs
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[test]'
+	@echo "make: installing asphaltfit and its dependencies into $(VENV) (JAX is the largest download)"
+	$(BIN)/python -m pip install -e .
+	touch $@
+
+# the test extras on top (pytest, hypothesis, PyGLM, moderngl, ...): what `make test` adds
+$(VENV)/.installed-test: pyproject.toml $(VENV)/.installed
+	@echo "make: installing the test extras into $(VENV)"
+	$(BIN)/python -m pip install -e '.[test]'
 	touch $@
 
 demo: $(VENV)/.installed
+	@echo "make: fitting configs/structured.toml into out/demo (the first run compiles: about a minute)"
 	$(BIN)/asphaltfit fit configs/structured.toml --out out/demo
+	@echo "make: asphaltfit is $(BIN)/asphaltfit; to type it as asphaltfit, run: . $(BIN)/activate"
 
 # --dist loadfile: each test file runs in one worker, so the programs its tests share (one size per file)
 # and its module fixtures are compiled once, not once per worker; tests/conftest.py shares one compilation
@@ -24,12 +38,16 @@ demo: $(VENV)/.installed
 # second run on 2 cores took 3.5 min instead of 9): ASPHALTFIT_TEST_CACHE_DIR=DIR puts it elsewhere,
 # ASPHALTFIT_TEST_NO_CACHE=1 runs without one, and deleting the folder is always safe.
 TEST_CACHE ?= $(CURDIR)/.cache/jax-tests
-test: $(VENV)/.installed
+test: $(VENV)/.installed-test
 	ASPHALTFIT_TEST_CACHE_DIR="$${ASPHALTFIT_TEST_CACHE_DIR:-$(TEST_CACHE)}" $(BIN)/python -m pytest -q -n auto --dist loadfile
 
-# Blender as a Python module (~375 MB, CPython 3.11): runs the Cycles check of export --blender
-test-blender: $(VENV)/.installed
-	$(BIN)/python -m pip install -q -e '.[blender]'
+# Blender as a Python module (~375 MB download, 820 MB installed, CPython 3.11): runs the Cycles checks of
+# export --gltf --blender. bpy 5.0 declares numpy<2 (its Python API runs with the numpy 2 JAX needs): its
+# wheel is installed without its declared dependencies, which would replace numpy, and those others by name.
+test-blender: $(VENV)/.installed-test
+	@echo "make: installing bpy (Blender as a Python module) into $(VENV)"
+	$(BIN)/python -m pip install --no-deps 'bpy>=4.0'
+	$(BIN)/python -m pip install cython requests zstandard
 	$(BIN)/python -m pytest -q -n 0 tests/test_materials.py
 
 bench: $(VENV)/.installed
