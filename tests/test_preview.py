@@ -116,8 +116,24 @@ def test_fingerprint_reference_shows_its_thumbnail(posterized_vs_fingerprint):
     # enlarged 128 -> 256 by nearest neighbour: each stored pixel a 2 x 2 block, grey levels / 255
     np.testing.assert_allclose(shown, np.repeat(np.repeat(thumb, 2, axis=0), 2, axis=1) / 255, atol=1e-6)
     assert image.get_cmap().name == "gray" and image.get_clim() == (0.0, 1.0)
-    for name in ("reference: normal map (RGB)", "reference: road scene"):  # a height thumbnail is all it has
-        assert not _axes(fig, name).get_images()
+    # the normal map and road scene come from the thumbnail's height: the normal tilts against the slope,
+    # nx ~ -dh/dx and ny ~ -dh/dup (OpenGL: +y toward row 0), the slopes by numpy central differences of
+    # the enlarged thumbnail
+    from asphaltfit._src.images import resample
+
+    (normal,) = _axes(fig, "reference: normal map, from the thumbnail's height").get_images()
+    rgb = np.asarray(normal.get_array())
+    assert rgb.shape == (256, 256, 3) and rgb.dtype == np.uint8
+    n = rgb.astype(np.float64) / 255 * 2 - 1
+    h = np.asarray(resample(thumb.astype(np.float32) / 255, 256), np.float64)
+    ddx = (np.roll(h, -1, axis=1) - np.roll(h, 1, axis=1))[1:-1, 1:-1]
+    ddy = (np.roll(h, 1, axis=0) - np.roll(h, -1, axis=0))[1:-1, 1:-1]  # up the image: toward row 0
+    assert np.corrcoef(n[1:-1, 1:-1, 0].ravel(), -ddx.ravel())[0, 1] > 0.8
+    assert np.corrcoef(n[1:-1, 1:-1, 1].ravel(), -ddy.ravel())[0, 1] > 0.8
+    assert (n[..., 2] > 0).all()
+    (road,) = _axes(fig, "reference: road scene, from the thumbnail's height").get_images()
+    assert np.asarray(road.get_array()).std() > 0.01  # a lit, textured road, not an empty panel
+    assert not any(t.get_text() == "not available" for ax in fig.axes for t in ax.texts)
     for name in ("octave-band power spectrum", "value quantiles", "value density", "slope distribution"):
         labels = [t.get_text() for t in _axes(fig, name).get_legend().get_texts()]
         assert len(labels) == 3 and labels[0].startswith("reference")

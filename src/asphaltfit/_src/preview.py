@@ -51,7 +51,7 @@ from asphaltfit._src.config import Config
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fingerprint import fingerprint_thumbnail
 from asphaltfit._src.images import resample, unit_normals
-from asphaltfit._src.normals import encode_normals, normal_map
+from asphaltfit._src.normals import decode_normals, encode_normals, normal_map
 from asphaltfit._src.png import write_png
 from asphaltfit._src.progress import Progress
 from asphaltfit._src.references import fingerprint_kind, fingerprint_stats, is_fingerprint, read_reference
@@ -79,6 +79,8 @@ _DENSITY = {
     "normal": (None, "tilt_quantiles", "share of pixels per tilt bin"),
 }
 _DENSITY_BINS = 256
+# a thumbnail's own panel, by what the derived panels come from (_from_thumbnail)
+_THUMBNAIL_KEY = {"height": "height", "normal map": "normal"}
 _ROW_STYLE = {
     "reference": ("black", "-"),
     "before": ("tab:orange", "--"),
@@ -166,6 +168,7 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
         if thumb is not None:  # coded 8-bit values: grey heights, normal-map RGB, sRGB photo
             row["photo" if kind == "photo" else kind] = _panel_pixels(thumb.astype(np.float32) / 255, size)
             row["thumbnail"] = thumb.shape[:2]
+            row.update(_from_thumbnail(cfg, thumb, kind, size))
         return kind, row
     kind = _reference_kind(cfg, path, kind)
     image = resample(read_reference(path, kind).image, size).astype(np.float32)
@@ -183,6 +186,21 @@ def _reference_row(cfg: Config, path: Path, size: int, kind: str | None) -> tupl
         row.update(photo=_srgb(image))  # linear RGB, shown sRGB-coded
         row["stats"] = _measured(jnp.asarray(image), "photo")
     return kind, row
+
+
+def _from_thumbnail(cfg: Config, thumb: np.ndarray, kind: str, size: int) -> dict:
+    """The panels a fingerprint's thumbnail gives beyond itself, made as the config makes its own: from a
+    height thumbnail (enlarged smoothly to ``size``, ``images.resample``) the normal map through the
+    config's stencil, depth and wrap, and the road scene from it; from a normal-map thumbnail the road
+    scene. ``derived`` names them, for their captions."""
+    if kind == "height":
+        h = jnp.asarray(resample(thumb.astype(np.float32) / 255, size))
+        n = normal_map(h, depth=cfg.depth, stencil=cfg.stencil, wrap=cfg.wrap)
+        return {"normal": np.asarray(encode_normals(n)), "render": _srgb(texture_render(cfg, n)), "derived": "height"}
+    if kind == "normal":
+        n = decode_normals(thumb, bits=8)
+        return {"render": _srgb(texture_render(cfg, n)), "derived": "normal map"}
+    return {}
 
 
 def _density_from_quantiles(q: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -327,18 +345,17 @@ def preview_figure(
                 if shown == "photo":
                     label = f"{name}: photo" if name == "reference" else f"{name}: {what}"
                 if "thumbnail" in row:
-                    label += f" (thumbnail, {row['thumbnail'][1]} x {row['thumbnail'][0]} px)"
-            else:
+                    derived = (
+                        "derived" in row and shown in ("normal", "render") and shown != _THUMBNAIL_KEY[row["derived"]]
+                    )
+                    if derived:  # made from the thumbnail as the config makes its own (_from_thumbnail)
+                        label = f"{name}: {what.removesuffix(' (RGB)')}, from the thumbnail's {row['derived']}"
+                    else:
+                        label += f" (thumbnail, {row['thumbnail'][1]} x {row['thumbnail'][0]} px)"
+            else:  # nothing to show (a photo fingerprint's height): an empty square, no frame
                 ax.set_box_aspect(1)  # square, as the pictures beside it
-                ax.text(
-                    0.5,
-                    0.5,
-                    "not available",
-                    ha="center",
-                    va="center",
-                    transform=ax.transAxes,
-                    color="0.4",
-                )
+                ax.set_axis_off()
+                label = ""
             ax.set_title(label, fontsize=11)
             if j == 0:
                 ax.set_ylabel(f"{name}" + (f"\n{row['source']}" if "source" in row else ""), fontsize=10)
