@@ -237,3 +237,163 @@ def test_blender_render_matches_asphaltfit_shading(exported):
     assert got[facing].mean() > got[away].mean()
     r = np.corrcoef(got.ravel(), want.ravel())[0, 1]
     assert r > 0.9, r
+
+
+# ------------------------------------------------------- material.py against material.gltf, DirectX
+def _script_parts(text: str) -> str:
+    """The script's constants and its folder lookup (``_here``), which run without Blender."""
+    return text.split("import bpy\n", 1)[1].split("\ndef _image_node", 1)[0]
+
+
+def test_blender_script_finds_its_textures_from_any_folder(exported, tmp_path, monkeypatch):
+    """``exec``-ed from another folder (no ``__file__``, or the caller's), the script reads the textures
+    where the export wrote them; run as a script from a moved copy of the folder, from the copy."""
+    import os
+    import shutil
+
+    _, paths = exported
+    text = paths["blender"].read_text()
+    folder = paths["blender"].parent.resolve()
+    monkeypatch.chdir(tmp_path)  # a folder without the textures
+    for given in ({}, {"__file__": str(tmp_path / "caller.py")}):
+        namespace = {"os": os, **given}
+        exec(_script_parts(text), namespace)
+        assert namespace["HERE"] == str(folder), given
+    moved = tmp_path / "moved"
+    shutil.copytree(folder, moved)
+    namespace = {"os": os, "__file__": str(moved / "material.py")}
+    exec(_script_parts(text), namespace)
+    assert namespace["HERE"] == str(moved)
+    # the header's recipe names the script by its absolute path
+    assert f"exec(open({str(folder / 'material.py')!r}).read())" in text
+
+
+def test_blender_script_is_flat_like_gltf_unless_subdivided(exported):
+    """No displacement without subdivision (glTF's plane is flat); subdivided, the midlevel is the height
+    map's mean as read from height.png, so the displaced surface keeps the glTF plane as its mean; and
+    ``Material.use_nodes`` (deprecated in Blender 5) is set only before 5.0."""
+    import os
+
+    from PIL import Image
+
+    _, paths = exported
+    text = paths["blender"].read_text()
+    namespace = {"os": os}
+    exec(_script_parts(text).replace("HERE = _here()", ""), namespace)
+    assert namespace["SUBDIVISIONS"] == 0
+    with Image.open(paths["height"]) as im:
+        mean = np.asarray(im, np.float64).mean() / 255
+    assert namespace["HEIGHT_MIDLEVEL"] == pytest.approx(mean, abs=0.5 / 255)
+    assert 'if "height" in TEXTURES and SUBDIVISIONS > 0:' in text
+    assert "if bpy.app.version < (5, 0, 0):" in text
+    (use,) = [line for line in text.splitlines() if "use_nodes = True" in line]
+    before = text.splitlines()[text.splitlines().index(use) - 1]
+    assert before.strip().startswith("if bpy.app.version < (5, 0, 0):")
+
+
+def _oblique_cycles(bpy, path: Path, width: int = 96, height: int = 64) -> np.ndarray:
+    """The current scene from a low camera looking along the plane (Blender +Y), a sun from the side; Cycles
+    CPU, a fixed seed; the luminance of the sRGB PNG written to ``path``, [H, W] in 0..255."""
+    from mathutils import Vector
+    from PIL import Image
+
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    cam.location = (0.0, -5.0, 1.6)
+    cam.rotation_mode = "QUATERNION"
+    cam.rotation_quaternion = (Vector((0.0, 0.0, 0.0)) - cam.location).to_track_quat("-Z", "Y")
+    cam.data.lens = 35
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy = 3.0
+    sun.rotation_mode = "QUATERNION"
+    sun.rotation_quaternion = Vector((0, 0, 1)).rotation_difference(Vector((0.8, 0.3, 0.5)))
+    scene.collection.objects.link(sun)
+    scene.world = bpy.data.worlds.new("black")
+    scene.world.color = (0.0, 0.0, 0.0)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device, scene.cycles.samples, scene.cycles.seed = "CPU", 16, 0
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    return np.asarray(Image.open(path).convert("L"), np.float64)
+
+
+def test_blender_script_renders_as_gltf_seen_obliquely(exported, tmp_path):
+    """Blender's glTF importer reading material.gltf, and material.py building its plane, give the same
+    Cycles render from a low oblique camera (correlation > 0.9999, no pixel 3 levels apart; with the
+    displacement linked on the unsubdivided plane, as before, the plane was lifted by its corner texel's
+    height: correlation 0.992 in this scene). Also: the material's displacement output is unlinked at SUBDIVISIONS = 0 and linked, at
+    the height's mean, when subdivided. Needs the bpy wheel (make test-blender)."""
+    bpy = pytest.importorskip("bpy", reason="bpy is not installed (make test-blender)")
+    from PIL import Image
+
+    _, paths = exported
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(paths["gltf"]))
+    assert len(bpy.context.scene.objects) == 1
+    gltf = _oblique_cycles(bpy, tmp_path / "gltf.png")
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    namespace = {"__file__": str(paths["blender"]), "__name__": "asphaltfit_material"}
+    exec(compile(paths["blender"].read_text(), str(paths["blender"]), "exec"), namespace)
+    material = namespace["build_material"]()
+    namespace["build_plane"](material)
+    script = _oblique_cycles(bpy, tmp_path / "script.png")
+
+    assert gltf.std() > 5.0  # a lit, textured plane fills the lower part of the frame
+    r = np.corrcoef(gltf.ravel(), script.ravel())[0, 1]
+    assert r > 0.9999, r
+    assert np.abs(gltf - script).max() <= 3, np.abs(gltf - script).max()  # the same pixels, to Cycles' noise
+    output = next(n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    assert not output.inputs["Displacement"].is_linked
+
+    namespace["SUBDIVISIONS"] = 8
+    subdivided = namespace["build_material"]("subdivided")
+    output = next(n for n in subdivided.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    assert output.inputs["Displacement"].is_linked
+    displacement = output.inputs["Displacement"].links[0].from_node
+    with Image.open(paths["height"]) as im:
+        mean = np.asarray(im, np.float64).mean() / 255
+    assert displacement.inputs["Midlevel"].default_value == pytest.approx(mean, abs=1e-3)
+
+
+def _convention_of(folder: Path) -> str:
+    """ "opengl" or "directx", from normal.png and height.png alone: an OpenGL map's green grows with the
+    slope down toward row 0's side (``ny ~ -dh/dup``), a DirectX map's against it."""
+    from PIL import Image
+
+    with Image.open(folder / "height.png") as im:
+        h = np.asarray(im, np.float64)
+    with Image.open(folder / "normal.png") as im:
+        green = np.asarray(im.convert("RGB"), np.float64)[..., 1]
+    up = np.roll(h, 1, axis=0) - np.roll(h, -1, axis=0)  # h(row - 1) - h(row + 1): the rise toward row 0
+    r = np.corrcoef(green.ravel(), -up.ravel())[0, 1]
+    assert abs(r) > 0.5, r
+    return "opengl" if r > 0 else "directx"
+
+
+def test_a_directx_export_never_leaves_a_material_reading_it_as_opengl(exported, tmp_path):
+    """Into a folder whose material.gltf or material.py (of an earlier export) reads normal.png, a DirectX
+    export is refused before anything is written; into one without, it writes a DirectX normal.png. After
+    every export, wherever a material file reads normal.png, normal.png is OpenGL."""
+    cfg, _ = exported
+    earlier = {"gltf": {"gltf": True}, "blender": {"blender": True}, "both": {"gltf": True, "blender": True}}
+    for name, flags in earlier.items():
+        folder = tmp_path / name
+        export_textures(cfg, folder, size=SIZE, progress=False, **flags)
+        before = {p.name: p.read_bytes() for p in folder.iterdir()}
+        with pytest.raises(UserError, match="reads normal.png as an OpenGL normal map") as refused:
+            export_textures(cfg, folder, size=SIZE, normal_convention="directx", progress=False)
+        assert str(folder / ("material.gltf" if "gltf" in flags else "material.py")) in str(refused.value)
+        assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # nothing written
+    fresh = tmp_path / "directx"
+    export_textures(cfg, fresh, size=SIZE, normal_convention="directx", progress=False)
+    assert _convention_of(fresh) == "directx"  # the check below tells the two apart
+    for folder in tmp_path.iterdir():
+        for material in ("material.gltf", "material.py"):
+            if (folder / material).is_file() and "normal.png" in (folder / material).read_text():
+                assert _convention_of(folder) == "opengl", folder / material

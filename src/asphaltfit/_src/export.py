@@ -28,7 +28,11 @@ itself.
 * with ``gltf=True``: ``material.gltf``, a tiled plane with the normal map and the material
   (``gltf.gltf_document``); with ``blender=True``: ``material.py``, a Blender script building the
   material from the textures (``blender_script.blender_script``). Both need the OpenGL normal
-  convention (glTF and Blender read tangent normal maps as +Y green).
+  convention (glTF and Blender read tangent normal maps as +Y green): with ``normal_convention="directx"``
+  they are refused, and so is a DirectX export into a folder whose ``material.gltf`` or ``material.py``
+  (of an earlier export) reads ``normal.png`` (``UserError`` before anything is written), so a material
+  file never reads a DirectX ``normal.png`` as OpenGL. A DirectX set for an engine goes into a folder of
+  its own.
 * ``render_size=(W, H)`` renders ``render.png`` at W x H pixels instead of the scene's own size.
 
 Large sizes (8192 x 8192 on a 24 GiB, 2-core machine): nothing holds the full ``(K, H, W)`` noise
@@ -221,8 +225,9 @@ def _config_text(cfg: Config, size: int) -> str:
     return head + dump_config(config_document(cfg))
 
 
-def _write_materials(cfg: Config, tmp: dict[str, Path], paths: dict[str, Path], size: int) -> None:
-    """``material.gltf`` and/or ``material.py`` naming the textures of this export by relative path."""
+def _write_materials(cfg: Config, tmp: dict[str, Path], paths: dict[str, Path], size: int, height_mean: float) -> None:
+    """``material.gltf`` and/or ``material.py`` naming the textures of this export by relative path (the
+    script also by the export folder's absolute path, and the height's mean as its displacement midlevel)."""
     textures = {name: paths[name].name for name in ("normal", "albedo", "roughness") if name in paths}
     name = cfg.name or "asphalt"
     if "gltf" in tmp:
@@ -239,8 +244,36 @@ def _write_materials(cfg: Config, tmp: dict[str, Path], paths: dict[str, Path], 
             texture_size=size,
             source=str(cfg.path),
             script_name=paths["blender"].name,
+            folder=str(paths["blender"].parent.resolve()),
+            midlevel=height_mean,
         )
         _write_text(tmp["blender"], script)
+
+
+#: The material files an export writes, each reading ``normal.png`` as an OpenGL normal map.
+MATERIAL_FILES = ("material.gltf", "material.py")
+
+
+def _check_no_opengl_material(out: Path) -> None:
+    """Refuses a DirectX export into a folder whose ``material.gltf`` or ``material.py`` (of an earlier
+    export) reads ``normal.png``: glTF and Blender take it as OpenGL, and a DirectX one would invert
+    their relief. Only regular files are read (the first 1 MiB), never a FIFO or a device."""
+    for name in MATERIAL_FILES:
+        path = out / name
+        try:
+            if not path.is_file():
+                continue
+            with open(path, "rb") as f:
+                head = f.read(1 << 20)
+        except OSError:
+            continue
+        if b"normal.png" in head:
+            raise UserError(
+                str(path),
+                "reads normal.png as an OpenGL normal map (glTF's and Blender's convention); a DirectX"
+                " normal.png would invert its relief: export --normal-convention directx into another"
+                " folder, or remove the material files first",
+            )
 
 
 def export_textures(
@@ -305,6 +338,8 @@ def export_textures(
         raise UserError(
             flag, "glTF and Blender read normal maps as OpenGL (+Y green); drop --normal-convention directx"
         )
+    if normal_convention != "opengl":
+        _check_no_opengl_material(Path(out_dir))
     written = cfg  # asphaltfit.toml keeps the scene's own size: the render size is an export option
     if render_size is not None:
         width, height = (int(v) for v in render_size)
@@ -353,6 +388,7 @@ def export_textures(
             bar.phase("height")
             height = _finish_tiled(spec, params, raw, lo, hi, tile, on_tile=bar.advance)
             del raw  # normalized in place
+            height_mean = float(np.mean(height, dtype=np.float64)) if "blender" in paths else 0.5
             coded = _coded_height(height, height_bits, tile)
             writes.append(writer.submit(_write_png, tmp["height"], coded, "L" if height_bits == 8 else "I;16"))
             del coded  # the writer holds it until height.png is written
@@ -389,7 +425,7 @@ def export_textures(
                 bar.advance(n_tiles / 4)
             _write_text(tmp["config"], _config_text(written, size))
             if "gltf" in tmp or "blender" in tmp:
-                _write_materials(cfg, tmp, paths, size)
+                _write_materials(cfg, tmp, paths, size, height_mean)
             bar.advance(n_tiles / 4 + 1)
             bar.check()  # the last safe point: a signal until here leaves the old files
             # leaving the stack renames every temporary file onto its name (or removes them all on
