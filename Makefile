@@ -17,7 +17,7 @@ $(BIN)/python:
 
 # asphaltfit and what it runs on (JAX, NumPy, matplotlib, ...): what `make demo` needs
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	@echo "make: installing asphaltfit and its dependencies into $(VENV) (JAX is the largest download)"
+	@echo "make: installing asphaltfit and its dependencies into $(VENV) (about 700 MB; after 'Installing collected packages' pip unpacks for a minute or two without output)"
 	$(BIN)/python -m pip install -e .
 	touch $@
 

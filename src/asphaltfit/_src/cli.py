@@ -328,14 +328,17 @@ def _export_after_fit(out: Path, config: str, reference: str | None, quiet: bool
     from asphaltfit._src.preview import write_preview
 
     fitted = load_config(out / "fitted.toml")
-    if not quiet and not sys.stderr.isatty():  # piped: the fit's own lines end here (progress.py)
-        print(f"fit: writing the textures and the preview into {out}", file=sys.stderr, flush=True)
+    piped = not quiet and not sys.stderr.isatty()  # the export's and preview's bars are off: a line each
+    if piped:
+        print(f"fit: writing the textures into {out} (usually 3-30 s)", file=sys.stderr, flush=True)
     paths = export_textures(fitted, out, progress=not quiet, interrupt=interrupt)
     seed_path = Path(config).resolve().parent / "seed.toml"
     before = load_config(seed_path if seed_path.exists() else config)
     ref = reference
     if ref is None and fitted.fit and fitted.fit.targets:
         ref = fitted.fit.targets[0].reference
+    if piped:
+        print(f"fit: drawing the preview {out / 'preview.png'} (usually 3-30 s)", file=sys.stderr, flush=True)
     preview = write_preview(
         out / "preview.png",
         fitted,

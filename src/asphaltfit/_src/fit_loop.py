@@ -48,7 +48,7 @@ __all__ = [
 
 #: How long the phases that cannot count usually take, as the progress display says it (the first run of a
 #: config compiles its programs; later runs load them from the cache folder: README, Command line).
-MEASURING_USUALLY = "2-20 s"
+MEASURING_USUALLY = "3-30 s the first time, 1-5 s once cached"
 COMPILING_USUALLY = "5-40 s the first time, 1-5 s once cached"
 
 
