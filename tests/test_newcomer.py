@@ -114,6 +114,20 @@ def test_warnings_and_notices_print_above_the_bar_not_into_it():
     assert warnings.showwarning.__module__ == "warnings"  # restored on close
 
 
+def test_a_bar_outliving_catch_warnings_leaves_showwarning_as_the_context_restored_it(monkeypatch):
+    """A bar opened inside ``catch_warnings`` and closed after it leaves ``showwarning`` as the context
+    restored it, not as it was inside the context."""
+
+    def outer(*args, **kwargs):  # the caller's own showwarning
+        pass
+
+    monkeypatch.setattr(warnings, "showwarning", outer)
+    with warnings.catch_warnings(record=True):  # inside, showwarning is the module's original
+        bar = Progress(3, "fit", stream=_Terminal(), tick_seconds=None)
+    bar.close()
+    assert warnings.showwarning is outer
+
+
 def test_lines_when_not_a_terminal():
     """Piped (a log, CI): one plain line per phase, the position at most every line_every seconds, a last
     line; no carriage returns. Without lines=True (export, stats, preview) it stays silent."""

@@ -262,20 +262,24 @@ def _read_history(path: Path) -> dict[str, np.ndarray]:
         raise UserError(str(path), "fit history has a non-numeric value") from None
 
 
+#: How long each of the sheet's rows usually takes (its programs compile on the first run), as the bar says.
+_PHASE_USUALLY = "1-15 s"
+
+
 def _rows(cfg, reference, compare, size, reference_kind, bar) -> tuple[str, dict[str, dict]]:
     """(statistics kind, {row name: row}) of the sheet: reference, before, after, in that order."""
     rows: dict[str, dict] = {}
     kind = "height"
     if reference is not None:
-        bar.phase(f"measuring {Path(reference).name}")
+        bar.phase(f"measuring {Path(reference).name}", usually=_PHASE_USUALLY)
         kind, ref = _reference_row(cfg, Path(reference), size, reference_kind)
         rows["reference"] = ref
     bar.advance()
     if compare is not None:
-        bar.phase(f"texture and statistics of {Path(compare.path).name}")
+        bar.phase(f"texture and statistics of {Path(compare.path).name}", usually=_PHASE_USUALLY)
         rows["before"] = _config_row(compare, size, kind)
     bar.advance()
-    bar.phase(f"texture and statistics of {Path(cfg.path).name}")
+    bar.phase(f"texture and statistics of {Path(cfg.path).name}", usually=_PHASE_USUALLY)
     rows["after"] = _config_row(cfg, size, kind)
     bar.advance()
     return kind, rows

@@ -207,7 +207,8 @@ class Progress:
             self._stop.set()
             self._ticker.join()
         if self.mode == "bar":
-            warnings.showwarning = self._saved_showwarning
+            if warnings.showwarning == self._show_warning:  # not replaced since (catch_warnings restores its own)
+                warnings.showwarning = self._saved_showwarning
             self._bar.close()
         elif self.mode == "lines" and self._n > 0:
             elapsed = format_seconds(self._clock() - self._start)
