@@ -326,8 +326,9 @@ def test_blender_script_renders_as_gltf_seen_obliquely(exported, tmp_path):
     """Blender's glTF importer reading material.gltf, and material.py building its plane, give the same
     Cycles render from a low oblique camera (correlation > 0.9999, no pixel 3 levels apart; with the
     displacement linked on the unsubdivided plane, as before, the plane was lifted by its corner texel's
-    height: correlation 0.992 in this scene). Also: the material's displacement output is unlinked at SUBDIVISIONS = 0 and linked, at
-    the height's mean, when subdivided. Needs the bpy wheel (make test-blender)."""
+    height: correlation 0.992 in this scene). Also: the material's displacement output is unlinked at
+    SUBDIVISIONS = 0 and linked, at the height's mean, when subdivided. Needs the bpy wheel (make
+    test-blender)."""
     bpy = pytest.importorskip("bpy", reason="bpy is not installed (make test-blender)")
     from PIL import Image
 
