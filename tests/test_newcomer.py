@@ -261,13 +261,16 @@ def test_a_piped_fit_prints_its_phases_and_ends_with_a_verdict(tmp_path, capsys)
     scan = _grey_scan(tmp_path / "scan.png")
     out = tmp_path / "fit"
     argv = ["fit", str(ROOT / "configs" / "asphalt.toml"), "--reference", str(scan), "--kind", "height"]
-    code = cli.main([*argv, "--steps", "3", "--size", "64", "--no-export", "--out", str(out)])
+    code = cli.main([*argv, "--steps", "3", "--size", "64", "--out", str(out)])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     err = captured.err.splitlines()
     assert any(x.startswith("fit: measuring the reference") and "(usually" in x for x in err), err
     assert any(x.startswith("fit: compiling the fit step (usually") for x in err), err
     assert "fit: 3/3 in " in captured.err
+    # the textures and the preview after it: a line each before they start
+    assert f"fit: writing the textures into {out} (usually" in captured.err
+    assert f"fit: drawing the preview {out / 'preview.png'} (usually" in captured.err
     stdout = captured.out.splitlines()
     assert stdout[0].startswith("fit: 3 steps in ") and ("of the start" in stdout[0] or "x the start" in stdout[0])
     verdict = stdout[: next(i for i, x in enumerate(stdout) if x.startswith("wrote "))]
