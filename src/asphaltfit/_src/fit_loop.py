@@ -19,7 +19,6 @@ import csv
 import dataclasses
 import io
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -37,6 +36,8 @@ from asphaltfit._src.safe_text import terminal_text
 from asphaltfit._src.stats import DEFAULT_STATS
 
 __all__ = [
+    "COMPILING_USUALLY",
+    "MEASURING_USUALLY",
     "FitResult",
     "OUTPUT_NAMES",
     "run_fit",
@@ -48,6 +49,12 @@ __all__ = [
 
 #: The files a fit writes in its folder (``photo.png`` for a photo target only).
 OUTPUT_NAMES = ("fitted.toml", "history.csv", "checkpoint.npz", "photo.png")
+
+#: How long the phases that cannot count usually take, as the progress display says it (the first run of a
+#: config compiles its programs; later runs load them from the cache folder: README, Command line).
+MEASURING_USUALLY = "3-30 s the first time, 1-5 s once cached"
+COMPILING_USUALLY = "5-40 s the first time, 1-5 s once cached"
+SEARCHING_USUALLY = "10-60 s: a few rounds of short fits at 256 px"
 
 
 @dataclasses.dataclass
@@ -171,15 +178,16 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
     if fc is None:
         raise UserError(cfg.path, "no [fit] table: nothing to fit")
     total_steps = int(steps or fc.steps)
-    bar = Progress(total_steps, "fit", enabled=progress)  # the loop stops on a signal, rather than raising
+    # the loop stops on a signal, rather than raising; piped, a line per phase (progress.py)
+    bar = Progress(total_steps, "fit", enabled=progress, lines=True)
     ckpt = out / "checkpoint.npz"
     try:
+        searched = None
+        if fc.search:
+            bar.phase("structure search", usually=SEARCHING_USUALLY)
         if fc.pattern == "reference" or fc.search:
-            bar.phase("structure search" if fc.search else "drawing the pattern")
             cfg, searched = search.prepare_start(cfg, reference=reference, kind=kind)
-        else:
-            searched = None
-        bar.phase("measuring the reference, noise")
+        bar.phase("measuring the reference, evaluating the noise", usually=MEASURING_USUALLY)
         fit = make_fit(cfg, size=size, steps=total_steps, reference=reference, kind=kind)
         state = fit.init()
         interrupt.check()  # a signal before the first step: nothing to keep yet
@@ -189,8 +197,8 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
         if resume and ckpt.exists():
             state, history = checkpoint.load_checkpoint(ckpt, state, digest)
         elif resume:
-            print(f"asphaltfit: no checkpoint in {terminal_text(out)}; starting a new fit", file=sys.stderr)
-        bar.phase("compiling")
+            bar.write(f"asphaltfit: no checkpoint in {terminal_text(out)}; starting a new fit")
+        bar.phase("compiling the fit step", usually=COMPILING_USUALLY)
     except BaseException:  # the bar's line ends before the error is printed
         bar.close()
         raise
