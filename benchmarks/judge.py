@@ -264,19 +264,22 @@ def straightness(skel: np.ndarray, min_length: float = CRACK_MIN_LENGTH) -> tupl
     """(length-weighted mean of chord / length over skeleton components >= ``min_length``, their total
     length). The chord is the largest distance between two end points; a component without two end
     points (a loop) counts 0. NaN when no component is long enough."""
+    from scipy.ndimage import find_objects
     from skimage.measure import label
 
     s = skel.astype(bool)
     ends = s & (_neighbours(s) == 1)
     lab = label(s, connectivity=2)
     num = tot = 0.0
-    for k in range(1, lab.max() + 1):
-        comp = lab == k
+    for k, sl in enumerate(find_objects(lab), start=1):  # each component within its bounding box
+        if sl is None:
+            continue
+        comp = lab[sl] == k
         length = skeleton_length(comp)
         if length < min_length:
             continue
-        pts = np.argwhere(ends & comp).astype(np.float64)
-        if len(pts) > 64:  # a heavily branched component: its extreme points are enough
+        pts = np.argwhere(ends[sl] & comp).astype(np.float64)
+        if len(pts) > 64:  # a heavily branched component: a subset of its end points is enough
             pts = pts[np.argsort(pts[:, 0] + pts[:, 1])][:: max(len(pts) // 64, 1)]
         chord = 0.0
         if len(pts) >= 2:
@@ -285,6 +288,17 @@ def straightness(skel: np.ndarray, min_length: float = CRACK_MIN_LENGTH) -> tupl
         num += min(chord / length, 1.0) * length
         tot += length
     return (num / tot if tot > 0 else float("nan")), tot
+
+
+def _long_components(mask: np.ndarray, lab: np.ndarray, skel: np.ndarray, min_length: float) -> np.ndarray:
+    """The components of ``lab`` whose part of ``skel`` is at least ``min_length`` long (as a mask)."""
+    from scipy.ndimage import find_objects
+
+    out = np.zeros(mask.shape, bool)
+    for k, sl in enumerate(find_objects(lab), start=1):
+        if sl is not None and skeleton_length(skel[sl] & (lab[sl] == k)) >= min_length:
+            out[sl] |= lab[sl] == k
+    return out
 
 
 def _components(mask: np.ndarray, lo: int, hi: int | None = None):
@@ -311,12 +325,7 @@ def crack_mask_cc(zc: np.ndarray) -> np.ndarray:
     from skimage.morphology import skeletonize
 
     lab, _ = _components(zc < -T_CRACK, CRACK_MIN_AREA)
-    out = np.zeros(zc.shape, bool)
-    skel = skeletonize(lab > 0)
-    for k in np.unique(lab[skel]):
-        if k and skeleton_length(skel & (lab == k)) >= CRACK_MIN_LENGTH:
-            out |= lab == k
-    return out
+    return _long_components(lab > 0, lab, skeletonize(lab > 0), CRACK_MIN_LENGTH)
 
 
 def shape_stats_cc(h: np.ndarray) -> dict[str, float]:
@@ -387,11 +396,7 @@ def shape_stats_ws(h: np.ndarray) -> dict[str, float]:
     lines = watershed(-zc, markers, watershed_line=True) == 0
     lines &= zc < -T_CRACK
     lab, _ = _components(lines, 2)
-    keep = np.zeros(lines.shape, bool)
-    for k in range(1, lab.max() + 1):
-        comp = lab == k
-        if skeleton_length(comp) >= CRACK_MIN_LENGTH:
-            keep |= comp
+    keep = _long_components(lines, lab, lines, CRACK_MIN_LENGTH)
     length = skeleton_length(keep)
     straight, _ = straightness(keep)
     if keep.any():
