@@ -261,10 +261,10 @@ def _quadrants_rgb(img: np.ndarray) -> list[np.ndarray]:
 
 
 def correlations(fits: dict[str, np.ndarray]) -> dict[str, float]:
-    """Fine-detail correlation of every two fits ("a | b")."""
+    """Fine-detail correlation of every two fits ("a vs b")."""
     names = list(fits)
     return {
-        f"{a} | {b}": J.fine_correlation(fits[a], fits[b])
+        f"{a} vs {b}": J.fine_correlation(fits[a], fits[b])
         for i, a in enumerate(names)
         for b in names[i + 1 :]
     }
@@ -298,7 +298,7 @@ def sheet(path: Path, title: str, rows: dict[str, tuple], labels: tuple[str, str
                 ax.set_title(f"{name}: {label} ({what})", fontsize=7)
                 ax.set_axis_off()
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.25 / (0.6 + 3.2 * len(rows))))
     fig.savefig(path)
 
 
@@ -369,8 +369,9 @@ def markdown(meta: dict, heights: dict, photos: dict, corr: dict, notes: list[st
         parts += [
             "### Photos: the default photo fit (photo.toml) vs Heeger-Bergen (per channel) vs the floor",
             "",
-            "colour: RMS of the colour features' differences (8-bit levels); pyramid and shape on luminance;"
-            " all at the fit's size on quadrants. tilt: the exported normal map (at the photo's size) against"
+            "colour: RMS of the colour features' differences (8-bit levels; NOT held out from photo.toml, whose"
+            " loss fits channel and chroma quantiles: read it as a check, and the pyramid and shape on"
+            " luminance as the held-out scores); all at the fit's size on quadrants. tilt: the exported normal map (at the photo's size) against"
             " the set's own normal map: Wasserstein-1 (degrees) and the ratio of mean tilts (1 = same).",
             "",
             _table(
@@ -402,7 +403,7 @@ def markdown(meta: dict, heights: dict, photos: dict, corr: dict, notes: list[st
                 _table(["set", "shape (fit height vs scan)", "floor"], xrows),
             ]
     if corr:
-        crow = [[k, v] for k, v in corr.items()]
+        crow = [[k.replace(" | ", " vs "), v] for k, v in corr.items()]  # (older JSON used " | ")
         parts += [
             "### Fine-detail correlation between fits (high-pass sigma 2 px, same pixels; 1 = the same pattern)",
             "",
@@ -500,7 +501,15 @@ def main(argv=None) -> int:
     p.add_argument("--no-photos", action="store_true")
     p.add_argument("--no-heights", action="store_true")
     p.add_argument("--timeout", type=float, default=1800.0, help="seconds per command")
+    p.add_argument("--markdown-from", metavar="JSON", help="only re-render heldout.md from a heldout.json (no fits)")
     a = p.parse_args(argv)
+    if a.markdown_from:
+        d = json.loads(Path(a.markdown_from).read_text())
+        text = markdown(d["meta"], d["heights"], d["photos"], d["fine_correlation"], d["notes"])
+        Path(a.out).mkdir(parents=True, exist_ok=True)
+        (Path(a.out) / "heldout.md").write_text(text)
+        print(text)
+        return 0
     for k in ("steps", "size"):
         v = getattr(a, k)
         if v is not None and v < 1:

@@ -79,3 +79,18 @@ def test_tilt_of_flat_and_tilted_normals():
 def test_fine_bands_of_the_scan_itself_are_zero():
     h, _ = _discs()
     assert all(abs(v) < 1e-9 for v in J.fine_band_db(h, h).values())
+
+
+def test_heldout_manifest_records_provenance_and_licence():
+    from benchmarks import heldout
+
+    entries = heldout.manifest()
+    assert len({e["set"] for e in entries if e["kind"] == "height"}) >= 3
+    assert len({e["set"] for e in entries if e["kind"] == "photo"}) >= 3
+    for e in entries:
+        assert e["licence"] == "CC0-1.0"
+        assert e["kind"] in ("height", "normal", "photo")
+        assert len(e["commit"]) == 40 and len(e["sha256"]) == 64
+        assert e["material"] not in ("asphalt_02", "asphalt_04")  # the shipped training references
+        for k in ("source_repo", "path", "author", "pixels", "looks"):
+            assert e[k]
