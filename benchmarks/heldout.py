@@ -302,6 +302,10 @@ def sheet(path: Path, title: str, rows: dict[str, tuple], labels: tuple[str, str
     fig.savefig(path)
 
 
+def _ratio(a, b):
+    return None if a is None or b is None or not b or not np.isfinite(a) or not np.isfinite(b) else a / b
+
+
 def _table(header, rows) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(fmt(v) if not isinstance(v, str) else v for v in r) + " |" for r in rows]
@@ -325,6 +329,7 @@ def markdown(meta: dict, heights: dict, photos: dict, corr: dict, notes: list[st
                 rows.append(
                     [name, {"fit": "fit", "hb": "Heeger-Bergen", "floor": "floor"}[cand]]
                     + [sc.get(k) for k in ("pyramid", "shape", "shape_cc", "shape_ws")]
+                    + [_ratio(sc.get(k), r["floor"].get(k)) for k in ("pyramid", "shape")]
                     + [sc.get(f"band {b}") for b in J.FINE_BANDS]
                     + ([r["fit_s"], r["export_s"]] if cand == "fit" else [None, None])
                 )
@@ -338,7 +343,7 @@ def markdown(meta: dict, heights: dict, photos: dict, corr: dict, notes: list[st
             " Times: wall seconds of the fit and export commands.",
             "",
             _table(
-                ["scan", "candidate", "pyramid", "shape", "shape cc", "shape ws"]
+                ["scan", "candidate", "pyramid", "shape", "shape cc", "shape ws", "pyramid ÷ floor", "shape ÷ floor"]
                 + [f"dB {b}" for b in J.FINE_BANDS]
                 + ["fit s", "export s"],
                 rows,
