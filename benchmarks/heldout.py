@@ -124,7 +124,14 @@ def fit_and_export(args, name: str, config: Path, reference: Path, kind: str, si
     export_s = None
     if args.export_cmd:
         export_s, _ = run_cmd(
-            args.export_cmd, args.timeout, config=config, reference=reference, kind=kind, out=out, extra=extra, size=size
+            args.export_cmd,
+            args.timeout,
+            config=config,
+            reference=reference,
+            kind=kind,
+            out=out,
+            extra=extra,
+            size=size,
         )
     print(f"[heldout]   fit {fit_s:.0f} s, export {export_s or 0:.0f} s", file=sys.stderr)
     return {"dir": out, "fit_s": fit_s, "export_s": export_s, "said": said}
@@ -376,7 +383,8 @@ def markdown(meta: dict, heights: dict, photos: dict, corr: dict, notes: list[st
             "",
             "colour: RMS of the colour features' differences (8-bit levels; NOT held out from photo.toml, whose"
             " loss fits channel and chroma quantiles: read it as a check, and the pyramid and shape on"
-            " luminance as the held-out scores); all at the fit's size on quadrants. tilt: the exported normal map (at the photo's size) against"
+            " luminance as the held-out scores); all at the fit's size on quadrants. tilt: the exported normal map"
+            " (at the photo's size) against"
             " the set's own normal map: Wasserstein-1 (degrees) and the ratio of mean tilts (1 = same).",
             "",
             _table(
@@ -416,7 +424,10 @@ def markdown(meta: dict, heights: dict, photos: dict, corr: dict, notes: list[st
         ]
     if notes:
         parts += ["### Notes", ""] + [f"- {n}" for n in notes] + [""]
-    parts.append("Images: heldout_heights.png, heldout_photos.png (reference | fit | Heeger-Bergen, 512² and 1:1).")
+    if hr or pr:
+        parts.append(
+            "Images: heldout_heights.png, heldout_photos.png (reference | fit | Heeger-Bergen, 512² and crops)."
+        )
     return "\n".join(parts) + "\n"
 
 
@@ -499,7 +510,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, help="fit steps (default: each config's fit.steps)")
     p.add_argument("--size", type=int, help="fitting resolution (default: each config's fit.size)")
     p.add_argument("--fit-cmd", default=FIT_CMD, help=f"fit command template (default: {FIT_CMD!r})")
-    p.add_argument("--export-cmd", default=EXPORT_CMD, help=f"export command template ('' skips; default {EXPORT_CMD!r})")
+    p.add_argument(
+        "--export-cmd", default=EXPORT_CMD, help=f"export command template ('' skips; default {EXPORT_CMD!r})"
+    )
     p.add_argument("--height-config", default=str(HEIGHT_CONFIG))
     p.add_argument("--photo-config", default=str(PHOTO_CONFIG))
     p.add_argument("--only", default="", help="comma-separated set names (e.g. polyhaven_asphalt_01,asphalt_02)")

@@ -51,7 +51,8 @@ Families
       ``PIT_MAX`` (50) px, per 1000 px².
 
     Method **(b)**, watershed / level sets (``skimage.segmentation.watershed``, markers from
-    ``skimage.morphology.h_maxima`` / ``h_minima`` of ``z`` smoothed by 1 px):
+    ``skimage.morphology.h_maxima`` / ``h_minima``; here ``z_c`` is smoothed by a further Gaussian of
+    1 px, so that one stone gives one marker, and ``z_f`` is used as is):
 
     * ``plate_area_ws``: watershed of ``-z_c`` from its h-maxima of height ``H_MARK`` (0.5) inside the
       level set ``z_c > T_LIGHT``; median area of the regions of at least ``MIN_AREA`` px (touching
