@@ -273,6 +273,6 @@ def test_nan_and_missing_file(tmp_path, small_fp):
         F.read_fingerprint(tmp_path / "nope.json")
     with pytest.raises(ValueError):
         F.write_fingerprint(tmp_path / "x.json", _broken(small_fp, lambda fp: fp.update(tile_size_m=float("nan"))))
-    (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00")
-    with pytest.raises(UserError, match="cannot read"):
+    (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00")  # a UTF-16 byte-order mark
+    with pytest.raises(UserError, match="is UTF-16 text"):
         F.read_fingerprint(tmp_path / "bin.json")

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from asphaltfit._src import checkpoint, files, interrupts
+from asphaltfit._src import checkpoint, files, inputs, interrupts
 from asphaltfit._src import config as config_lib
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import make_fit
@@ -134,7 +134,7 @@ def _run_batch_fit(cfg, references, out, steps, size, resume, force, progress, d
     for r in references:
         stats.append(reference_stats(str(r), kind, size, weights_names))
         interrupt.check()  # before the first step: nothing to keep yet
-    digests = [checkpoint.fit_digest(cfg, first.size, str(Path(r).resolve())) for r in references]
+    digests = [checkpoint.fit_digest(cfg, first.size, str(inputs.resolve(r))) for r in references]
     for folder, digest in zip(folders, digests, strict=True):
         checkpoint.check_overwrite(folder / "checkpoint.npz", digest, resume=resume, force=force)
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from asphaltfit._src import config as config_lib
-from asphaltfit._src import files
+from asphaltfit._src import files, inputs
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.fit import FitState
 
@@ -52,10 +52,11 @@ def load_checkpoint(path: Path, template: FitState, digest: str) -> tuple[FitSta
     """The state (shaped and typed as ``template``) and history in ``path``.
 
     Raises:
-      UserError: another fit's checkpoint, or an unreadable one.
+      UserError: another fit's checkpoint, an unreadable one, or one holding NaN or infinite values (a fit
+        never writes those: it stops at the last finite parameters).
     """
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with inputs.open_input(path, what="checkpoint") as f, np.load(f, allow_pickle=False) as z:
             if str(z["digest"]) != digest:
                 raise UserError(
                     str(path), "checkpoint belongs to another config, size or reference; remove it or drop --resume"
@@ -70,6 +71,11 @@ def load_checkpoint(path: Path, template: FitState, digest: str) -> tuple[FitSta
     for a, b in zip(leaves, leaves_t, strict=True):
         if a.shape != np.shape(b):
             raise UserError(str(path), "checkpoint does not match this fit's parameters; remove it or drop --resume")
+    bad = sum(int(np.size(a) - np.count_nonzero(np.isfinite(a))) for a in leaves if np.asarray(a).dtype.kind in "fc")
+    if bad:
+        raise UserError(
+            str(path), f"checkpoint holds {bad} NaN or infinite values (a damaged file); remove it or drop --resume"
+        )
     leaves = [jnp.asarray(a, dtype=jnp.asarray(b).dtype) for a, b in zip(leaves, leaves_t, strict=True)]
     return jax.tree_util.tree_unflatten(treedef, leaves), history
 
@@ -77,7 +83,7 @@ def load_checkpoint(path: Path, template: FitState, digest: str) -> tuple[FitSta
 def read_digest(path: Path) -> str | None:
     """The digest a checkpoint file records, or ``None`` when it cannot be read as one."""
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with inputs.open_input(path, what="checkpoint") as f, np.load(f, allow_pickle=False) as z:
             return str(z["digest"])
     except Exception:  # corrupt, truncated, foreign file
         return None

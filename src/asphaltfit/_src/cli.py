@@ -23,13 +23,14 @@ import errno
 import gc
 import importlib
 import os
+import shlex
 import sys
 import traceback
 import warnings
 from pathlib import Path
 
 from asphaltfit import __version__
-from asphaltfit._src import files, interrupts
+from asphaltfit._src import files, interrupts, limits
 from asphaltfit._src.errors import ConfigErrors, UserError
 from asphaltfit._src.malloc import keep_freed_memory
 from asphaltfit._src.xla_flags import make_reproducible
@@ -159,17 +160,32 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _load_config(path: str, verb: str, flag: str = "CONFIG"):
+    """``config.load_config(path)``; an image in a config's place says where an image goes instead."""
+    from asphaltfit._src.config import ImageNotConfig, load_config
+
+    try:
+        return load_config(path)
+    except ImageNotConfig as e:
+        if flag == "--compare":
+            hint = f"{flag} takes another config, shown as 'before'; a reference image goes to --reference"
+        elif verb == "export":
+            hint = "export writes a config's textures: asphaltfit export CONFIG --out FOLDER"
+        else:
+            hint = f"did you mean: asphaltfit {verb} CONFIG --reference {shlex.quote(path)}"
+        raise UserError(e.where, f"{e.what}; {hint}") from None
+
+
 def _cmd_fit(a, interrupt) -> int:
-    from asphaltfit._src.config import load_config
     from asphaltfit._src.fit_loop import run_fit
     from asphaltfit._src.images import guess_kind
     from asphaltfit._src.references import is_fingerprint
 
-    cfg = load_config(a.config)
+    cfg = _load_config(a.config, "fit")
     if a.steps is not None and a.steps < 1:
         raise UserError("--steps", f"expected a positive integer, got {a.steps}")
-    if a.size is not None and not 16 <= a.size <= 8192:
-        raise UserError("--size", f"expected 16..8192 pixels, got {a.size}")
+    if a.size is not None:
+        limits.check_side(a.size, "--size", lo=16, hi=limits.MAX_FIT_SIDE)
     if a.reference is not None and (Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")):
         return _batch_fit(cfg, a, interrupt)
     if a.reference is not None and not Path(a.reference).exists():
@@ -357,9 +373,14 @@ def _sizes(text: str) -> tuple[int, ...]:
 
 
 def _output_file(path: str, flag: str, what: str) -> None:
-    """Refuses a folder where a file is to be written."""
+    """Refuses a folder, or a loop of symbolic links, where a file is to be written."""
     if Path(path).is_dir():
         raise UserError(path, f"is a folder; {flag} names the {what} to write")
+    try:
+        os.stat(path)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise UserError(path, f"is a loop of symbolic links; {flag} names the {what} to write") from None
 
 
 def _cmd_stats(a, interrupt) -> int:
@@ -409,12 +430,11 @@ def _cmd_stats(a, interrupt) -> int:
 
 
 def _cmd_export(a, interrupt) -> int:
-    from asphaltfit._src.config import load_config
     from asphaltfit._src.export import export_textures
 
-    cfg = load_config(a.config)
-    if a.size is not None and not 4 <= a.size <= 65536:
-        raise UserError("--size", f"expected 4..65536 pixels, got {a.size}")
+    cfg = _load_config(a.config, "export")
+    if a.size is not None:
+        limits.check_side(a.size, "--size", lo=4)
     render_size = None if a.render_size is None else _width_by_height(a.render_size, "--render-size")
     if a.glsl is not None:
         _output_file(a.glsl, "--glsl", "GLSL file")
@@ -448,11 +468,11 @@ def _width_by_height(text: str, flag: str) -> tuple[int, int]:
 
 
 def _cmd_preview(a, interrupt) -> int:
-    from asphaltfit._src.config import load_config
     from asphaltfit._src.preview import write_preview
 
-    cfg = load_config(a.config)
-    compare = load_config(a.compare) if a.compare else None
+    limits.check_side(a.size, "--size", lo=16)  # before reading anything
+    cfg = _load_config(a.config, "preview")
+    compare = _load_config(a.compare, "preview", "--compare") if a.compare else None
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
     if a.history is not None and not Path(a.history).exists():

@@ -77,13 +77,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import errno
 import os
 import tomllib
 from pathlib import Path
 
 import tomli_w
 
-from asphaltfit._src import validate
+from asphaltfit._src import inputs, limits, validate
 from asphaltfit._src.bases import BASES
 from asphaltfit._src.errors import ConfigErrors, Problem, UserError
 from asphaltfit._src.height import BLENDS, HeightSpec, Octave, height_spec, whole_cells
@@ -92,7 +93,7 @@ from asphaltfit._src.photo import Photo, photo_table, read_photo
 from asphaltfit._src.scene import Scene, default_scene, read_scene, scene_table
 from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
 
-__all__ = ["Config", "FitConfig", "Target", "config_document", "dump_config", "load_config", "parse_config"]
+__all__ = ["Config", "FitConfig", "ImageNotConfig", "Target", "config_document", "dump_config", "load_config", "parse_config"]
 
 VARIANTS = ("glm", "fixed")
 OCTAVE_KINDS = tuple(BASES)
@@ -103,6 +104,8 @@ PHOTO_FREE = ("light_direction", "ambient", "diffuse", "specular", "shininess", 
 FREE = ("amplitudes", "tone", "frequencies", "z", "depth", "shape", *PHOTO_FREE)
 KINDS = ("height", "normal", "photo")
 REALIZATIONS = ("fixed", "several", "random")
+#: ``jax.random.PRNGKey`` keeps 32 bits of a seed: a larger one would silently be another seed.
+SEED_MAX = 2**32 - 1
 
 TOP_KEYS = ("base", "name", "texture", "octaves", "tone", "normal", "scene", "photo", "fit")
 TEXTURE_KEYS = ("size", "variant", "supersample")
@@ -218,18 +221,42 @@ class Config:
 # --- reading --------------------------------------------------------------------------------------------
 
 
+#: The largest config file read (the shipped ones are under 4 KiB).
+CONFIG_LIMIT = 4 << 20
+#: How deeply tables and arrays may nest in a config (a config's deepest is 4: ``fit.targets[0].weights``).
+MAX_DEPTH = 32
+
+
+class ImageNotConfig(UserError):
+    """An image was given where a config was expected (the CLI adds which option takes it)."""
+
+
+def _depth(doc) -> int:
+    """How deeply ``doc``'s tables and arrays nest (counted without recursion)."""
+    deepest, stack = 0, [(doc, 1)]
+    while stack:
+        value, depth = stack.pop()
+        deepest = max(deepest, depth)
+        if depth <= MAX_DEPTH:
+            children = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+            stack.extend((v, depth + 1) for v in children if isinstance(v, dict | list))
+    return deepest
+
+
 def _read_toml(path: Path) -> dict:
+    data = inputs.read_bytes(path, what="config file", limit=CONFIG_LIMIT)
+    if inputs.looks_like_image(path, data):
+        raise ImageNotConfig(str(path), "is an image, not a config (a TOML file)")
+    text = inputs.decode_text(path, data, what="config file")
     try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise UserError(str(path), "config file not found") from None
-    except IsADirectoryError:
-        raise UserError(str(path), "is a folder, not a config file") from None
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise UserError(str(path), f"not valid TOML: {e}") from None
-    except OSError as e:
-        raise UserError(str(path), f"cannot read: {e.strerror}") from None
+    except RecursionError:
+        raise UserError(str(path), f"not a config: tables or arrays nested more than {MAX_DEPTH} deep") from None
+    if _depth(doc) > MAX_DEPTH:
+        raise UserError(str(path), f"not a config: tables or arrays nested more than {MAX_DEPTH} deep")
+    return doc
 
 
 def _merge(base: dict, over: dict, problems: list[Problem], at: str = "") -> dict:
@@ -278,7 +305,7 @@ def _absolutize(doc: dict, folder: Path) -> dict:
     targets = fit.get("targets") if isinstance(fit, dict) else None
     for t in targets if isinstance(targets, list) else []:
         if isinstance(t, dict) and isinstance(t.get("reference"), str) and t["reference"]:
-            t["reference"] = str((folder / t["reference"]).resolve())
+            t["reference"] = str(inputs.resolve(folder / t["reference"]))
     return doc
 
 
@@ -287,20 +314,29 @@ def _base_problem(path: Path, base, why: str, expected: str) -> ConfigErrors:
     return ConfigErrors(str(path), [Problem(key="base", what=what, expected=expected)])
 
 
+def _loops(path: Path) -> bool:
+    try:
+        os.stat(path)
+    except OSError as e:
+        return e.errno == errno.ELOOP
+    return False
+
+
 def _resolve_base(doc: dict, path: Path, chain: tuple[Path, ...] = ()) -> dict:
     """``doc`` merged over its ``base`` (recursively); ``base`` is relative to ``path``'s folder."""
     if "base" not in doc:
         return doc
     base = doc["base"]
-    here = path.resolve()
+    here = inputs.resolve(path)
     if not isinstance(base, str) or not base:
         raise _base_problem(path, base, "", "the path of a config file, relative to this one")
-    base_path = (here.parent / base).resolve()
+    base_path = inputs.resolve(here.parent / base)
     if base_path == here or base_path in chain:
         cycle = " -> ".join(p.name for p in (*chain, here, base_path))
         raise _base_problem(path, base, f"a cycle: {cycle}", "a base that does not include this file again")
     if not base_path.is_file():
-        raise _base_problem(path, base, f"{base_path} is not a file", "the path of a config file, relative to this one")
+        why = f"{base_path} is a loop of symbolic links" if _loops(base_path) else f"{base_path} is not a file"
+        raise _base_problem(path, base, why, "the path of a config file, relative to this one")
     parent = _resolve_base(_read_toml(base_path), base_path, chain + (here,))
     # relative paths in the base are relative to the base file: make them absolute before merging
     parent = _absolutize(parent, base_path.parent)
@@ -346,7 +382,7 @@ def parse_config(doc: dict, *, path: str | os.PathLike = "<config>", checker: va
     texture = c.table(doc, "texture", "") or {}
     c.keys(texture, TEXTURE_KEYS, "texture")
     problems_before = len(c.problems)
-    size = c.value(texture, "size", "texture", validate.integer(lo=4, hi=65536), default=512)
+    size = c.value(texture, "size", "texture", validate.integer(lo=4, hi=limits.MAX_SIDE), default=512)
     size_ok = len(c.problems) == problems_before
     variant = c.value(texture, "variant", "texture", validate.one_of(VARIANTS), default="glm")
     supersample = c.value(texture, "supersample", "texture", validate.integer(lo=1, hi=8), default=1)
@@ -453,8 +489,8 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> tuple[lis
         frequency = c.value(o, "frequency", where, validate.number(lo=0, hi=64, lo_open=True), default=0.01)
         frequency_ok = len(c.problems) == start
         amplitude = c.value(o, "amplitude", where, validate.number(lo=0), default=1.0)
-        z = c.value(o, "z", where, validate.number(), default=0.0)
-        offset = c.value(o, "offset", where, validate.vector(2), default=(0.0, 0.0))
+        z = c.value(o, "z", where, validate.number(lattice=True), default=0.0)
+        offset = c.value(o, "offset", where, validate.vector(2, lattice=True), default=(0.0, 0.0))
         periodic = c.value(o, "periodic", where, validate.boolean, default=False)
         d = _DEFAULT_OCTAVE
         shape = {
@@ -522,7 +558,7 @@ def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave])
     d = FitConfig()
     values = dict(
         steps=c.value(fit, "steps", w, validate.integer(lo=1, hi=10_000_000), default=d.steps),
-        size=c.value(fit, "size", w, validate.integer(lo=16, hi=8192), default=d.size),
+        size=c.value(fit, "size", w, validate.integer(lo=16, hi=limits.MAX_FIT_SIDE), default=d.size),
         optimizer=c.value(fit, "optimizer", w, validate.one_of(OPTIMIZERS), default=d.optimizer),
         learning_rate=c.value(
             fit, "learning_rate", w, validate.number(lo=0, hi=1e3, lo_open=True), default=d.learning_rate
@@ -531,7 +567,7 @@ def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave])
         free=c.value(fit, "free", w, validate.names(FREE, noun="parameter"), default=d.free),
         realization=c.value(fit, "realization", w, validate.one_of(REALIZATIONS), default=d.realization),
         realizations=c.value(fit, "realizations", w, validate.integer(lo=1, hi=64), default=d.realizations),
-        seed=c.value(fit, "seed", w, validate.integer(lo=0), default=d.seed),
+        seed=c.value(fit, "seed", w, validate.integer(lo=0, hi=SEED_MAX), default=d.seed),
         checkpoint_seconds=c.value(
             fit, "checkpoint_seconds", w, validate.number(lo=0, lo_open=True), default=d.checkpoint_seconds
         ),
@@ -547,7 +583,7 @@ def _read_fit(c: validate.Checker, fit: dict, path: Path, octaves: list[Octave])
             default=validate.REQUIRED,
         )
         if reference is not None and not os.path.isabs(reference):
-            reference = str((path.parent / reference).resolve())
+            reference = str(inputs.resolve(path.parent / reference))
         kind = c.value(t, "kind", where, validate.one_of(KINDS), default="height")
         targets.append(Target(reference=reference or "", kind=kind, weights=_read_weights(c, t, where, kind)))
 
@@ -618,7 +654,7 @@ def config_document(cfg: Config, *, relative_to: str | os.PathLike | None = None
     Example:
       >>> text = dump_config(config_document(cfg, relative_to="out/fit"))   # out/fit/fitted.toml
     """
-    folder = None if relative_to is None else Path(relative_to).resolve()
+    folder = None if relative_to is None else inputs.resolve(relative_to)
     doc: dict = {}
     if cfg.name:
         doc["name"] = cfg.name

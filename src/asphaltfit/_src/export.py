@@ -65,7 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import files, program_cache
+from asphaltfit._src import files, limits, program_cache
 from asphaltfit._src.blender_script import blender_script
 from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.config import Config, config_document, dump_config
@@ -202,13 +202,13 @@ def _write_png(path: Path, array: np.ndarray, mode: str) -> None:
     dtype, pixel = _PNG_MODES[mode]
     if array.dtype != dtype or array.ndim != 2 + len(pixel) or array.shape[2:] != pixel:
         raise ValueError(f"_write_png: expected an array for mode {mode}, got {array.dtype} {array.shape}")
-    with open(path, "wb") as f:
+    with files.naming(path), open(path, "wb") as f:
         write_png(f, array, level=_PNG_LEVEL)
         files.sync(f)
 
 
 def _write_text(path: Path, text: str) -> None:
-    with open(path, "w", encoding="utf-8") as f:
+    with files.naming(path), open(path, "w", encoding="utf-8") as f:
         f.write(text)
         files.sync(f)
 
@@ -292,8 +292,7 @@ def export_textures(
       height_bits=16)
     """
     size = int(cfg.size if size is None else size)
-    if not 4 <= size <= 65536:
-        raise UserError("--size", f"expected a size in pixels from 4 to 65536, got {size}")
+    limits.check_side(size, "--size", lo=4)
     if height_bits not in (8, 16):
         raise UserError("--height-bits", f"expected 8 or 16, got {height_bits!r}")
     if normal_convention not in ("opengl", "directx"):
@@ -307,9 +306,7 @@ def export_textures(
         )
     written = cfg  # asphaltfit.toml keeps the scene's own size: the render size is an export option
     if render_size is not None:
-        width, height = (int(v) for v in render_size)
-        if not (1 <= width <= 16384 and 1 <= height <= 16384):
-            raise UserError("--render-size", f"expected WxH with each side 1..16384 pixels, got {width}x{height}")
+        width, height = limits.check_width_by_height(*render_size, "--render-size")
         cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, width=width, height=height))
     out = Path(out_dir)
     try:
@@ -340,9 +337,11 @@ def export_textures(
     check_aliasing(cfg.spec, [o.frequency for o in cfg.octaves], size)
     show = bool(progress)
     bar = Progress(2 * n_tiles + n_bands + n_tiles + 1, f"export {size}x{size}", enabled=show, interrupt=interrupt)
+    targets: dict[str, str] = {}  # each temporary's target, for naming it in an error
     try:
         with contextlib.ExitStack() as stack:
             tmp = {k: stack.enter_context(files.atomic_path(p)) for k, p in paths.items()}
+            targets.update({str(t): str(paths[k]) for k, t in tmp.items()})
             # entered after the temporary files: on any exit it waits for the write in progress first
             writer = stack.enter_context(ThreadPoolExecutor(max_workers=1, thread_name_prefix="asphaltfit-png"))
             writes = []
@@ -395,7 +394,7 @@ def export_textures(
             # leaving the stack renames every temporary file onto its name (or removes them all on
             # error)
     except OSError as e:
-        where = e.filename if e.filename is not None else out
+        where = targets.get(str(e.filename), e.filename) if e.filename is not None else out
         raise UserError(str(where), f"cannot write the export ({e.strerror or e})") from None
     finally:
         bar.close()

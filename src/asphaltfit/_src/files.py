@@ -3,7 +3,9 @@
 A crash or Ctrl-C mid-write leaves either the old file or the new one, never a partial file.
 
 Temporaries are named ``.<name>.<pid>-<random>.tmp`` (``TEMP_PATTERN``): hidden, beside their target,
-and carrying the id of the process writing them. A process killed with SIGKILL cannot remove its
+and carrying the id of the process writing them; a target name longer than ``TEMP_NAME_KEEP`` bytes is
+replaced there by 16 hex digits of its SHA-256, so that the temporary of any name the file system allows
+(255 bytes) is a legal name too. A process killed with SIGKILL cannot remove its
 temporaries; the next write to that folder does (``sweep_stale``: ours, whose process is gone).
 
 ``output_folder(path)`` holds an exclusive lock on an output folder (``fcntl.flock`` on
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import io
 import os
 import re
@@ -29,11 +32,21 @@ try:
 except ImportError:  # not POSIX: no folder lock
     fcntl = None
 
-__all__ = ["atomic_path", "output_folder", "save_image", "sweep_stale", "sync", "write_bytes", "write_text"]
+__all__ = ["atomic_path", "naming", "output_folder", "save_image", "sweep_stale", "sync", "write_bytes", "write_text"]
 
 #: Our temporaries: ``.<target name>.<pid>-<8 hex digits>.tmp``.
 TEMP_PATTERN = re.compile(r"^\..+\.(?P<pid>[0-9]+)-[0-9a-f]{8}\.tmp$")
 LOCK_NAME = ".asphaltfit.lock"
+#: Target names up to this many bytes appear whole in their temporary's name; longer ones by their hash.
+TEMP_NAME_KEEP = 64
+
+
+def _temp_name(name: str) -> str:
+    """``.<name>.<pid>-<8 random hex digits>.tmp``, ``name`` hashed when longer than ``TEMP_NAME_KEEP`` bytes."""
+    encoded = os.fsencode(name)
+    if len(encoded) > TEMP_NAME_KEEP:
+        name = hashlib.sha256(encoded).hexdigest()[:16]
+    return f".{name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
 
 
 def _alive(pid: int) -> bool:
@@ -78,7 +91,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale(path.parent)
     while True:
-        tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+        tmp = path.parent / _temp_name(path.name)
         try:
             os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the umask applies
             break
@@ -92,6 +105,18 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
+@contextlib.contextmanager
+def naming(path: str | os.PathLike) -> Iterator[None]:
+    """Gives ``path`` as the file name of an ``OSError`` raised in the block that names none (a write's
+    ``ENOSPC``, an ``fsync``'s ``EINVAL``), so that its one-line message says which file failed."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is None:
+            e.filename = str(path)
+        raise
+
+
 def sync(f) -> None:
     """Flushes an open file and fsyncs it: call before its ``atomic_path`` is renamed."""
     f.flush()
@@ -100,7 +125,7 @@ def sync(f) -> None:
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Writes ``data`` to ``path`` atomically (fsync before the rename)."""
-    with atomic_path(path) as tmp:
+    with atomic_path(path) as tmp, naming(path):
         with open(tmp, "wb") as f:
             f.write(data)
             sync(f)

@@ -59,6 +59,7 @@ import jax
 import numpy as np
 from PIL import Image
 
+from asphaltfit._src import inputs
 from asphaltfit._src import stats as stats_lib
 from asphaltfit._src.color import luminance, srgb_decode, srgb_encode
 from asphaltfit._src.errors import UserError
@@ -75,6 +76,8 @@ _REQUIRED = ("format", "version", "kind", "image_size", "stats", *_TEXT_FIELDS)
 _OPTIONAL = ("tile_size_m", "window", "thumbnail", "image")
 _CONVENTIONS = ("opengl", "directx")
 THUMBNAIL_SIZE = 128
+#: The largest fingerprint file read (a fingerprint with a thumbnail and three sizes is about 100 KiB).
+FINGERPRINT_LIMIT = 64 << 20
 #: The sizes ``asphaltfit stats`` measures by default (those the image holds: :func:`default_sizes`).
 DEFAULT_SIZES = (256, 512, 1024)
 # A thumbnail is a preview picture: refuse to decode anything larger than a 1024-pixel scan.
@@ -170,9 +173,13 @@ def _image_problems(entry: Any, kind: str) -> list[str]:
 
 
 def file_sha256(path: str | os.PathLike) -> str:
-    """The SHA-256 of a file's bytes, as 64 lowercase hex digits (what a fingerprint's ``image`` records)."""
+    """The SHA-256 of a file's bytes, as 64 lowercase hex digits (what a fingerprint's ``image`` records).
+
+    Raises:
+      UserError: ``path`` is not a regular file that can be read (``inputs.open_input``).
+    """
     digest = hashlib.sha256()
-    with open(path, "rb") as f:
+    with inputs.open_input(path, what="scan") as f:  # a regular file: /dev/zero would hash forever
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
@@ -247,7 +254,7 @@ def _photo_linear_rgb(path: str | os.PathLike, shape: tuple[int, ...]) -> np.nda
     """The linear RGB of a colour photo file (sRGB-decoded), or None for a grey, 16-bit, float or
     ``.npy`` file (whose thumbnail is then grey)."""
     try:
-        with Image.open(path) as im:
+        with inputs.open_input(path, what="image file") as f, Image.open(f) as im:
             if im.mode not in ("RGB", "RGBA", "RGBX", "P", "CMYK", "YCbCr", "LAB", "HSV"):
                 return None
             coded = np.asarray(im.convert("RGB"), dtype=np.float64) / 255
@@ -285,21 +292,18 @@ def read_fingerprint(
         malformed file, one holding NaN/Infinity, or one whose thumbnail is not valid base64 PNG.
     """
     where = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserError(where, "fingerprint file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(where, f"cannot read the fingerprint ({type(e).__name__}: {e})") from None
+    text = inputs.read_text(path, what="fingerprint file", limit=FINGERPRINT_LIMIT)
     try:
         fp = json.loads(text, parse_constant=_reject_constant)
     except ValueError as e:  # json.JSONDecodeError is a ValueError; so is our NaN rejection
         raise UserError(where, f"not valid fingerprint JSON ({str(e).splitlines()[0]})") from None
+    except RecursionError:
+        raise UserError(where, "not a fingerprint: JSON arrays or objects nested too deeply") from None
     problems = _problems(fp, names, sizes)
     if problems:
         raise UserError(where, "; ".join(problems))
     if "image" in fp:  # in memory: absolute (module docstring)
-        fp["image"]["path"] = str((Path(path).parent / fp["image"]["path"]).resolve())
+        fp["image"]["path"] = str(inputs.resolve(Path(path).parent / fp["image"]["path"]))
     return fp
 
 
@@ -315,11 +319,11 @@ def write_fingerprint(path: str | os.PathLike, fp: Mapping) -> None:
     if problems:
         raise ValueError("write_fingerprint: " + "; ".join(problems))
     if "image" in fp:  # in the file: relative to its folder (module docstring)
-        folder = Path(path).resolve().parent
+        folder = inputs.resolve(path).parent
         try:
-            fp["image"]["path"] = os.path.relpath(Path(fp["image"]["path"]).resolve(), folder)
+            fp["image"]["path"] = os.path.relpath(inputs.resolve(fp["image"]["path"]), folder)
         except ValueError:  # another drive (Windows): no relative path
-            fp["image"]["path"] = str(Path(fp["image"]["path"]).resolve())
+            fp["image"]["path"] = str(inputs.resolve(fp["image"]["path"]))
     text = json.dumps(fp, indent=2, allow_nan=False)
     # Keep each list of numbers on one line: a few hundred short lines instead of thousands.
     text = re.sub(
@@ -393,7 +397,7 @@ def fingerprint_from_image(
         bar.advance()
         fp = _fingerprint(path, pixels, kind, sizes, provenance, thumbnail, bar)
     if image:
-        fp["image"] = {"path": str(Path(path).resolve()), "sha256": file_sha256(path)}
+        fp["image"] = {"path": str(inputs.resolve(path)), "sha256": file_sha256(path)}
         if kind == "normal":
             fp["image"]["convention"] = convention
     return fp

@@ -63,7 +63,7 @@ import numpy as np
 import optax
 
 from asphaltfit._src import config as config_lib
-from asphaltfit._src import tone
+from asphaltfit._src import inputs, tone
 from asphaltfit._src.errors import UserError
 from asphaltfit._src.height import HeightParams, check_aliasing, combine_jit, height_params, noise_basis
 from asphaltfit._src.numerics import host_array
@@ -139,10 +139,10 @@ def fit_targets(
     targets = list(fc.targets)
     if reference is not None:
         if not targets:
-            targets = [config_lib.Target(str(Path(reference).resolve()), kind or "height", ())]
+            targets = [config_lib.Target(str(inputs.resolve(reference)), kind or "height", ())]
         kind = kind or fingerprint_kind(reference, targets[0].kind)
         weights = targets[0].weights if kind == targets[0].kind else ()  # another kind: its default weights
-        targets[0] = config_lib.Target(str(Path(reference).resolve()), kind, weights)
+        targets[0] = config_lib.Target(str(inputs.resolve(reference)), kind, weights)
     if not targets:
         raise UserError(cfg.path, "fit: no [[fit.targets]] and no --reference: nothing to compare with")
     return [

@@ -26,7 +26,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from asphaltfit._src import checkpoint, files, interrupts
+from asphaltfit._src import checkpoint, files, inputs, interrupts
 from asphaltfit._src import config as config_lib
 from asphaltfit._src.color import srgb_encode_u8
 from asphaltfit._src.errors import UserError
@@ -56,7 +56,7 @@ def replacement_target(cfg: config_lib.Config, reference, kind: str) -> config_l
     return (
         fit_targets(cfg, str(reference))[0]
         if cfg.fit.targets
-        else config_lib.Target(str(Path(reference).resolve()), kind, tuple((n, 1.0) for n in DEFAULT_STATS[kind]))
+        else config_lib.Target(str(inputs.resolve(reference)), kind, tuple((n, 1.0) for n in DEFAULT_STATS[kind]))
     )
 
 

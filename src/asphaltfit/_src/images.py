@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from asphaltfit._src import inputs
 from asphaltfit._src.color import luminance, srgb_decode
 from asphaltfit._src.errors import UserError
 
@@ -52,10 +53,10 @@ _NPY_MAGIC = b"\x93NUMPY"
 
 
 # ----------------------------------------------------------------------------------------- decoding
-def _decode_npy(path: Path) -> tuple[np.ndarray, bool]:
-    """(array float64, coded) from a ``.npy`` file; coded is True for uint8/uint16 arrays."""
+def _decode_npy(f, path: Path) -> tuple[np.ndarray, bool]:
+    """(array float64, coded) from a ``.npy`` file open as ``f``; coded is True for uint8/uint16 arrays."""
     try:
-        array = np.load(path, allow_pickle=False)
+        array = np.load(f, allow_pickle=False)
     except Exception as e:  # noqa: BLE001 - any decoder failure is the file's fault
         raise UserError(str(path), f"not a readable .npy array ({_reason(e)})") from None
     if not isinstance(array, np.ndarray):
@@ -69,10 +70,10 @@ def _decode_npy(path: Path) -> tuple[np.ndarray, bool]:
     raise UserError(str(path), f".npy dtype {array.dtype} is not supported; use float, uint8 or uint16")
 
 
-def _decode_pillow(path: Path) -> tuple[np.ndarray, bool]:
-    """(array float64, coded) from any file Pillow reads, fully decoded (catches truncation)."""
+def _decode_pillow(f, path: Path) -> tuple[np.ndarray, bool]:
+    """(array float64, coded) from any file Pillow reads (open as ``f``), fully decoded (catches truncation)."""
     try:
-        with Image.open(path) as im:
+        with Image.open(f) as im:
             im.load()
             return _pillow_to_array(path, im)
     except UserError:
@@ -121,19 +122,15 @@ def _reason(e: BaseException) -> str:
 def _read_array(path: Path) -> tuple[np.ndarray, bool]:
     """(float64 [H, W] or [H, W, 3] as stored, coded) of an image file; UserError for any problem."""
     where = str(path)
-    try:
-        if not path.exists():
-            raise UserError(where, "file not found")
-        if path.is_dir():
-            raise UserError(where, "is a folder, not an image file")
-        size = path.stat().st_size
-        with open(path, "rb") as f:
+    with inputs.open_input(path, what="image file") as f:  # a regular file (a FIFO or /dev/zero is refused)
+        if os.fstat(f.fileno()).st_size == 0:
+            raise UserError(where, "file is empty (0 bytes)")
+        try:
             head = f.read(len(_NPY_MAGIC))
-    except OSError as e:
-        raise UserError(where, f"cannot open ({_reason(e)})") from None
-    if size == 0:
-        raise UserError(where, "file is empty (0 bytes)")
-    array, coded = _decode_npy(path) if head == _NPY_MAGIC else _decode_pillow(path)
+            f.seek(0)
+        except OSError as e:
+            raise UserError(where, f"cannot read ({_reason(e)})") from None
+        array, coded = _decode_npy(f, path) if head == _NPY_MAGIC else _decode_pillow(f, path)
 
     if array.ndim == 3 and array.shape[-1] == 1:
         array = array[..., 0]

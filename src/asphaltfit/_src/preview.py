@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from asphaltfit._src import files
+from asphaltfit._src import files, inputs, limits
 from asphaltfit._src.color import srgb_encode
 from asphaltfit._src.config import Config
 from asphaltfit._src.errors import UserError
@@ -79,6 +79,8 @@ _DENSITY = {
     "normal": (None, "tilt_quantiles", "share of pixels per tilt bin"),
 }
 _DENSITY_BINS = 256
+#: The largest fit history read (a million-step fit's history.csv is about 100 MiB).
+HISTORY_LIMIT = 1 << 30
 _ROW_STYLE = {
     "reference": ("black", "-"),
     "before": ("tab:orange", "--"),
@@ -149,7 +151,7 @@ def _reference_kind(cfg: Config, path: Path, kind: str | None) -> str:
         return kind
     if cfg.fit is not None:
         for t in cfg.fit.targets:
-            if Path(t.reference).resolve() == path.resolve():
+            if inputs.resolve(t.reference) == inputs.resolve(path):
                 return t.kind
     return "height"
 
@@ -229,11 +231,9 @@ def _densities(rows: dict[str, dict], kind: str) -> tuple[np.ndarray, dict[str, 
 
 
 def _read_history(path: Path) -> dict[str, np.ndarray]:
+    data = inputs.read_bytes(path, what="fit history", limit=HISTORY_LIMIT)
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as e:
-        raise UserError(str(path), f"cannot read the fit history ({e.strerror})") from None
+        rows = list(csv.DictReader(io.StringIO(data.decode("utf-8"), newline="")))
     except (UnicodeDecodeError, csv.Error):  # an image or other binary file
         raise UserError(str(path), "not a fit history: expected a CSV with columns step, loss, ..., seconds") from None
     if not rows or "step" not in rows[0] or "loss" not in rows[0]:
@@ -297,9 +297,7 @@ def preview_figure(
       ...                      reference="references/asphalt_02_height.json",
       history="out/demo/history.csv")
     """
-    size = int(size)
-    if size < 16:
-        raise UserError("--size", f"a preview needs at least 16 pixels per side, got {size}")
+    size = limits.check_side(size, "--size", lo=16)
     hist = _read_history(Path(history)) if history is not None else None  # a bad file: before any work
     with Progress(3, "preview", enabled=progress) as bar:
         kind, rows = _rows(cfg, reference, compare, size, reference_kind, bar)

@@ -191,8 +191,8 @@ def _scan(fp: dict) -> tuple[Path | None, str]:
     path = Path(entry["path"])
     try:
         digest = fp_lib.file_sha256(path)
-    except OSError:
-        return None, f"its scan {path} is not at hand"
+    except UserError as e:  # missing, or not a regular file (a planted /dev/zero is not hashed)
+        return None, f"its scan {path} is not at hand ({e.what})"
     if digest != entry["sha256"]:
         return None, f"its scan {path} has changed since (SHA-256 differs)"
     return path, ""

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src import program_cache, shading, validate
+from asphaltfit._src import limits, program_cache, shading, validate
 from asphaltfit._src.normals import safe_normalize
 from asphaltfit._src.numerics import materialized, sum_last
 
@@ -67,6 +67,8 @@ camera's position, look-at and field of view and the scene's width and height ar
 # road: beyond it the hit distance exceeds about 1e6 camera heights and float32 UVs lose all
 # precision.
 _HORIZON_EPS = 1e-6
+#: A cap on ``mip_levels`` above any pyramid's depth (a ``limits.MAX_SIDE`` texture has 15 levels).
+MAX_MIP_LEVELS = 32
 
 
 def _tupled(x):
@@ -514,9 +516,9 @@ _LIGHT_KEYS = tuple(f.name for f in dataclasses.fields(Light))
 # The check of each key (the defaults are the dataclasses' own).
 _SCENE_CHECKS = {
     "effects": validate.names(EFFECTS, noun="effect"),
-    "width": validate.integer(lo=1),
-    "height": validate.integer(lo=1),
-    "mip_levels": validate.integer(lo=1),
+    "width": validate.integer(lo=1, hi=limits.MAX_SIDE),
+    "height": validate.integer(lo=1, hi=limits.MAX_SIDE),
+    "mip_levels": validate.integer(lo=1, hi=MAX_MIP_LEVELS),
     "repeat": validate.number(lo=0, lo_open=True),
     "ambient": validate.number(lo=0),
     "base_color": validate.vector(3, nonnegative=True),

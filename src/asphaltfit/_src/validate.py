@@ -14,6 +14,17 @@ the next problem. Every problem reads ``<dotted.key>: <what was wrong>; expected
 values are shown as TOML (``"big"``, ``true``, ``[1, 2]``), and a hint after "try" is a line of valid TOML
 for the key's table (``frequency = 0.009765625``, never ``5/512``), e.g. the closest allowed key with the
 value that was given, or the closest allowed choice.
+
+Numbers are computed in float32, so every number a check accepts (:func:`number`, :func:`vector`) is one that
+float32 holds for what it means, whatever the key's own bounds (:func:`float32_number`, the one place this is
+decided): a magnitude (an amplitude, a depth, a colour, a weight, a light direction) at most
+:data:`MAGNITUDE` = 1e6 in absolute value, so that the products and squares a render or a fit's loss and
+its gradients form of a few of them stay finite in float32 (largest 3.4e38); a position on the noise lattice
+(``z``, ``offset``: ``lattice=True``) at most :data:`LATTICE` = 4096, where float32 still resolves 1/2048
+of a cell; and a non-zero number below float32's smallest normal :data:`FLOAT32_TINY` (1.2e-38; XLA flushes
+smaller ones to zero) counts as the zero it becomes, so ``[1e-320, 0, 0]`` is "all 0" and ``repeat =
+1e-320`` is not "> 0". A number outside the float32 range is reported with that reason. Integers are always
+bounded (:func:`integer` takes ``hi``).
 """
 
 from __future__ import annotations
@@ -31,16 +42,21 @@ from asphaltfit._src.errors import ConfigErrors, Problem
 from asphaltfit._src.safe_text import has_control
 
 __all__ = [
+    "FLOAT32_TINY",
+    "LATTICE",
+    "MAGNITUDE",
     "REQUIRED",
     "Check",
     "Checker",
     "Invalid",
     "boolean",
     "closest",
+    "float32_number",
     "integer",
     "names",
     "number",
     "one_of",
+    "short_number",
     "show",
     "text",
     "toml_key",
@@ -132,12 +148,61 @@ def _join(at: str, key: str) -> str:
 # --- checks ---------------------------------------------------------------------------------------------
 
 
+#: The largest absolute value of a magnitude (module docstring): 1e6 squared times a few more stays far
+#: below float32's largest number, 3.4028235e38.
+MAGNITUDE = 1e6
+#: The largest absolute value of a position on the noise lattice: float32's spacing at 4096 is 2**-11.
+LATTICE = 4096.0
+#: float32's smallest normal number, 2**-126: a non-zero number below it is flushed to zero.
+FLOAT32_TINY = 2.0**-126
+
+
 def _is_number(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    """A finite int or float (not a boolean); an integer beyond float64 is a number, and infinite."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return False
+    return isinstance(x, int) or math.isfinite(x)
+
+
+def float32_number(x: Any, *, lattice: bool = False) -> float:
+    """``x`` as the float the texture computes with: a finite number within :data:`MAGNITUDE` (within
+    :data:`LATTICE` when ``lattice``), a non-zero one below :data:`FLOAT32_TINY` flushed to 0.0 (module
+    docstring).
+
+    Raises:
+      Invalid: ``x`` is not a finite number (no reason given: the check's ``expected`` says it), or it is
+        beyond the float32 range (the reason, for the check to add to its ``expected``).
+    """
+    if not _is_number(x):
+        raise Invalid()
+    limit = LATTICE if lattice else MAGNITUDE
+    value = float(x) if abs(x) <= 1e300 else math.inf  # an integer beyond float64 would overflow
+    if abs(value) > limit:
+        what = "a position on the noise lattice" if lattice else "a magnitude"
+        raise Invalid(f"at most {short_number(limit)} in absolute value ({what} computed in float32)")
+    return 0.0 if abs(value) < FLOAT32_TINY else value
+
+
+def _float32(x: Any, lattice: bool, expected: str) -> float:
+    """:func:`float32_number`, its float32 reason (if any) appended to ``expected``."""
+    try:
+        return float32_number(x, lattice=lattice)
+    except Invalid as bad:
+        raise Invalid(f"{expected}, {bad.expected}" if bad.expected else "") from None
 
 
 def _num(x: float) -> str:
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
+
+
+def short_number(x: float) -> str:
+    """``x`` for a message, a power of ten as such: ``4096``, ``1e6``, ``1.2e-38``."""
+    if 1e-4 <= abs(x) < 1e5 or x == 0:
+        return _num(x)
+    return f"{x:.2g}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
+
+
+_FLUSHED = f"in float32 (where a number below {short_number(FLOAT32_TINY)} in absolute value is 0)"
 
 
 def _bounds(lo, hi, lo_open, hi_open) -> str:
@@ -156,21 +221,24 @@ def _within(x, lo, hi, lo_open, hi_open) -> bool:
     return hi is None or (x < hi if hi_open else x <= hi)
 
 
-def number(*, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False) -> Check:
-    """A finite number (an integer is accepted) within the bounds; returns a ``float``."""
+def number(*, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False, lattice: bool = False) -> Check:
+    """A finite number (an integer is accepted) within the bounds and the float32 range (module docstring;
+    ``lattice``: a position on the noise lattice); returns a ``float``."""
     bounds = _bounds(lo, hi, lo_open, hi_open)
     expected = "a number" + bounds if bounds else "a finite number"
 
     def convert(x):
-        if not _is_number(x) or not _within(x, lo, hi, lo_open, hi_open):
-            raise Invalid()
-        return float(x)
+        value = _float32(x, lattice, expected)
+        if not _within(value, lo, hi, lo_open, hi_open):
+            raise Invalid(f"{expected} {_FLUSHED}" if value != x else "")
+        return value
 
     return Check(expected, convert)
 
 
-def integer(*, lo: int, hi: int | None = None) -> Check:
-    """An integer (not a float, not a boolean) in ``[lo, hi]``; returns an ``int``."""
+def integer(*, lo: int, hi: int) -> Check:
+    """An integer (not a float, not a boolean) in ``[lo, hi]``; returns an ``int``. Both bounds are required:
+    an integer goes into sizes, counts or a seed, none of which is unbounded."""
 
     def convert(x):
         if isinstance(x, bool) or not isinstance(x, int) or not _within(x, lo, hi, False, False):
@@ -219,16 +287,18 @@ def names(choices: Sequence[str], *, noun: str) -> Check:
     return Check(expected, convert)
 
 
-def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False) -> Check:
-    """A list of ``n`` finite numbers; returns a tuple of floats."""
+def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False, lattice: bool = False) -> Check:
+    """A list of ``n`` finite numbers, each within the float32 range (module docstring; ``nonzero``: not all
+    0 once in float32); returns a tuple of floats."""
     expected = f"a list of {n} numbers" + (" >= 0" if nonnegative else "") + (", not all 0" if nonzero else "")
 
     def convert(x):
-        if not isinstance(x, list | tuple) or len(x) != n or not all(_is_number(e) for e in x):
+        if not isinstance(x, list | tuple) or len(x) != n:
             raise Invalid()
-        if (nonnegative and min(x) < 0) or (nonzero and not any(x)):
-            raise Invalid()
-        return tuple(float(e) for e in x)
+        values = tuple(_float32(e, lattice, expected) for e in x)
+        if (nonnegative and min(values) < 0) or (nonzero and not any(values)):
+            raise Invalid(f"{expected} {_FLUSHED}" if values != tuple(x) else "")
+        return values
 
     return Check(expected, convert)
 
