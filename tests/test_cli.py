@@ -236,7 +236,7 @@ def test_stats_guesses_the_kind_and_measures_at_the_default_sizes_the_image_hold
     assert code == 2 and "exceed the image's short side 40" in err and len(err.strip().splitlines()) == 1
     for kind in ((), ("--kind", "height")):  # guessed or given: the reader's one line either way
         code, _, err = _run(["stats", str(tmp_path / "none.png"), "--out", str(out), *kind], capsys)
-        assert code == 2 and "none.png: file not found" in err and len(err.strip().splitlines()) == 1, err
+        assert code == 2 and "none.png: image file not found" in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_a_command_runs_with_fewer_collections_and_restores_the_collector(monkeypatch):
