@@ -161,7 +161,7 @@ def test_integers_beyond_their_bound_are_refused(work, capsys, tmp_path, patch, 
     assert not (tmp_path / "out").exists()
 
 
-# ----------------------------------------------------------------------------------------- files that are not what they claim
+# ----------------------------------------------------------------------------------------- files not what they claim
 def _not_a_config(work: Path, tmp: Path, case: str) -> tuple[list, list[str]]:
     """(arguments, needles of the one error line) of each case of test_files_that_are_not_what_they_should_be."""
     out = ["--out", tmp / "out"]
@@ -250,7 +250,10 @@ def test_a_checkpoint_with_nan_is_refused_on_resume(work, capsys, tmp_path):
     assert code == 0, err
     ckpt = out / "checkpoint.npz"
     with np.load(ckpt) as z:
-        arrays = {k: np.full_like(v, np.nan) if k.startswith("leaf") and v.dtype.kind == "f" else v for k, v in z.items()}
+        arrays = {
+            k: np.full_like(v, np.nan) if k.startswith("leaf") and v.dtype.kind == "f" else v
+            for k, v in z.items()
+        }
     np.savez(ckpt, **arrays)
     before = ckpt.read_bytes()
     code, _, err = _run(["fit", work / "ok.toml", "--out", out, "--quiet", "--no-export", "--resume"], capsys)
@@ -263,7 +266,10 @@ SIZES = {
     "preview_size": (["preview", "{ok}", "--size", 100000, "--out", "{tmp}/p.png", "--quiet"], "--size"),
     "export_size": (["export", "{ok}", "--size", 60000, "--out", "{tmp}/out", "--quiet"], "--size"),
     "fit_size": (["fit", "{ok}", "--size", 100000, "--out", "{tmp}/out", "--quiet", "--no-export"], "--size"),
-    "render_size": (["export", "{ok}", "--render-size", "60000x60000", "--out", "{tmp}/out", "--quiet"], "--render-size"),
+    "render_size": (
+        ["export", "{ok}", "--render-size", "60000x60000", "--out", "{tmp}/out", "--quiet"],
+        "--render-size",
+    ),
 }
 
 
@@ -296,15 +302,16 @@ def _hang_case(work: Path, tmp: Path, case: str) -> tuple[list, list[str]]:
         return [*args, "--quiet", "--no-export"], ["/dev/zero", "character device"]
     if case == "fingerprint_of_dev_zero":
         fp = tmp / "fp.json"
-        code = cli.main(["stats", str(work / "ref.png"), "--kind", "height", "--sizes", "32", "--out", str(fp), "--quiet"])
-        assert code == 0
+        stats = ["stats", work / "ref.png", "--kind", "height", "--sizes", "32", "--out", fp, "--quiet"]
+        assert cli.main([str(a) for a in stats]) == 0
         doc = json.loads(fp.read_text())
         doc["image"]["path"] = "/dev/zero"  # a fit at a size it lacks would measure (hash) its scan
         fp.write_text(json.dumps(doc))
-        args = ["fit", work / "ok.toml", "--reference", fp, "--size", 48, "--out", tmp / "out", "--quiet", "--no-export"]
-        return args, [str(fp), "/dev/zero", "character device"]
+        args = ["fit", work / "ok.toml", "--reference", fp, "--size", 48, "--out", tmp / "out"]
+        return [*args, "--quiet", "--no-export"], [str(fp), "/dev/zero", "character device"]
     if case == "render_60000":  # a config's scene of that size: test_integers_beyond_their_bound_are_refused
-        return ["export", work / "ok.toml", "--size", 60000, "--out", tmp / "out", "--quiet"], ["--size", "16384", "GiB"]
+        args = ["export", work / "ok.toml", "--size", 60000, "--out", tmp / "out", "--quiet"]
+        return args, ["--size", "16384", "GiB"]
     raise AssertionError(case)
 
 
@@ -326,7 +333,8 @@ def test_inputs_that_never_end_are_refused(work, tmp_path, case):
 def test_a_long_legal_output_name_is_written(work, capsys, tmp_path):
     """A 250-byte file name is legal (the limit is 255): its temporary's name must be legal too."""
     out = tmp_path / ("f" * 245 + ".json")
-    code, _, err = _run(["stats", work / "ref.png", "--kind", "height", "--sizes", "32", "--out", out, "--quiet"], capsys)
+    args = ["stats", work / "ref.png", "--kind", "height", "--sizes", "32", "--out", out, "--quiet"]
+    code, _, err = _run(args, capsys)
     assert code == 0, err
     assert json.loads(out.read_text())["kind"] == "height"
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]

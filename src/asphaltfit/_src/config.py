@@ -93,7 +93,16 @@ from asphaltfit._src.photo import Photo, photo_table, read_photo
 from asphaltfit._src.scene import Scene, default_scene, read_scene, scene_table
 from asphaltfit._src.stats import AVAILABLE_STATS, DEFAULT_STATS
 
-__all__ = ["Config", "FitConfig", "ImageNotConfig", "Target", "config_document", "dump_config", "load_config", "parse_config"]
+__all__ = [
+    "Config",
+    "FitConfig",
+    "ImageNotConfig",
+    "Target",
+    "config_document",
+    "dump_config",
+    "load_config",
+    "parse_config",
+]
 
 VARIANTS = ("glm", "fixed")
 OCTAVE_KINDS = tuple(BASES)
@@ -319,6 +328,8 @@ def _loops(path: Path) -> bool:
         os.stat(path)
     except OSError as e:
         return e.errno == errno.ELOOP
+    except ValueError:  # a NUL in the name
+        return False
     return False
 
 

@@ -30,8 +30,8 @@ IMAGE_SIGNATURES = (
     b"\xff\xd8\xff",  # JPEG
     b"II*\x00",  # TIFF, little-endian
     b"MM\x00*",  # TIFF, big-endian
-    b"GIF8",
-    b"BM",
+    b"GIF87a",
+    b"GIF89a",
     b"\x93NUMPY",
 )
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".gif", ".bmp", ".webp", ".npy")
@@ -50,7 +50,7 @@ def resolve(path: str | os.PathLike) -> Path:
     it (opening it then raises ``ELOOP``, which :func:`open_input` reports)."""
     try:
         return Path(path).resolve()
-    except RuntimeError:  # Python < 3.13: "Symlink loop from ..."
+    except (RuntimeError, ValueError):  # Python < 3.13: "Symlink loop from ..."; a NUL in the name
         return Path(os.path.abspath(path))
 
 
@@ -92,6 +92,8 @@ def open_input(path: str | os.PathLike, *, what: str = "file") -> BinaryIO:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     except OSError as e:
         raise _refuse(path, e, what) from None
+    except ValueError:  # "embedded null byte"
+        raise UserError(repr(str(path)), f"not a file name: it holds a NUL character; expected {_a(what)}") from None
     try:
         problem = _not_regular(os.fstat(fd).st_mode, what)  # swapped for a FIFO since the stat
         if problem:
@@ -126,7 +128,8 @@ def read_bytes(path: str | os.PathLike, *, what: str = "file", limit: int) -> by
 
 def looks_like_image(path: str | os.PathLike, data: bytes) -> bool:
     """Whether ``data`` (a file's first bytes) or ``path``'s suffix says an image (:data:`IMAGE_SIGNATURES`)."""
-    return data.startswith(IMAGE_SIGNATURES) or str(path).lower().endswith(_IMAGE_SUFFIXES)
+    bmp = data[:2] == b"BM" and data[6:10] == b"\0\0\0\0"  # "BM", the file size, 4 reserved zero bytes
+    return bmp or data.startswith(IMAGE_SIGNATURES) or str(path).lower().endswith(_IMAGE_SUFFIXES)
 
 
 def read_text(path: str | os.PathLike, *, what: str = "file", limit: int) -> str:

@@ -193,6 +193,8 @@ def _scan(fp: dict) -> tuple[Path | None, str]:
         digest = fp_lib.file_sha256(path)
     except UserError as e:  # missing, or not a regular file (a planted /dev/zero is not hashed)
         return None, f"its scan {path} is not at hand ({e.what})"
+    except OSError as e:  # a read error midway
+        return None, f"its scan {path} is not at hand ({e.strerror or type(e).__name__})"
     if digest != entry["sha256"]:
         return None, f"its scan {path} has changed since (SHA-256 differs)"
     return path, ""
