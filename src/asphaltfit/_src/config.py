@@ -499,9 +499,9 @@ def _read_octaves(c: validate.Checker, doc: dict, size: int | None) -> tuple[lis
         kind = c.value(o, "kind", where, validate.one_of(OCTAVE_KINDS), default="2d")
         frequency = c.value(o, "frequency", where, validate.number(lo=0, hi=64, lo_open=True), default=0.01)
         frequency_ok = len(c.problems) == start
-        amplitude = c.value(o, "amplitude", where, validate.number(lo=0), default=1.0)
-        z = c.value(o, "z", where, validate.number(lattice=True), default=0.0)
-        offset = c.value(o, "offset", where, validate.vector(2, lattice=True), default=(0.0, 0.0))
+        amplitude = c.value(o, "amplitude", where, validate.number(lo=0, scale=validate.RELATIVE), default=1.0)
+        z = c.value(o, "z", where, validate.number(scale=validate.LATTICE), default=0.0)
+        offset = c.value(o, "offset", where, validate.vector(2, scale=validate.LATTICE), default=(0.0, 0.0))
         periodic = c.value(o, "periodic", where, validate.boolean, default=False)
         d = _DEFAULT_OCTAVE
         shape = {

@@ -206,8 +206,9 @@ def reference_markdown() -> str:
         ' (the octave with `name = "fine"`) or `[octaves.2]` (by index), likewise `[scene.lights.0]` and'
         " `[fit.targets.0]`; a written config (`fitted.toml`, an export's `asphaltfit.toml`) is always complete."
         f" Numbers are computed in float32, so beyond each key's own range a number is at most"
-        f" {validate.short_number(validate.MAGNITUDE)} in absolute value (`z` and `offset`, positions on the noise"
-        f" lattice: at most {validate.short_number(validate.LATTICE)}), and a non-zero number below"
+        f" {validate.short_number(validate.MAGNITUDE.limit)} in absolute value (an octave's `amplitude`, relative"
+        f" to the others': {validate.short_number(validate.RELATIVE.limit)}; `z` and `offset`, positions on the"
+        f" noise lattice: {validate.short_number(validate.LATTICE.limit)}), and a non-zero number below"
         f" {validate.short_number(validate.FLOAT32_TINY)} counts as 0.",
     ]
     for heading, rows in reference_rows().items():

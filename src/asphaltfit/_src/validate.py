@@ -17,14 +17,20 @@ value that was given, or the closest allowed choice.
 
 Numbers are computed in float32, so every number a check accepts (:func:`number`, :func:`vector`) is one that
 float32 holds for what it means, whatever the key's own bounds (:func:`float32_number`, the one place this is
-decided): a magnitude (an amplitude, a depth, a colour, a weight, a light direction) at most
-:data:`MAGNITUDE` = 1e6 in absolute value, so that the products and squares a render or a fit's loss and
-its gradients form of a few of them stay finite in float32 (largest 3.4e38); a position on the noise lattice
-(``z``, ``offset``: ``lattice=True``) at most :data:`LATTICE` = 4096, where float32 still resolves 1/2048
-of a cell; and a non-zero number below float32's smallest normal :data:`FLOAT32_TINY` (1.2e-38; XLA flushes
-smaller ones to zero) counts as the zero it becomes, so ``[1e-320, 0, 0]`` is "all 0" and ``repeat =
-1e-320`` is not "> 0". A number outside the float32 range is reported with that reason. Integers are always
-bounded (:func:`integer` takes ``hi``).
+decided). What it means is one of three :class:`Scale` s, each with the largest absolute value float32 holds
+for it:
+
+* :data:`MAGNITUDE` (the default), at most 1e9: a depth, a colour, a weight, a light direction or intensity,
+  whose products and squares in a render or a fit's loss and gradients stay finite in float32 (3.4e38).
+* :data:`RELATIVE`, at most 1e34: an octave's amplitude, which only matters relative to the others' (the height
+  is normalized by its range; a fit takes log-amplitudes): float32 holds a sum of many such.
+* :data:`LATTICE`, at most 4096: a position on the noise lattice (``z``, ``offset``), where float32 still
+  resolves 1/2048 of a cell (``noise.py``, Precision).
+
+A non-zero number below float32's smallest normal :data:`FLOAT32_TINY` (1.2e-38; XLA flushes smaller ones to
+zero) counts as the zero it becomes, so ``[1e-320, 0, 0]`` is "all 0" and ``repeat = 1e-320`` is not "> 0". A
+number outside its scale is reported with that reason. Integers are always bounded (:func:`integer` takes
+``hi``).
 """
 
 from __future__ import annotations
@@ -45,10 +51,12 @@ __all__ = [
     "FLOAT32_TINY",
     "LATTICE",
     "MAGNITUDE",
+    "RELATIVE",
     "REQUIRED",
     "Check",
     "Checker",
     "Invalid",
+    "Scale",
     "boolean",
     "closest",
     "float32_number",
@@ -148,11 +156,25 @@ def _join(at: str, key: str) -> str:
 # --- checks ---------------------------------------------------------------------------------------------
 
 
-#: The largest absolute value of a magnitude (module docstring): 1e6 squared times a few more stays far
-#: below float32's largest number, 3.4028235e38.
-MAGNITUDE = 1e6
-#: The largest absolute value of a position on the noise lattice: float32's spacing at 4096 is 2**-11.
-LATTICE = 4096.0
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    """What a number means, for how large float32 lets it be (module docstring).
+
+    Attributes:
+      limit: the largest absolute value.
+      meaning: what such a number is, for messages ("a magnitude").
+    """
+
+    limit: float
+    meaning: str
+
+
+#: A product of two magnitudes, squared (1e36), stays below float32's largest number, 3.4028235e38.
+MAGNITUDE = Scale(1e9, "a magnitude")
+#: An amplitude relative to the other octaves': float32 holds the sum of ten thousand of them (1e38).
+RELATIVE = Scale(1e34, "an amplitude relative to the other octaves'")
+#: A position on the noise lattice: float32's spacing at 4096 is 2**-11 of a cell.
+LATTICE = Scale(4096.0, "a position on the noise lattice")
 #: float32's smallest normal number, 2**-126: a non-zero number below it is flushed to zero.
 FLOAT32_TINY = 2.0**-126
 
@@ -164,10 +186,9 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, int) or math.isfinite(x)
 
 
-def float32_number(x: Any, *, lattice: bool = False) -> float:
-    """``x`` as the float the texture computes with: a finite number within :data:`MAGNITUDE` (within
-    :data:`LATTICE` when ``lattice``), a non-zero one below :data:`FLOAT32_TINY` flushed to 0.0 (module
-    docstring).
+def float32_number(x: Any, *, scale: Scale = MAGNITUDE) -> float:
+    """``x`` as the float the texture computes with: a finite number within ``scale.limit``, a non-zero one
+    below :data:`FLOAT32_TINY` flushed to 0.0 (module docstring).
 
     Raises:
       Invalid: ``x`` is not a finite number (no reason given: the check's ``expected`` says it), or it is
@@ -175,18 +196,16 @@ def float32_number(x: Any, *, lattice: bool = False) -> float:
     """
     if not _is_number(x):
         raise Invalid()
-    limit = LATTICE if lattice else MAGNITUDE
     value = float(x) if abs(x) <= 1e300 else math.inf  # an integer beyond float64 would overflow
-    if abs(value) > limit:
-        what = "a position on the noise lattice" if lattice else "a magnitude"
-        raise Invalid(f"at most {short_number(limit)} in absolute value ({what} computed in float32)")
+    if abs(value) > scale.limit:
+        raise Invalid(f"at most {short_number(scale.limit)} in absolute value ({scale.meaning} in float32)")
     return 0.0 if abs(value) < FLOAT32_TINY else value
 
 
-def _float32(x: Any, lattice: bool, expected: str) -> float:
+def _float32(x: Any, scale: Scale, expected: str) -> float:
     """:func:`float32_number`, its float32 reason (if any) appended to ``expected``."""
     try:
-        return float32_number(x, lattice=lattice)
+        return float32_number(x, scale=scale)
     except Invalid as bad:
         raise Invalid(f"{expected}, {bad.expected}" if bad.expected else "") from None
 
@@ -221,14 +240,16 @@ def _within(x, lo, hi, lo_open, hi_open) -> bool:
     return hi is None or (x < hi if hi_open else x <= hi)
 
 
-def number(*, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False, lattice: bool = False) -> Check:
-    """A finite number (an integer is accepted) within the bounds and the float32 range (module docstring;
-    ``lattice``: a position on the noise lattice); returns a ``float``."""
+def number(
+    *, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False, scale: Scale = MAGNITUDE
+) -> Check:
+    """A finite number (an integer is accepted) within the bounds and within float32's range for its ``scale``
+    (module docstring); returns a ``float``."""
     bounds = _bounds(lo, hi, lo_open, hi_open)
     expected = "a number" + bounds if bounds else "a finite number"
 
     def convert(x):
-        value = _float32(x, lattice, expected)
+        value = _float32(x, scale, expected)
         if not _within(value, lo, hi, lo_open, hi_open):
             raise Invalid(f"{expected} {_FLUSHED}" if value != x else "")
         return value
@@ -287,15 +308,15 @@ def names(choices: Sequence[str], *, noun: str) -> Check:
     return Check(expected, convert)
 
 
-def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False, lattice: bool = False) -> Check:
-    """A list of ``n`` finite numbers, each within the float32 range (module docstring; ``nonzero``: not all
-    0 once in float32); returns a tuple of floats."""
+def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False, scale: Scale = MAGNITUDE) -> Check:
+    """A list of ``n`` finite numbers, each within float32's range for its ``scale`` (module docstring;
+    ``nonzero``: not all 0 once in float32); returns a tuple of floats."""
     expected = f"a list of {n} numbers" + (" >= 0" if nonnegative else "") + (", not all 0" if nonzero else "")
 
     def convert(x):
         if not isinstance(x, list | tuple) or len(x) != n:
             raise Invalid()
-        values = tuple(_float32(e, lattice, expected) for e in x)
+        values = tuple(_float32(e, scale, expected) for e in x)
         if (nonnegative and min(values) < 0) or (nonzero and not any(values)):
             raise Invalid(f"{expected} {_FLUSHED}" if values != tuple(x) else "")
         return values
