@@ -29,13 +29,14 @@ import errno
 import gc
 import importlib
 import os
+import shlex
 import sys
 import traceback
 import warnings
 from pathlib import Path
 
 from asphaltfit import __version__
-from asphaltfit._src import files, interrupts
+from asphaltfit._src import files, interrupts, limits
 from asphaltfit._src.errors import ConfigErrors, UserError
 from asphaltfit._src.malloc import keep_freed_memory
 from asphaltfit._src.safe_text import terminal_text
@@ -166,14 +167,28 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _cmd_fit(a, interrupt) -> int:
-    from asphaltfit._src.config import load_config
+def _load_config(path: str, verb: str, flag: str = "CONFIG"):
+    """``config.load_config(path)``; an image in a config's place says where an image goes instead."""
+    from asphaltfit._src.config import ImageNotConfig, load_config
 
-    cfg = load_config(a.config)
+    try:
+        return load_config(path)
+    except ImageNotConfig as e:
+        if flag == "--compare":
+            hint = f"{flag} takes another config, shown as 'before'; a reference image goes to --reference"
+        elif verb == "export":
+            hint = "export writes a config's textures: asphaltfit export CONFIG --out FOLDER"
+        else:
+            hint = f"did you mean: asphaltfit {verb} CONFIG --reference {shlex.quote(path)}"
+        raise UserError(e.where, f"{e.what}; {hint}") from None
+
+
+def _cmd_fit(a, interrupt) -> int:
+    cfg = _load_config(a.config, "fit")
     if a.steps is not None and a.steps < 1:
         raise UserError("--steps", f"expected a positive integer, got {a.steps}")
-    if a.size is not None and not 16 <= a.size <= 8192:
-        raise UserError("--size", f"expected 16..8192 pixels, got {a.size}")
+    if a.size is not None:
+        limits.check_side(a.size, "--size", lo=16, hi=limits.MAX_FIT_SIDE)
     seed = Path(a.config).resolve().parent / "seed.toml"  # the preview's "before" (_export_after_fit)
     targets = [t.reference for t in cfg.fit.targets] if cfg.fit else []
     with files.reading(a.config, a.reference, seed if seed.exists() else None, *targets):
@@ -416,11 +431,17 @@ def _sizes(text: str) -> tuple[int, ...]:
 
 def _output_file(path: str, flag: str, what: str) -> None:
     """Refuses, before the work starts, an output file that may not be written: the empty path, a folder,
-    a device node, FIFO or socket, or an input of the command (``files.check_target``)."""
+    a loop of symbolic links, a device node, FIFO or socket, or an input of the command
+    (``files.check_target``)."""
     if path == "":
         raise UserError(flag, f"is empty; name the {what} to write")
     if Path(path).is_dir():
         raise UserError(path, f"is a folder; {flag} names the {what} to write")
+    try:
+        os.stat(path)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise UserError(path, f"is a loop of symbolic links; {flag} names the {what} to write") from None
     files.check_target(path)
 
 
@@ -476,11 +497,9 @@ def _stats(a, interrupt) -> int:
 
 
 def _cmd_export(a, interrupt) -> int:
-    from asphaltfit._src.config import load_config
-
-    cfg = load_config(a.config)
-    if a.size is not None and not 4 <= a.size <= 65536:
-        raise UserError("--size", f"expected 4..65536 pixels, got {a.size}")
+    cfg = _load_config(a.config, "export")
+    if a.size is not None:
+        limits.check_side(a.size, "--size", lo=4)
     render_size = None if a.render_size is None else _width_by_height(a.render_size, "--render-size")
     with files.reading(a.config):
         if a.glsl is not None:
@@ -521,11 +540,11 @@ def _width_by_height(text: str, flag: str) -> tuple[int, int]:
 
 
 def _cmd_preview(a, interrupt) -> int:
-    from asphaltfit._src.config import load_config
     from asphaltfit._src.preview import write_preview
 
-    cfg = load_config(a.config)
-    compare = load_config(a.compare) if a.compare else None
+    limits.check_side(a.size, "--size", lo=16)  # before reading anything
+    cfg = _load_config(a.config, "preview")
+    compare = _load_config(a.compare, "preview", "--compare") if a.compare else None
     if a.reference is not None and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
     if a.history is not None and not Path(a.history).exists():

@@ -3,7 +3,9 @@
 A crash or Ctrl-C mid-write leaves either the old file or the new one, never a partial file.
 
 Temporaries are named ``.<name>.<pid>-<random>.tmp`` (``TEMP_PATTERN``): hidden, beside their target,
-and carrying the id of the process writing them. A process killed with SIGKILL cannot remove its
+and carrying the id of the process writing them; a target name longer than ``TEMP_NAME_KEEP`` bytes is
+replaced there by 16 hex digits of its SHA-256, so that the temporary of any name the file system allows
+(255 bytes) is a legal name too. A process killed with SIGKILL cannot remove its
 temporaries; the next write to that folder does (``sweep_stale``: ours, whose process is gone).
 
 ``output_folder(path)`` holds an exclusive lock on an output folder (``fcntl.flock`` on
@@ -29,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import errno
+import hashlib
 import io
 import os
 import re
@@ -48,6 +51,7 @@ __all__ = [
     "Transaction",
     "atomic_path",
     "check_target",
+    "naming",
     "output_folder",
     "reading",
     "save_image",
@@ -118,6 +122,17 @@ def check_target(path: str | os.PathLike) -> Path:
             raise UserError(str(path), f"is an input of this command{same}; an output may not replace it")
     return path
 
+#: Target names up to this many bytes appear whole in their temporary's name; longer ones by their hash.
+TEMP_NAME_KEEP = 64
+
+
+def _temp_name(name: str) -> str:
+    """``.<name>.<pid>-<8 random hex digits>.tmp``, ``name`` hashed when longer than ``TEMP_NAME_KEEP`` bytes."""
+    encoded = os.fsencode(name)
+    if len(encoded) > TEMP_NAME_KEEP:
+        name = hashlib.sha256(encoded).hexdigest()[:16]
+    return f".{name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+
 
 def _alive(pid: int) -> bool:
     if pid == os.getpid():
@@ -155,7 +170,7 @@ def sweep_stale(folder: str | os.PathLike) -> list[Path]:
 def _temporary(path: Path) -> Path:
     """A new empty temporary of ours beside ``path`` (``TEMP_PATTERN``)."""
     while True:
-        tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+        tmp = path.parent / _temp_name(path.name)
         try:
             os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the umask applies
             return tmp
@@ -181,7 +196,7 @@ class Transaction:
                 backup = None
                 if os.path.lexists(target):
                     # a second name for the old file, to put it back if a later rename fails
-                    backup = target.parent / f".{target.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+                    backup = target.parent / _temp_name(target.name)
                     try:
                         os.link(target, backup, follow_symlinks=False)
                         backups.append(backup)
@@ -248,6 +263,18 @@ def atomic_path(path: str | os.PathLike, *, transaction: Transaction | None = No
                 tmp.unlink()
 
 
+@contextlib.contextmanager
+def naming(path: str | os.PathLike) -> Iterator[None]:
+    """Gives ``path`` as the file name of an ``OSError`` raised in the block that names none (a write's
+    ``ENOSPC``, an ``fsync``'s ``EINVAL``), so that its one-line message says which file failed."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is None:
+            e.filename = str(path)
+        raise
+
+
 def sync(f) -> None:
     """Flushes an open file and fsyncs it: call before its ``atomic_path`` is renamed."""
     f.flush()
@@ -257,7 +284,7 @@ def sync(f) -> None:
 def write_bytes(path: str | os.PathLike, data: bytes, *, transaction: Transaction | None = None) -> None:
     """Writes ``data`` to ``path`` atomically (fsync before the rename; the rename left to ``transaction``
     where one is given)."""
-    with atomic_path(path, transaction=transaction) as tmp:
+    with atomic_path(path, transaction=transaction) as tmp, naming(path):
         with open(tmp, "wb") as f:
             f.write(data)
             sync(f)

@@ -14,6 +14,23 @@ the next problem. Every problem reads ``<dotted.key>: <what was wrong>; expected
 values are shown as TOML (``"big"``, ``true``, ``[1, 2]``), and a hint after "try" is a line of valid TOML
 for the key's table (``frequency = 0.009765625``, never ``5/512``), e.g. the closest allowed key with the
 value that was given, or the closest allowed choice.
+
+Numbers are computed in float32, so every number a check accepts (:func:`number`, :func:`vector`) is one that
+float32 holds for what it means, whatever the key's own bounds (:func:`float32_number`, the one place this is
+decided). What it means is one of three :class:`Scale` s, each with the largest absolute value float32 holds
+for it:
+
+* :data:`MAGNITUDE` (the default), at most 1e9: a depth, a colour, a weight, a light direction or intensity,
+  whose products and squares in a render or a fit's loss and gradients stay finite in float32 (3.4e38).
+* :data:`RELATIVE`, at most 1e34: an octave's amplitude, which only matters relative to the others' (the height
+  is normalized by its range; a fit takes log-amplitudes): float32 holds a sum of many such.
+* :data:`LATTICE`, at most 4096: a position on the noise lattice (``z``, ``offset``), where float32 still
+  resolves 1/2048 of a cell (``noise.py``, Precision).
+
+A non-zero number below float32's smallest normal :data:`FLOAT32_TINY` (1.2e-38; XLA flushes smaller ones to
+zero) counts as the zero it becomes, so ``[1e-320, 0, 0]`` is "all 0" and ``repeat = 1e-320`` is not "> 0". A
+number outside its scale is reported with that reason. Integers are always bounded (:func:`integer` takes
+``hi``).
 """
 
 from __future__ import annotations
@@ -31,16 +48,23 @@ from asphaltfit._src.errors import ConfigErrors, Problem
 from asphaltfit._src.safe_text import has_control
 
 __all__ = [
+    "FLOAT32_TINY",
+    "LATTICE",
+    "MAGNITUDE",
+    "RELATIVE",
     "REQUIRED",
     "Check",
     "Checker",
     "Invalid",
+    "Scale",
     "boolean",
     "closest",
+    "float32_number",
     "integer",
     "names",
     "number",
     "one_of",
+    "short_number",
     "show",
     "text",
     "toml_key",
@@ -132,12 +156,72 @@ def _join(at: str, key: str) -> str:
 # --- checks ---------------------------------------------------------------------------------------------
 
 
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    """What a number means, for how large float32 lets it be (module docstring).
+
+    Attributes:
+      limit: the largest absolute value.
+      meaning: what such a number is, for messages ("a magnitude").
+    """
+
+    limit: float
+    meaning: str
+
+
+#: A product of two magnitudes, squared (1e36), stays below float32's largest number, 3.4028235e38.
+MAGNITUDE = Scale(1e9, "a magnitude")
+#: An amplitude relative to the other octaves': float32 holds the sum of ten thousand of them (1e38).
+RELATIVE = Scale(1e34, "an amplitude relative to the other octaves'")
+#: A position on the noise lattice: float32's spacing at 4096 is 2**-11 of a cell.
+LATTICE = Scale(4096.0, "a position on the noise lattice")
+#: float32's smallest normal number, 2**-126: a non-zero number below it is flushed to zero.
+FLOAT32_TINY = 2.0**-126
+
+
 def _is_number(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    """A finite int or float (not a boolean); an integer beyond float64 is a number, and infinite."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return False
+    return isinstance(x, int) or math.isfinite(x)
+
+
+def float32_number(x: Any, *, scale: Scale = MAGNITUDE) -> float:
+    """``x`` as the float the texture computes with: a finite number within ``scale.limit``, a non-zero one
+    below :data:`FLOAT32_TINY` flushed to 0.0 (module docstring).
+
+    Raises:
+      Invalid: ``x`` is not a finite number (no reason given: the check's ``expected`` says it), or it is
+        beyond the float32 range (the reason, for the check to add to its ``expected``).
+    """
+    if not _is_number(x):
+        raise Invalid()
+    value = float(x) if abs(x) <= 1e300 else math.inf  # an integer beyond float64 would overflow
+    if abs(value) > scale.limit:
+        raise Invalid(f"at most {short_number(scale.limit)} in absolute value ({scale.meaning} in float32)")
+    return 0.0 if abs(value) < FLOAT32_TINY else value
+
+
+def _float32(x: Any, scale: Scale, expected: str) -> float:
+    """:func:`float32_number`, its float32 reason (if any) appended to ``expected``."""
+    try:
+        return float32_number(x, scale=scale)
+    except Invalid as bad:
+        raise Invalid(f"{expected}, {bad.expected}" if bad.expected else "") from None
 
 
 def _num(x: float) -> str:
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
+
+
+def short_number(x: float) -> str:
+    """``x`` for a message, a power of ten as such: ``4096``, ``1e6``, ``1.2e-38``."""
+    if 1e-4 <= abs(x) < 1e5 or x == 0:
+        return _num(x)
+    return f"{x:.2g}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
+
+
+_FLUSHED = f"in float32 (where a number below {short_number(FLOAT32_TINY)} in absolute value is 0)"
 
 
 def _bounds(lo, hi, lo_open, hi_open) -> str:
@@ -156,21 +240,26 @@ def _within(x, lo, hi, lo_open, hi_open) -> bool:
     return hi is None or (x < hi if hi_open else x <= hi)
 
 
-def number(*, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False) -> Check:
-    """A finite number (an integer is accepted) within the bounds; returns a ``float``."""
+def number(
+    *, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False, scale: Scale = MAGNITUDE
+) -> Check:
+    """A finite number (an integer is accepted) within the bounds and within float32's range for its ``scale``
+    (module docstring); returns a ``float``."""
     bounds = _bounds(lo, hi, lo_open, hi_open)
     expected = "a number" + bounds if bounds else "a finite number"
 
     def convert(x):
-        if not _is_number(x) or not _within(x, lo, hi, lo_open, hi_open):
-            raise Invalid()
-        return float(x)
+        value = _float32(x, scale, expected)
+        if not _within(value, lo, hi, lo_open, hi_open):
+            raise Invalid(f"{expected} {_FLUSHED}" if value != x else "")
+        return value
 
     return Check(expected, convert)
 
 
-def integer(*, lo: int, hi: int | None = None) -> Check:
-    """An integer (not a float, not a boolean) in ``[lo, hi]``; returns an ``int``."""
+def integer(*, lo: int, hi: int) -> Check:
+    """An integer (not a float, not a boolean) in ``[lo, hi]``; returns an ``int``. Both bounds are required:
+    an integer goes into sizes, counts or a seed, none of which is unbounded."""
 
     def convert(x):
         if isinstance(x, bool) or not isinstance(x, int) or not _within(x, lo, hi, False, False):
@@ -219,16 +308,18 @@ def names(choices: Sequence[str], *, noun: str) -> Check:
     return Check(expected, convert)
 
 
-def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False) -> Check:
-    """A list of ``n`` finite numbers; returns a tuple of floats."""
+def vector(n: int, *, nonnegative: bool = False, nonzero: bool = False, scale: Scale = MAGNITUDE) -> Check:
+    """A list of ``n`` finite numbers, each within float32's range for its ``scale`` (module docstring;
+    ``nonzero``: not all 0 once in float32); returns a tuple of floats."""
     expected = f"a list of {n} numbers" + (" >= 0" if nonnegative else "") + (", not all 0" if nonzero else "")
 
     def convert(x):
-        if not isinstance(x, list | tuple) or len(x) != n or not all(_is_number(e) for e in x):
+        if not isinstance(x, list | tuple) or len(x) != n:
             raise Invalid()
-        if (nonnegative and min(x) < 0) or (nonzero and not any(x)):
-            raise Invalid()
-        return tuple(float(e) for e in x)
+        values = tuple(_float32(e, scale, expected) for e in x)
+        if (nonnegative and min(values) < 0) or (nonzero and not any(values)):
+            raise Invalid(f"{expected} {_FLUSHED}" if values != tuple(x) else "")
+        return values
 
     return Check(expected, convert)
 
