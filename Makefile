@@ -1,6 +1,6 @@
 # Two commands set everything up on a fresh machine with Python 3.11 and pip:
 #   make demo   -- create .venv, install asphaltfit (no test extras), fit the bundled default config
-#                  (structured.toml) into out/demo/; then run .venv/bin/asphaltfit, or `. .venv/bin/activate`
+#                  (native.toml: structured layers at the scan's 1:1 scale) into out/demo/; then run .venv/bin/asphaltfit, or `. .venv/bin/activate`
 #   make test   -- create .venv, install asphaltfit with its test extras, run the whole suite
 # Each step says what it does before it starts, and pip shows its progress (no -q on the installs).
 PYTHON ?= python3
@@ -28,8 +28,8 @@ $(VENV)/.installed-test: pyproject.toml $(VENV)/.installed
 	touch $@
 
 demo: $(VENV)/.installed
-	@echo "make: fitting configs/structured.toml into out/demo (the first run compiles: about a minute)"
-	$(BIN)/asphaltfit fit configs/structured.toml --out out/demo
+	@echo "make: fitting configs/native.toml into out/demo (the first run compiles: about a minute)"
+	$(BIN)/asphaltfit fit configs/native.toml --out out/demo
 	@echo "make: asphaltfit is $(BIN)/asphaltfit; to type it as asphaltfit, run: . $(BIN)/activate"
 
 # --dist loadfile: each test file runs in one worker, so the programs its tests share (one size per file)

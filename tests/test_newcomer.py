@@ -308,7 +308,7 @@ def test_make_demo_installs_only_what_it_needs_and_make_test_adds_the_extras(tmp
     shown = make("demo").splitlines()
     calls = log.read_text().splitlines()
     assert calls[0] == "python -m pip install -e ."  # not -q, not .[test]
-    assert calls[1] == "asphaltfit fit configs/structured.toml --out out/demo"
+    assert calls[1] == "asphaltfit fit configs/native.toml --out out/demo"
     assert shown[0].startswith("make: installing asphaltfit")  # said before pip starts
     assert any(". .venv/bin/activate" in x for x in shown) and any(".venv/bin/asphaltfit" in x for x in shown)
     log.write_text("")
