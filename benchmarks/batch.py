@@ -22,8 +22,8 @@ CHILD = r"""
 import json, sys, time
 from pathlib import Path
 import jax
-from asphaltfit._src import config as config_lib
-from asphaltfit._src.batch import run_batch_fit
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.fit.batch import run_batch_fit
 refs = sorted(Path(sys.argv[1]).glob("*.json"))
 cfg = config_lib.load_config(sys.argv[2])
 size, steps = int(sys.argv[3]), int(sys.argv[4])

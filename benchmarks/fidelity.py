@@ -20,7 +20,7 @@ Protocol (every image is a [0, 1] height, rows top down):
   fingerprint, its spectrum and histogram), so on the statistics they copy they may score below the
   floor. A row "the other scan" (asphalt_02 against asphalt_04) shows what a different real road scores.
 * **Held out.** The features are written here with numpy, pyrtools and scikit-image; nothing comes from
-  ``asphaltfit._src.stats``. Some are close relatives of statistics a fit may optimize (the table
+  ``asphaltfit._src.stats.statistics``. Some are close relatives of statistics a fit may optimize (the table
   marks them, from the weights of that run's fit); the steerable pyramid's skew, kurtosis, magnitude
   auto-correlation and cross-orientation families are in no asphaltfit statistic.
 
@@ -278,9 +278,9 @@ def _block(x):
 def run_one_fit(cfg, *, steps: int, reference: str | None, size: int | None = SIZE) -> dict:
     """Fits ``cfg`` for ``steps`` steps at ``size`` (None: the config's fit.size); returns the fitted
     texture's 512² height (the same texture, whatever size it was fitted at), timings and the last loss."""
-    from asphaltfit._src.fit import make_fit
-    from asphaltfit._src.fit_loop import fitted_config
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.fit.fit_loop import fitted_config
+    from asphaltfit._src.fit.step import make_fit
+    from asphaltfit._src.texture.pipeline import texture_height
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -399,9 +399,9 @@ def run(
     """
     import jax
 
-    from asphaltfit._src.config import load_config
-    from asphaltfit._src.images import read_image, resample
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.config.document import load_config
+    from asphaltfit._src.io.images import read_image, resample
+    from asphaltfit._src.texture.pipeline import texture_height
 
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()

@@ -107,7 +107,7 @@ def _angle_deg(a, b):
 
 
 def bench_height(cfg, quick) -> list[Row]:
-    from asphaltfit._src.height import Octave, height_field, height_params, height_spec, normalize_minmax
+    from asphaltfit._src.texture.height import Octave, height_field, height_params, height_spec, normalize_minmax
 
     rows = []
     spec = cfg.spec
@@ -227,8 +227,8 @@ def bench_bases(cfg, quick) -> list[Row]:
     """One 512² field of every octave kind (periodic, 16 cells, a warp of 0.3 on the cellular kinds), jitted:
     its value, and value plus gradient with respect to the shape parameters (what ``free = ["shape"]`` pays
     a step), against the 2D simplex value."""
-    from asphaltfit._src.bases import BASES
-    from asphaltfit._src.height import Octave, height_params, height_spec, noise_basis
+    from asphaltfit._src.noise.registry import BASES
+    from asphaltfit._src.texture.height import Octave, height_params, height_spec, noise_basis
 
     n = 256 if quick else 512
     rows = []
@@ -258,9 +258,9 @@ def bench_quantiles(cfg, quick) -> list[Row]:
     fit step pays per quantile statistic) for the exact sort of every pixel, the sort of every second row
     and column (the fit's estimator until 2026-12-24) and the binned estimate at three bin counts (the
     fit's: ``fit.QUANTILE_BINS``); error: W1 from the exact quantiles of every pixel."""
-    from asphaltfit._src import stats as S
-    from asphaltfit._src.fit import QUANTILE_BINS
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.fit.step import QUANTILE_BINS
+    from asphaltfit._src.stats import statistics as S
+    from asphaltfit._src.texture.pipeline import texture_height
 
     with warnings_off():
         h = texture_height(cfg, 512)
@@ -295,10 +295,10 @@ def warnings_off():
 
 
 def bench_normals(cfg, quick) -> list[Row]:
-    from asphaltfit._src.config import STENCILS
-    from asphaltfit._src.height import quantize
-    from asphaltfit._src.normals import normal_map
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.config.document import STENCILS
+    from asphaltfit._src.texture.height import quantize
+    from asphaltfit._src.texture.normals import normal_map
+    from asphaltfit._src.texture.pipeline import texture_height
 
     rows = []
     n = 512
@@ -359,9 +359,9 @@ def bench_normals(cfg, quick) -> list[Row]:
 
 
 def bench_scene(cfg, quick) -> list[Row]:
-    from asphaltfit._src.normals import normal_map
-    from asphaltfit._src.scene import default_scene, render
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.texture.normals import normal_map
+    from asphaltfit._src.texture.pipeline import texture_height
+    from asphaltfit._src.texture.scene import default_scene, render
 
     with warnings_off():
         h = texture_height(cfg, 512)
@@ -390,7 +390,7 @@ def bench_scene(cfg, quick) -> list[Row]:
 
 def _fit_run(cfg, size, steps, ref_stats=None):
     """Runs a fit for ``steps`` steps; returns (compile s, run s, per-step median s, final metrics, fit, state)."""
-    from asphaltfit._src.fit import make_fit
+    from asphaltfit._src.fit.step import make_fit
 
     with warnings_off():
         fit = make_fit(cfg, size=size, steps=steps, ref_stats=ref_stats)
@@ -413,9 +413,9 @@ def _fit_run(cfg, size, steps, ref_stats=None):
 
 def _eval_at(cfg, fit, state, size):
     """The fitted config's texture at ``size`` against the reference fingerprint's stats there (weighted sum)."""
-    from asphaltfit._src.fingerprint import read_fingerprint, stats_at
-    from asphaltfit._src.stats import image_stats, stat_distance
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.references.fingerprint import read_fingerprint, stats_at
+    from asphaltfit._src.stats.statistics import image_stats, stat_distance
+    from asphaltfit._src.texture.pipeline import texture_height
 
     values = fit.decode(state.params) if state is not None else None
     c = cfg
@@ -771,7 +771,7 @@ def main(argv=None) -> int:
             return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    from asphaltfit._src.config import load_config
+    from asphaltfit._src.config.document import load_config
 
     t_start = time.perf_counter()
     cfg = load_config(CONFIG)

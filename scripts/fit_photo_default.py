@@ -22,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from asphaltfit._src import config as config_lib
-from asphaltfit._src.files import write_text
-from asphaltfit._src.fit_loop import run_fit
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.fit.fit_loop import run_fit
+from asphaltfit._src.io.files import write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_REFERENCES = Path(os.environ.get("ASPHALTFIT_REFERENCES", ROOT.parent / "shared" / "references"))

@@ -17,8 +17,8 @@ import os
 import sys
 from pathlib import Path
 
-from asphaltfit._src.errors import UserError
-from asphaltfit._src.fingerprint import THUMBNAIL_SIZE, fingerprint_from_image, write_fingerprint
+from asphaltfit._src.core.errors import UserError
+from asphaltfit._src.references.fingerprint import THUMBNAIL_SIZE, fingerprint_from_image, write_fingerprint
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = (256, 512, 1024)

@@ -19,14 +19,14 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from asphaltfit._src.xla_flags import make_reproducible
+from asphaltfit._src.runtime.xla_flags import make_reproducible
 
 make_reproducible()  # as the command line runs: every FFT on one thread, the same bits every run (xla_flags.py)
 
 import jax  # noqa: E402 (after XLA_FLAGS is set)
 import pytest  # noqa: E402
 
-from asphaltfit._src.compile_cache import enable_compilation_cache  # noqa: E402
+from asphaltfit._src.runtime.compile_cache import enable_compilation_cache  # noqa: E402
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 

@@ -14,13 +14,13 @@ SCRIPT = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     from pathlib import Path
-    from asphaltfit._src import config as config_lib
-    from asphaltfit._src.compile_cache import enable_compilation_cache
-    from asphaltfit._src.batch import run_batch_fit
-    from asphaltfit._src.fingerprint import write_fingerprint
-    from asphaltfit._src.fit import make_fit
-    from asphaltfit._src.stats import image_stats
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.config import document as config_lib
+    from asphaltfit._src.fit.batch import run_batch_fit
+    from asphaltfit._src.fit.step import make_fit
+    from asphaltfit._src.references.fingerprint import write_fingerprint
+    from asphaltfit._src.runtime.compile_cache import enable_compilation_cache
+    from asphaltfit._src.stats.statistics import image_stats
+    from asphaltfit._src.texture.pipeline import texture_height
 
     tmp = Path(sys.argv[1])
     enable_compilation_cache()  # the suite's cache (ASPHALTFIT_CACHE_DIR, set by conftest.py)

@@ -29,9 +29,9 @@ import numpy as np
 import pytest
 from jax.test_util import check_grads
 
-from asphaltfit._src.cellular import billow, ridged, warp, worley2, worley3
-from asphaltfit._src.cellular_glsl import glsl_snippets
-from asphaltfit._src.noise import simplex2
+from asphaltfit._src.noise.cellular import billow, ridged, warp, worley2, worley3
+from asphaltfit._src.noise.cellular_glsl import glsl_snippets
+from asphaltfit._src.noise.simplex import simplex2
 
 _N = {2: 128 * 128, 3: 64 * 64}  # one sample size per dimension (= the GLSL image sizes)
 
@@ -508,8 +508,8 @@ def test_glsl_shaping_matches_jax(gl):
 
 
 def test_glsl_snippets_concatenate_with_the_noise_source(gl):
-    from asphaltfit._src.config import load_config
-    from asphaltfit._src.glsl import glsl_source
+    from asphaltfit._src.config.document import load_config
+    from asphaltfit._src.export.glsl import glsl_source
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "asphalt.toml")
     snippets = "".join(glsl_snippets().values())
@@ -530,9 +530,9 @@ def _smoothstep_np(edge, t):
 
 @pytest.mark.parametrize("periodic", [False, True])
 def test_cellular_kinds_match_their_definitions_on_the_oracle(periodic):
-    """``cracks``, ``plates`` and ``spots`` octaves (bases.py's table) = their formulas applied to the
+    """``cracks``, ``plates`` and ``spots`` octaves (noise/registry.py's table) = their formulas applied to the
     float64 brute-force F1, F2 and cell value, at the pixel lattice coordinates height.py documents."""
-    from asphaltfit._src.height import Octave, height_field, height_params, height_spec
+    from asphaltfit._src.texture.height import Octave, height_field, height_params, height_spec
 
     size, cells, jitter, width = 64, 8, 0.9, 0.12
     formulas = {

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from asphaltfit._src.cli import main
+from asphaltfit._src.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -113,7 +113,7 @@ class Teardown:
 teardown = Teardown()  # destroyed when the interpreter tears __main__ down, which os._exit skips
 atexit.register(lambda: print("exit functions ran"))  # to stdout, a pipe: only a flush after them sends it
 sys.argv = ["asphaltfit", *sys.argv[1:]]
-from asphaltfit._src.cli import run
+from asphaltfit._src.cli.main import run
 run()
 """
 
@@ -151,7 +151,7 @@ def test_run_keeps_the_status_the_output_and_the_exit_functions_but_skips_teardo
 def test_our_warnings_are_ours_and_theirs_keep_their_name():
     import warnings
 
-    from asphaltfit._src import cli as cli_lib
+    from asphaltfit._src.cli import main as cli_lib
 
     ours = Path(cli_lib.__file__).with_name("height.py")
     theirs = Path(sys.executable).parent / "site" / "jax_like.py"
@@ -168,7 +168,7 @@ def test_our_warnings_are_ours_and_theirs_keep_their_name():
 def test_files_written_are_listed_with_pixels_and_meaning(tmp_path, capsys):
     from PIL import Image
 
-    from asphaltfit._src.cli import _print_written
+    from asphaltfit._src.cli.main import _print_written
 
     Image.new("L", (32, 16)).save(tmp_path / "height.png")
     Image.new("RGB", (40, 30)).save(tmp_path / "render.png")
@@ -189,8 +189,8 @@ def test_files_written_are_listed_with_pixels_and_meaning(tmp_path, capsys):
 
 
 def test_next_step_names_an_export_that_parses():
-    from asphaltfit._src.cli import _parser
-    from asphaltfit._src.summary import next_step
+    from asphaltfit._src.cli.main import _parser
+    from asphaltfit._src.export.summary import next_step
 
     line = next_step(Path("out/demo/fitted.toml"))
     assert line.startswith("next: asphaltfit export out/demo/fitted.toml --size 2048")
@@ -244,7 +244,7 @@ def test_a_command_runs_with_fewer_collections_and_restores_the_collector(monkey
     for the command, then puts the collector back as it found it: in-process callers keep their own."""
     import gc
 
-    from asphaltfit._src import cli
+    from asphaltfit._src.cli import main as cli
 
     seen = {}
 

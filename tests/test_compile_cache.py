@@ -8,8 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from asphaltfit._src import cli, compile_cache
-from asphaltfit._src.compile_cache import default_cache_dir
+from asphaltfit._src.cli import main as cli
+from asphaltfit._src.runtime import compile_cache
+from asphaltfit._src.runtime.compile_cache import default_cache_dir
 
 
 def test_default_folder_and_switches():
@@ -35,7 +36,7 @@ def test_cli_turns_the_cache_on_unless_no_cache(tmp_path, monkeypatch, capsys):
 _REPEAT = """
 import json, sys
 import jax, jax.numpy as jnp
-from asphaltfit._src.compile_cache import enable_compilation_cache
+from asphaltfit._src.runtime.compile_cache import enable_compilation_cache
 hits = []
 jax.monitoring.register_event_listener(lambda name, **kw: hits.append(name) if name.endswith("cache_hits") else None)
 folder = enable_compilation_cache(sys.argv[1], min_compile_seconds=0.0)

@@ -13,10 +13,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from asphaltfit._src import config as config_lib
-from asphaltfit._src import normals, validate
-from asphaltfit._src.errors import ConfigErrors, Problem, UserError
-from asphaltfit._src.stats import DEFAULT_STATS
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.config import validate
+from asphaltfit._src.core.errors import ConfigErrors, Problem, UserError
+from asphaltfit._src.stats.statistics import DEFAULT_STATS
+from asphaltfit._src.texture import normals
 
 ROOT = Path(__file__).resolve().parents[1]
 

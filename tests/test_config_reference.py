@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from asphaltfit._src import config as config_lib
-from asphaltfit._src import config_reference as ref
-from asphaltfit._src.cli import main
-from asphaltfit._src.errors import ConfigErrors
-from asphaltfit._src.photo import PHOTO_KEYS
+from asphaltfit._src.cli.main import main
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.config import reference as ref
+from asphaltfit._src.core.errors import ConfigErrors
+from asphaltfit._src.texture.photo import PHOTO_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,8 +26,8 @@ def test_readme_section_is_the_generated_reference():
 
 
 def test_every_allowed_key_of_every_table_is_documented():
-    """Independent of the recorder: each table's allowed-key tuple in config.py / scene.py appears."""
-    from asphaltfit._src import scene
+    """Independent of the recorder: each table's allowed-key tuple in config/document.py / scene.py appears."""
+    from asphaltfit._src.texture import scene
 
     rows = ref.reference_rows()
     keys = {heading: {r[0] for r in table} for heading, table in rows.items()}

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import derive as D
-from asphaltfit._src import fingerprint as F
-from asphaltfit._src import references as R
-from asphaltfit._src import stats as S
-from asphaltfit._src.errors import UserError
+from asphaltfit._src.core.errors import UserError
+from asphaltfit._src.references import derive as D
+from asphaltfit._src.references import fingerprint as F
+from asphaltfit._src.references import reference as R
+from asphaltfit._src.stats import statistics as S
 
 SHIPPED = Path(__file__).resolve().parents[1] / "references"
 NAMES = [f"asphalt_{m}_{k}.json" for m in ("02", "04") for k in ("height", "normal", "photo")]
@@ -201,7 +201,7 @@ def test_a_pyramid_statistic_at_a_size_the_pyramid_cannot_split_is_one_line(scan
 
 
 def test_stats_records_the_scan_unless_told_not_to(scan, tmp_path, capsys):
-    from asphaltfit._src import cli
+    from asphaltfit._src.cli import main as cli
 
     for flag, recorded in (((), True), (("--no-image",), False)):
         out = tmp_path / f"fp{recorded}.json"

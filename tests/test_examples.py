@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from asphaltfit._src import cli
+from asphaltfit._src.cli import main as cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SLOW = os.environ.get("ASPHALTFIT_SLOW_EXAMPLES") == "1"

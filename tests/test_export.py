@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import export as export_lib
-from asphaltfit._src.color import srgb_encode_u8 as srgb_encode
-from asphaltfit._src.config import load_config, parse_config
-from asphaltfit._src.export import export_textures
-from asphaltfit._src.normals import decode_normals, encode_normals, normal_map
-from asphaltfit._src.texture import (
+from asphaltfit._src.config.document import load_config, parse_config
+from asphaltfit._src.core.color import srgb_encode_u8 as srgb_encode
+from asphaltfit._src.export import textures as export_lib
+from asphaltfit._src.export.textures import export_textures
+from asphaltfit._src.texture.normals import decode_normals, encode_normals, normal_map
+from asphaltfit._src.texture.pipeline import (
     raw_height,
     raw_height_tiled,
     texture_height,
@@ -199,7 +199,7 @@ def test_export_replaces_files_and_writes_glsl(small_scene, tmp_path):
 
 
 def test_bad_arguments(small_scene, tmp_path):
-    from asphaltfit._src.errors import UserError
+    from asphaltfit._src.core.errors import UserError
 
     with pytest.raises(UserError, match="height-bits"):
         export_textures(small_scene, tmp_path, height_bits=12, progress=False)
@@ -211,7 +211,7 @@ def test_bad_arguments(small_scene, tmp_path):
 
 
 def test_render_size_sets_render_png_only(small_scene, tmp_path):
-    from asphaltfit._src.errors import UserError
+    from asphaltfit._src.core.errors import UserError
 
     paths = export_textures(small_scene, tmp_path / "r", size=SIZE, render_size=(40, 30), progress=False)
     with Image.open(paths["render"]) as im:

@@ -9,11 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from asphaltfit._src import export
-from asphaltfit._src import scene as S
-from asphaltfit._src.config import load_config
-from asphaltfit._src.normals import decode_normals
-from asphaltfit._src.texture import texture_render
+from asphaltfit._src.config.document import load_config
+from asphaltfit._src.export import textures as export
+from asphaltfit._src.texture import scene as S
+from asphaltfit._src.texture.normals import decode_normals
+from asphaltfit._src.texture.pipeline import texture_render
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "asphalt.toml"
 

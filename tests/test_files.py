@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import files
+from asphaltfit._src.io import files
 
 
 def _listing(folder):

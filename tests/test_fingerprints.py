@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import fingerprint as F
-from asphaltfit._src.errors import UserError
+from asphaltfit._src.core.errors import UserError
+from asphaltfit._src.references import fingerprint as F
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "references"

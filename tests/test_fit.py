@@ -16,11 +16,11 @@ import pytest
 from helpers import finite
 from jaxpr_tools import equations
 
-from asphaltfit._src import config as config_lib
-from asphaltfit._src.fit import make_fit
-from asphaltfit._src.fit_loop import run_fit
-from asphaltfit._src.stats import image_stats
-from asphaltfit._src.texture import texture_height
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.fit.fit_loop import run_fit
+from asphaltfit._src.fit.step import make_fit
+from asphaltfit._src.stats.statistics import image_stats
+from asphaltfit._src.texture.pipeline import texture_height
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 128
@@ -85,7 +85,7 @@ def test_fit_loss_sorts_nothing_its_quantiles_come_from_bins():
     (stats.image_stats(quantile_bins=...)), at any size: the step's jaxpr has no sort, and one bin count
     per quantile statistic, a scatter-add into QUANTILE_BINS segments, or one for every
     QUANTILE_VALUES_PER_BIN pixels where that is fewer. Read off the jaxpr, not timed."""
-    from asphaltfit._src.fit import QUANTILE_BINS, QUANTILE_VALUES_PER_BIN, quantile_bins
+    from asphaltfit._src.fit.step import QUANTILE_BINS, QUANTILE_VALUES_PER_BIN, quantile_bins
 
     assert quantile_bins(1024 * 1024) == QUANTILE_BINS and quantile_bins(7) == 1
     for size in (64, 256):
@@ -227,7 +227,7 @@ def test_learning_rates_are_optaxs_schedule_at_every_step(schedule):
     fits of several lengths (and a step past the end takes the last)."""
     import optax
 
-    from asphaltfit._src.fit import _learning_rates
+    from asphaltfit._src.fit.step import _learning_rates
 
     for steps, lr in ((1, 0.1), (2, 0.3), (7, 0.05), (19, 1.0), (300, 0.1)):
         fc = dataclasses.replace(_cfg().fit, schedule=schedule, learning_rate=lr)
@@ -245,7 +245,7 @@ def test_learning_rates_are_optaxs_schedule_at_every_step(schedule):
 
 
 def test_realization_order_is_a_shuffle_per_cycle():
-    from asphaltfit._src.fit import realization_order
+    from asphaltfit._src.fit.step import realization_order
 
     orders = {seed: realization_order(seed, 5, 28) for seed in range(4)}
     for seed, order in orders.items():
@@ -298,7 +298,7 @@ def test_float32_and_float64_fits_agree():
 
 def _write_cfg(tmp_path, steps):
     ref = tmp_path / "ref.json"
-    from asphaltfit._src.fingerprint import write_fingerprint
+    from asphaltfit._src.references.fingerprint import write_fingerprint
 
     stats = {k: [float(x) for x in v] for k, v in _stats_of(_cfg()).items()}
     fp = {
@@ -356,7 +356,7 @@ def test_sigint_stops_cleanly_and_resume_finishes(tmp_path):
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "asphaltfit._src.cli", "fit", str(path), "--out", str(out), "--no-export"],
+        [sys.executable, "-m", "asphaltfit._src.cli.main", "fit", str(path), "--out", str(out), "--no-export"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         env=env,
@@ -483,7 +483,7 @@ def test_freed_shape_parameters_move_toward_the_truth_and_decode_into_a_valid_co
     values = fit.decode(state.params)
     assert abs(values["width"][1] - 0.15) < 0.4 * abs(0.05 - 0.15), values["width"]  # most of the gap closed
     assert values["warp"] == [0.0, 0.0]  # unwarped octaves stay unwarped
-    from asphaltfit._src.fit_loop import fitted_document
+    from asphaltfit._src.fit.fit_loop import fitted_document
 
     doc = fitted_document(start, values, ROOT / "tests")
     again = config_lib.parse_config(doc, path=ROOT / "tests" / "inline.toml")  # the fitted shape is in range
@@ -491,7 +491,7 @@ def test_freed_shape_parameters_move_toward_the_truth_and_decode_into_a_valid_co
 
 
 def test_shape_free_without_shape_parameters_is_refused():
-    from asphaltfit._src.errors import UserError
+    from asphaltfit._src.core.errors import UserError
 
     cfg = _with_target(_cfg(free=["amplitudes", "shape"]))
     with pytest.raises(UserError, match="no octave has shape parameters"):

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from asphaltfit._src import config as config_lib
-from asphaltfit._src.fit import make_fit
-from asphaltfit._src.references import reference_stats
-from asphaltfit._src.stats import image_stats, stat_distance
-from asphaltfit._src.texture import texture_height
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.fit.step import make_fit
+from asphaltfit._src.references.reference import reference_stats
+from asphaltfit._src.stats.statistics import image_stats, stat_distance
+from asphaltfit._src.texture.pipeline import texture_height
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 256
@@ -32,7 +32,7 @@ def test_fit_to_real_scan_beats_seed_on_every_statistic(references_dir, scan):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # seed's finest octave aliases at 256 px; that is part of "before"
         hs = texture_height(seed, seed.size)
-    from asphaltfit._src.images import resample
+    from asphaltfit._src.io.images import resample
 
     seed_stats = image_stats(resample(np.asarray(hs), SIZE), kind="height", which=NAMES)
     before = {n: float(stat_distance(n, seed_stats[n], ref[n])) for n in NAMES}
@@ -49,8 +49,8 @@ def test_fit_to_real_scan_beats_seed_on_every_statistic(references_dir, scan):
     for n in NAMES:
         assert after[n] < 0.5 * before[n], (n, before, after)  # "well below": at most half the seed's
 
-    from asphaltfit._src.fit_loop import fitted_config
-    from asphaltfit._src.images import read_image
+    from asphaltfit._src.fit.fit_loop import fitted_config
+    from asphaltfit._src.io.images import read_image
 
     fitted = np.asarray(texture_height(fitted_config(cfg, fit.decode(state.params)), SIZE), np.float64)
     scan_image = resample(read_image(path, kind="height"), SIZE).astype(np.float64)

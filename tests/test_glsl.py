@@ -31,12 +31,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src.color import srgb_encode_u8 as srgb_encode
-from asphaltfit._src.config import load_config, parse_config
-from asphaltfit._src.export import export_textures
-from asphaltfit._src.glsl import glsl_source, road_shader_source
-from asphaltfit._src.normals import normal_map
-from asphaltfit._src.texture import texture_height
+from asphaltfit._src.config.document import load_config, parse_config
+from asphaltfit._src.core.color import srgb_encode_u8 as srgb_encode
+from asphaltfit._src.export.glsl import glsl_source, road_shader_source
+from asphaltfit._src.export.textures import export_textures
+from asphaltfit._src.texture.normals import normal_map
+from asphaltfit._src.texture.pipeline import texture_height
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -187,7 +187,7 @@ def test_every_octave_kind_and_blend_matches_export(gl):
     Measured max 2.3e-6 (Mesa llvmpipe): float32 ulps times 1 / range, no cell flipped at a near-tie."""
     import tomllib
 
-    from asphaltfit._src.bases import BASES
+    from asphaltfit._src.noise.registry import BASES
 
     size = 64
     cfg = parse_config(tomllib.loads(_EVERY_KIND), path="every_kind.toml")
@@ -203,7 +203,7 @@ def test_every_octave_kind_and_blend_matches_export(gl):
 
 
 def _raw_range(cfg, size):
-    from asphaltfit._src.texture import raw_height_tiled, texture_params, texture_spec
+    from asphaltfit._src.texture.pipeline import raw_height_tiled, texture_params, texture_spec
 
     raw = raw_height_tiled(texture_spec(cfg), texture_params(cfg), size)
     return float(raw.min()), float(raw.max())

@@ -27,10 +27,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import cli, files
-from asphaltfit._src import config as config_lib
-from asphaltfit._src.fit import make_fit
-from asphaltfit._src.fit_loop import run_fit
+from asphaltfit._src.cli import main as cli
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.fit.fit_loop import run_fit
+from asphaltfit._src.fit.step import make_fit
+from asphaltfit._src.io import files
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 32
@@ -202,7 +203,7 @@ def test_the_lock_is_released_when_its_holder_is_killed(work, capsys, tmp_path):
         [
             sys.executable,
             "-c",
-            "import sys, time; from asphaltfit._src import files\n"
+            "import sys, time; from asphaltfit._src.io import files\n"
             "with files.output_folder(sys.argv[1]):\n    print('held', flush=True); time.sleep(60)",
             str(out),
         ],
@@ -410,7 +411,7 @@ def test_a_fingerprint_at_a_size_it_lacks_is_measured_on_its_scan_or_derived_or_
     without, the statistics are derived and one warning line says so; outside its sizes, one error line names
     them, exit 2 (before anything compiles). The fits are stress.toml's at its own size, 32: the signal test
     below loads what they compile."""
-    from asphaltfit._src import fingerprint as fp_lib
+    from asphaltfit._src.references import fingerprint as fp_lib
 
     fingerprints = {}
     for image in (True, False):

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import cli
-from asphaltfit._src import config as config_lib
+from asphaltfit._src.cli import main as cli
+from asphaltfit._src.config import document as config_lib
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 32

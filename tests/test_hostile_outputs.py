@@ -23,9 +23,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import cli, files, interrupts, program_cache
-from asphaltfit._src import config as config_lib
-from asphaltfit._src.errors import UserError
+from asphaltfit._src.cli import main as cli
+from asphaltfit._src.config import document as config_lib
+from asphaltfit._src.core.errors import UserError
+from asphaltfit._src.io import files
+from asphaltfit._src.runtime import interrupts, program_cache
 
 SIZE = 32
 TEMP = re.compile(r"^\..+\.tmp$")  # any hidden temporary, ours or not
@@ -238,7 +240,7 @@ def test_an_interrupted_write_of_a_fits_textures_leaves_the_old_set_or_the_new(w
     figure is a small one (its drawing takes seconds); drawing, encoding and writing it are the real ones."""
     from matplotlib.figure import Figure
 
-    from asphaltfit._src import preview
+    from asphaltfit._src.export import preview
 
     out = tmp_path / "fit"
     code, _, err = _run(["fit", work / "ok.toml", "--out", out, "--no-export", "--quiet"], capsys)

@@ -8,10 +8,10 @@ import pytest
 from helpers import finite
 from PIL import Image
 
-from asphaltfit._src.color import LUMA_WEIGHTS
-from asphaltfit._src.errors import UserError
-from asphaltfit._src.images import MIN_SIDE, read_image, resample
-from asphaltfit._src.stats import AVAILABLE_STATS, image_stats
+from asphaltfit._src.core.color import LUMA_WEIGHTS
+from asphaltfit._src.core.errors import UserError
+from asphaltfit._src.io.images import MIN_SIDE, read_image, resample
+from asphaltfit._src.stats.statistics import AVAILABLE_STATS, image_stats
 
 RNG = np.random.default_rng(0)
 GREY8 = RNG.integers(0, 256, (24, 20), dtype=np.uint8)

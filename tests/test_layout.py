@@ -90,7 +90,7 @@ def test_no_cross_module_underscore_imports():
             for node in ast.walk(tree)
             if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("asphaltfit")
             for a in node.names
-            if (SRC / "_src" / f"{a.name}.py").exists()
+            if (SRC.parent / node.module.replace(".", "/") / f"{a.name}.py").exists()
         }
         for node in ast.walk(tree):
             if (
@@ -105,13 +105,14 @@ def test_no_cross_module_underscore_imports():
 
 def test_every_private_module_is_reached_from_the_public_face():
     graph = _graph()
-    seen, todo = set(), ["asphaltfit", "asphaltfit._src.cli", "asphaltfit.__main__"]  # the entry points
+    seen, todo = set(), ["asphaltfit", "asphaltfit._src.cli.main", "asphaltfit.__main__"]  # the entry points
     while todo:
         m = todo.pop()
         if m not in seen:
             seen.add(m)
             todo.extend(graph.get(m, ()))
-    orphans = sorted(m for m in graph if m not in seen and not m.endswith("__init__") and m != "asphaltfit._src")
+    packages = {m for m in graph if (SRC.parent / m.replace(".", "/") / "__init__.py").is_file()}
+    orphans = sorted(m for m in graph if m not in seen and m not in packages)
     assert not orphans, f"modules nothing imports: {orphans}"
 
 
@@ -132,7 +133,7 @@ def test_the_lazy_public_face_lists_what_it_imports_for_type_checkers():
 
 def test_the_command_line_imports_nothing_heavy_before_main():
     """``python -m asphaltfit`` must reach ``cli.main`` (which takes Ctrl-C) before JAX, NumPy or Pillow load."""
-    code = "import sys, asphaltfit._src.cli; print(sorted(m for m in ('jax', 'numpy', 'PIL') if m in sys.modules))"
+    code = "import sys, asphaltfit._src.cli.main; print(sorted(m for m in ('jax', 'numpy', 'PIL') if m in sys.modules))"
     env = {**os.environ, "PYTHONPATH": str(SRC.parent)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert out.stdout.strip() == "[]", out.stdout

@@ -10,7 +10,7 @@ import pytest
 _CHILD = textwrap.dedent(
     """
     import resource, sys
-    from asphaltfit._src.malloc import keep_freed_memory
+    from asphaltfit._src.runtime.memory import keep_freed_memory
     took = keep_freed_memory() if sys.argv[1] == "keep" else None
     faults = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     b = bytearray(64 << 20); del b
@@ -28,7 +28,7 @@ _CHILD = textwrap.dedent(
 _JAX_CHILD = textwrap.dedent(
     """
     import resource, sys
-    from asphaltfit._src.malloc import keep_freed_memory
+    from asphaltfit._src.runtime.memory import keep_freed_memory
     took = keep_freed_memory() if sys.argv[1] == "keep" else None
     import jax, jax.numpy as jnp
     faults = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -65,7 +65,7 @@ def test_a_freed_buffer_is_reused_instead_of_mapped_again():
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="mallopt is glibc's (Linux)")
 def test_a_jitted_programs_freed_buffers_are_reused():
     """The fit step's case: XLA's buffers come from the thread that runs the program, which is the caller's
-    (main heap) only with JAX's CPU programs running inline (malloc.py)."""
+    (main heap) only with JAX's CPU programs running inline (runtime/memory.py)."""
     took, kept = _faults_per_buffer("keep", _JAX_CHILD)
     _, default = _faults_per_buffer("default", _JAX_CHILD)
     if took != "True":

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from asphaltfit._src.blender_script import blender_script
-from asphaltfit._src.config import load_config, parse_config
-from asphaltfit._src.errors import UserError
-from asphaltfit._src.export import export_textures
-from asphaltfit._src.gltf import TEXTURE_ROLES, gltf_document, roughness_from_shininess
+from asphaltfit._src.config.document import load_config, parse_config
+from asphaltfit._src.core.errors import UserError
+from asphaltfit._src.export.blender_script import blender_script
+from asphaltfit._src.export.gltf import TEXTURE_ROLES, gltf_document, roughness_from_shininess
+from asphaltfit._src.export.textures import export_textures
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 32
@@ -188,9 +188,9 @@ def test_blender_render_matches_asphaltfit_shading(exported):
     from mathutils import Vector
     from PIL import Image
 
-    from asphaltfit._src.color import luminance, srgb_decode
-    from asphaltfit._src.normals import decode_normals
-    from asphaltfit._src.scene import Camera, Light, render
+    from asphaltfit._src.core.color import luminance, srgb_decode
+    from asphaltfit._src.texture.normals import decode_normals
+    from asphaltfit._src.texture.scene import Camera, Light, render
 
     cfg, paths = exported
     toward = (1.0, 0.35, 0.0)  # asphaltfit y-up world: low, from +x

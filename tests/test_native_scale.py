@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import cli
+from asphaltfit._src.cli import main as cli
 
 SCANS = {
     "asphalt_02": "polyhaven_asphalt_02/asphalt_02_disp_1k.jpg",

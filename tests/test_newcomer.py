@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import cli
-from asphaltfit._src.progress import Progress, format_seconds, remaining_seconds
-from asphaltfit._src.summary import fit_report, next_step, program_name, stat_group
+from asphaltfit._src.cli import main as cli
+from asphaltfit._src.export.summary import fit_report, next_step, program_name, stat_group
+from asphaltfit._src.runtime.progress import Progress, format_seconds, remaining_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from asphaltfit import simplex2, simplex3, wrap_offset
-from asphaltfit._src import noise
+from asphaltfit._src.noise import simplex as noise
 
 RNG = np.random.default_rng(20160520)
 
@@ -53,7 +53,7 @@ def test_float64_evaluates_the_float32_function_more_precisely(points10):
         p64 = points10.astype(np.float64)
         v64 = np.asarray(simplex3(p64[:, 0], p64[:, 1], p64[:, 2]))
         assert v64.dtype == np.float64
-        assert np.abs(v64).max() < 1.05  # GLM's own double version reaches ~4 (see noise.py)
+        assert np.abs(v64).max() < 1.05  # GLM's own double version reaches ~4 (see noise/simplex.py)
     np.testing.assert_allclose(v64, _glm_ref(points10, 3), atol=1e-5)
 
 

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from jax.test_util import check_grads
 
-from asphaltfit._src.normals import (
+from asphaltfit._src.texture.normals import (
     STENCILS,
     decode_normals,
     encode_normals,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from helpers import DTYPES, precision
 
-from asphaltfit._src.numerics import max_last, sum_last
+from asphaltfit._src.core.numerics import max_last, sum_last
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

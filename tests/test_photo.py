@@ -18,11 +18,11 @@ from helpers import finite
 from jaxpr_tools import primitive_counts
 from PIL import Image
 
-from asphaltfit._src import stats as S
-from asphaltfit._src.config import load_config
-from asphaltfit._src.normals import normal_map
-from asphaltfit._src.photo import Photo, albedo_ramp, photo_params, render_photo
-from asphaltfit._src.texture import target_images, texture_params, texture_spec
+from asphaltfit._src.config.document import load_config
+from asphaltfit._src.stats import statistics as S
+from asphaltfit._src.texture.normals import normal_map
+from asphaltfit._src.texture.photo import Photo, albedo_ramp, photo_params, render_photo
+from asphaltfit._src.texture.pipeline import target_images, texture_params, texture_spec
 
 SIZE = 64
 # Jitted once per test module: eager calls dispatch (and compile) every primitive separately, which costs
@@ -197,7 +197,7 @@ def _zeros_like_stats(cfg):
 def test_photo_without_specular_traces_no_pow_or_exp(tmp_path):
     """The images (as texture.target_images) and a whole fit step: with "specular" off, the photo adds no
     exp/log/pow to what a normal-map fit with the same free parameters traces; with it, it does."""
-    from asphaltfit._src.fit import make_fit
+    from asphaltfit._src.fit.step import make_fit
 
     def image_prims(effects):
         cfg = _config(tmp_path, effects=effects)
@@ -232,7 +232,7 @@ def test_fit_recovers_light_direction_and_statistics(tmp_path):
     recovers the statistics and the light: azimuth modulo 180 (the statistics see the shading's axis,
     not its sign: a light from the opposite side gives the same statistics), elevation within a few
     degrees (depth fixed: it trades off with elevation)."""
-    from asphaltfit._src.fit import make_fit
+    from asphaltfit._src.fit.step import make_fit
 
     truth_cfg = _config(tmp_path, elevation=40.0, azimuth=60.0)
     truth = target_images(texture_spec(truth_cfg), texture_params(truth_cfg), ("photo",), SIZE)["photo"]
@@ -265,7 +265,7 @@ def test_fit_recovers_light_direction_and_statistics(tmp_path):
 
 # ------------------------------------------------------------------------------------ kind guess
 def test_kind_guess_from_the_image(tmp_path):
-    from asphaltfit._src.images import guess_kind
+    from asphaltfit._src.io.images import guess_kind
 
     r = np.random.default_rng(0)
     grey = (r.random((32, 32)) * 255).astype(np.uint8)
@@ -287,8 +287,8 @@ def test_kind_guess_from_the_image(tmp_path):
 def test_cli_fit_guesses_the_kind_in_one_line_and_kind_overrides(tmp_path, capsys, monkeypatch):
     """One real fit (2 steps at 32 px: photo.png at the fit size); the override and the errors with run_fit
     replaced by a recorder (what the CLI passes on is what is tested there)."""
-    from asphaltfit._src import fit_loop
-    from asphaltfit._src.cli import main
+    from asphaltfit._src.cli.main import main
+    from asphaltfit._src.fit import fit_loop
 
     cfg = _config(tmp_path, steps=2, size=32, effects='["diffuse"]', weights="{ quantiles = 1.0 }")  # compiles less
     photo = np.random.default_rng(1).integers(30, 120, (48, 48, 3)).astype(np.uint8)
@@ -333,10 +333,10 @@ def test_photo_fit_recovers_geometry_closer_to_the_scan_normal_map_than_seed(ref
     step 40 it ties seed's (0.092 against 0.092, which side depends on the CPU's rounding), by step 80 it
     is 0.068 and still falling (measured; seed's and the fit's median tilt are both ~5x the scan's).
     Slow: about 25 s on two idle cores, most of it compiling the photo step at 128 px."""
-    from asphaltfit._src.fit import make_fit
-    from asphaltfit._src.fit_loop import fitted_config
-    from asphaltfit._src.images import read_image, resample, unit_normals
-    from asphaltfit._src.texture import texture_height, texture_normals
+    from asphaltfit._src.fit.fit_loop import fitted_config
+    from asphaltfit._src.fit.step import make_fit
+    from asphaltfit._src.io.images import read_image, resample, unit_normals
+    from asphaltfit._src.texture.pipeline import texture_height, texture_normals
 
     root = Path(__file__).resolve().parents[1]
     photo = references_dir / "polyhaven_asphalt_02" / "asphalt_02_diff_1k.jpg"
@@ -397,9 +397,9 @@ def test_export_of_a_photo_material_adds_albedo_roughness_and_their_material_slo
     import json
     import re
 
-    from asphaltfit._src.color import srgb_encode
-    from asphaltfit._src.export import export_textures
-    from asphaltfit._src.glsl import glsl_source
+    from asphaltfit._src.core.color import srgb_encode
+    from asphaltfit._src.export.glsl import glsl_source
+    from asphaltfit._src.export.textures import export_textures
 
     cfg = _config(tmp_path)
     ramp = ((0.02, 0.02, 0.015), (0.11, 0.1, 0.085), (0.2, 0.18, 0.155))  # collinear per channel
@@ -439,8 +439,8 @@ def test_export_of_a_photo_material_adds_albedo_roughness_and_their_material_slo
 def test_photo_target_with_no_colour_parameter_free_warns():
     """A height config (structured.toml frees amplitudes and tone) fitted to a photo cannot move the
     render's colour or brightness: one warning says so and names the config that can; photo.toml is quiet."""
-    from asphaltfit._src.config import Target
-    from asphaltfit._src.fit import _check_free
+    from asphaltfit._src.config.document import Target
+    from asphaltfit._src.fit.step import _check_free
 
     root = Path(__file__).resolve().parents[1] / "configs"
     photo_target = [Target("road.jpg", "photo", (("quantiles", 1.0),))]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src.png import adler32_combine, write_png
+from asphaltfit._src.io.png import adler32_combine, write_png
 
 # (shape, dtype, the mode Pillow reads it as); Pillow reads 16-bit colour as 8-bit, so those are decoded below
 PILLOW_READS = [
@@ -152,7 +152,7 @@ def test_a_failed_write_stops_the_deflating(monkeypatch):
     """A full disk mid-file raises its OSError, and the bands not yet started are dropped, not deflated."""
     import time
 
-    from asphaltfit._src import png
+    from asphaltfit._src.io import png
 
     started = []
     real = png._deflated_band

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from asphaltfit._src import fingerprint as F
-from asphaltfit._src.config import load_config
-from asphaltfit._src.preview import _density_from_quantiles, preview_figure, write_preview
-from asphaltfit._src.stats import quantiles
+from asphaltfit._src.config.document import load_config
+from asphaltfit._src.export.preview import _density_from_quantiles, preview_figure, write_preview
+from asphaltfit._src.references import fingerprint as F
+from asphaltfit._src.stats.statistics import quantiles
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 64
@@ -119,7 +119,7 @@ def test_fingerprint_reference_shows_its_thumbnail(posterized_vs_fingerprint):
     # the normal map and road scene come from the thumbnail's height: the normal tilts against the slope,
     # nx ~ -dh/dx and ny ~ -dh/dup (OpenGL: +y toward row 0), the slopes by numpy central differences of
     # the enlarged thumbnail
-    from asphaltfit._src.images import resample
+    from asphaltfit._src.io.images import resample
 
     (normal,) = _axes(fig, "reference: normal map, from the thumbnail's height").get_images()
     rgb = np.asarray(normal.get_array())
@@ -205,7 +205,7 @@ def test_write_preview_png(configs, tmp_path):
 def test_write_preview_format_follows_the_suffix(tmp_path, monkeypatch, suffix, magic):
     from matplotlib.figure import Figure
 
-    from asphaltfit._src import preview as preview_lib
+    from asphaltfit._src.export import preview as preview_lib
 
     def small_figure(cfg, **kwargs):  # the format is what is tested here, not the sheet
         fig = Figure(figsize=(2, 1))
@@ -220,7 +220,7 @@ def test_write_preview_format_follows_the_suffix(tmp_path, monkeypatch, suffix, 
 
 
 def test_write_preview_unknown_suffix_is_a_user_error(configs, tmp_path):
-    from asphaltfit._src.errors import UserError
+    from asphaltfit._src.core.errors import UserError
 
     with pytest.raises(UserError, match="unknown preview format; expected a file ending in .png, .jpg"):
         write_preview(tmp_path / "sheet.tiff", configs[0], size=SIZE)

@@ -18,8 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from asphaltfit._src import program_cache, stats
-from asphaltfit._src.normals import normal_map
+from asphaltfit._src.runtime import program_cache
+from asphaltfit._src.stats import statistics as stats
+from asphaltfit._src.texture.normals import normal_map
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "asphalt.toml"
 
@@ -28,8 +29,8 @@ def _pipeline(config, dtype: str, size: int, depth: float) -> str:
     """The digest of the bytes of ``config``'s height at ``size`` pixels (the noise and its finish, one
     program each) and of its normals in ``dtype`` at ``depth``: run by the child through its kept
     programs, and here through the plain jitted functions (the oracle)."""
-    from asphaltfit._src.config import load_config
-    from asphaltfit._src.texture import texture_height
+    from asphaltfit._src.config.document import load_config
+    from asphaltfit._src.texture.pipeline import texture_height
 
     with warnings.catch_warnings():  # asphalt.toml's finest octaves alias at 40-48 px
         warnings.simplefilter("ignore", UserWarning)
@@ -45,9 +46,9 @@ _CHILD = (
     """
 import hashlib, json, sys, warnings
 import jax, numpy as np
-from asphaltfit._src import program_cache
-from asphaltfit._src.compile_cache import enable_compilation_cache
-from asphaltfit._src.normals import normal_map
+from asphaltfit._src.runtime import program_cache
+from asphaltfit._src.runtime.compile_cache import enable_compilation_cache
+from asphaltfit._src.texture.normals import normal_map
 folder, dtype, size, depth, jax_cache, config = sys.argv[1:7]
 if jax_cache != "-":
     enable_compilation_cache(jax_cache, min_compile_seconds=0.0)
@@ -114,8 +115,8 @@ _LOOKUP_CHILD = (
     """
 import contextlib, hashlib, json, sys
 import jax, jax.numpy as jnp, numpy as np
-from asphaltfit._src import program_cache
-from asphaltfit._src.compile_cache import enable_compilation_cache
+from asphaltfit._src.runtime import program_cache
+from asphaltfit._src.runtime.compile_cache import enable_compilation_cache
 folder, jax_cache, size, mode = sys.argv[1:5]
 if jax_cache != "-":
     enable_compilation_cache(jax_cache, min_compile_seconds=0.0)
@@ -281,8 +282,8 @@ def test_the_key_follows_jax_settings_made_for_a_block():
 _SORTING_CHILD = """
 import json, sys
 import numpy as np
-from asphaltfit._src import program_cache
-from asphaltfit._src.stats import image_stats
+from asphaltfit._src.runtime import program_cache
+from asphaltfit._src.stats.statistics import image_stats
 image = np.random.default_rng(2).random((32, 32)).astype(np.float32)
 with program_cache.using(sys.argv[1]):
     q = np.asarray(image_stats(image, kind="height", which=("quantiles",))["quantiles"])
@@ -316,7 +317,7 @@ _REFUSED_CHILD = """
 import json, sys
 import jax, jax.numpy as jnp, numpy as np
 from jax.experimental import serialize_executable
-from asphaltfit._src import program_cache
+from asphaltfit._src.runtime import program_cache
 refused = []
 def refuse(compiled):
     refused.append(1)

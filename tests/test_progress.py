@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 
-from asphaltfit._src.progress import Progress
+from asphaltfit._src.runtime.progress import Progress
 
 
 class _Terminal(io.StringIO):

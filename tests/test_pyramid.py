@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from asphaltfit._src import pyramid as P
+from asphaltfit._src.stats import pyramid as P
 
 pt = pytest.importorskip("pyrtools")
 

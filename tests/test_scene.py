@@ -11,9 +11,10 @@ import tomli_w
 from helpers import DTYPES, finite, height_image, precision, weights
 from jaxpr_tools import primitive_counts
 
-from asphaltfit._src.errors import ConfigErrors
-from asphaltfit._src.normals import normal_map
-from asphaltfit._src.scene import (
+from asphaltfit._src.config.validate import Checker
+from asphaltfit._src.core.errors import ConfigErrors
+from asphaltfit._src.texture.normals import normal_map
+from asphaltfit._src.texture.scene import (
     EFFECTS,
     Camera,
     Light,
@@ -26,7 +27,6 @@ from asphaltfit._src.scene import (
     render,
     scene_table,
 )
-from asphaltfit._src.validate import Checker
 
 W, H = 64, 48  # output image
 TEX = 32  # texture side
@@ -384,7 +384,7 @@ def test_view_geometry_computes_only_what_the_effects_read():
 def test_finest_mip_level_and_the_render_share_one_view_geometry_program(monkeypatch):
     """The exporter asks finest_mip_level for the scene's footprint, then renders it: both call the view
     geometry with the same static arguments, so the second call reuses the first one's program."""
-    from asphaltfit._src import scene as scene_lib
+    from asphaltfit._src.texture import scene as scene_lib
 
     calls = []
     real = scene_lib._view_geometry
@@ -410,7 +410,7 @@ def test_normal_texture_unused_without_normal_map():
 
 
 def test_render_with_and_without_jit_and_no_retrace_for_numbers():
-    from asphaltfit._src.scene import _render
+    from asphaltfit._src.texture.scene import _render
 
     tex = _textures()
     scene = _scene()

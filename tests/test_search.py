@@ -18,10 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from asphaltfit._src import search
-from asphaltfit._src.bases import BASES, Shape, basis
-from asphaltfit._src.config import parse_config
-from asphaltfit._src.texture import texture_height
+from asphaltfit._src.config.document import parse_config
+from asphaltfit._src.fit import search
+from asphaltfit._src.noise.registry import BASES, Shape, basis
+from asphaltfit._src.texture.pipeline import texture_height
 
 SIZE = 128  # the smallest size the search's Portilla-Simoncelli scores measure
 
@@ -62,7 +62,7 @@ def test_patches_gradients_are_finite_at_degenerate_widths():
 
 
 def test_shaped_kinds_come_from_the_registry():
-    """fit.py asks the registry which kinds a freed shape moves: a new kind needs no second list."""
+    """fit/step.py asks the registry which kinds a freed shape moves: a new kind needs no second list."""
     assert {k for k, b in BASES.items() if b.shaped} == {"ridged", "cracks", "plates", "spots", "patches"}
 
 

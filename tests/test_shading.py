@@ -7,8 +7,8 @@ import pytest
 from helpers import DTYPES, finite, height_image, precision, values_and_sum_grads, weights
 from jaxpr_tools import primitive_counts
 
-from asphaltfit._src.normals import normal_map
-from asphaltfit._src.shading import (
+from asphaltfit._src.texture.normals import normal_map
+from asphaltfit._src.texture.shading import (
     blinn_phong,
     blinn_specular,
     road_tangent_frame,

@@ -1,4 +1,4 @@
-"""stats.py against independent float64 NumPy re-derivations, analytic cases, jit/vmap variants and
+"""stats/statistics.py against independent float64 NumPy re-derivations, analytic cases, jit/vmap variants and
 gradients at degenerate inputs."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from jax.test_util import check_grads
 
-from asphaltfit._src import stats as S
-from asphaltfit._src.normals import normal_map
+from asphaltfit._src.stats import statistics as S
+from asphaltfit._src.texture.normals import normal_map
 
 # Every statistic but the Portilla-Simoncelli groups, which need 128 pixels and are checked against
 # pyrtools in test_pyramid.py. For heights, also but hann_orientation_db: it needs 32 pixels where the
@@ -199,7 +199,7 @@ def test_normal_stats_match_numpy(dtype):
 
 
 def ref_orientation_db(image, sectors=8):
-    """From stats.py's definition, on the full fft2 plane: Hann-windowed power, per (octave band with lower
+    """From stats/statistics.py's definition, on the full fft2 plane: Hann-windowed power, per (octave band with lower
     edge >= 4 / N and k >= 1, angle sector of atan2(fy, fx) mod pi; Nyquist row and column out), dB, centred per band,
     averaged over bands."""
     h = np.asarray(image, np.float64)
@@ -768,7 +768,7 @@ def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
 
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_stats_constant_image_documented_values(dtype):
-    """stats.py's docstring: a flat image gives -120 dB powers, skew 0 and kurt 0; its quantiles are its value."""
+    """stats/statistics.py's docstring: a flat image gives -120 dB powers, skew 0 and kurt 0; its quantiles are its value."""
     with precision(dtype) as dt:
         s = S.image_stats(_stat_image("constant", dt), kind="height", which=ALL["height"])
         s = {k: np.asarray(v) for k, v in s.items()}

@@ -7,7 +7,7 @@ import zlib
 
 from PIL import Image
 
-from asphaltfit._src.summary import describe_outputs
+from asphaltfit._src.export.summary import describe_outputs
 
 
 def _png_header(width: int, height: int) -> bytes:

@@ -1,4 +1,4 @@
-"""The one pipeline (texture.py) against an independent assembly of its parts, and its static rules."""
+"""The one pipeline (texture/pipeline.py) against an independent assembly of its parts, and its static rules."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 from jaxpr_tools import primitive_counts
 
 from asphaltfit import simplex2, simplex3
-from asphaltfit._src.config import load_config
-from asphaltfit._src.normals import normal_map
-from asphaltfit._src.texture import (
+from asphaltfit._src.config.document import load_config
+from asphaltfit._src.texture.normals import normal_map
+from asphaltfit._src.texture.pipeline import (
     TARGET_KINDS,
     TextureParams,
     raw_height,
@@ -82,7 +82,7 @@ def test_only_the_requested_kinds_are_computed(cfg):
 
 
 def test_a_precomputed_basis_gives_the_same_images(cfg):
-    from asphaltfit._src.height import noise_basis
+    from asphaltfit._src.texture.height import noise_basis
 
     spec, params = texture_spec(cfg), texture_params(cfg)
     basis = noise_basis(params.height, spec.height, SIZE)

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from jax.test_util import check_grads
 
-from asphaltfit._src.tone import SLOPE_FLOOR, apply_tone, curve_from_logits, logits_from_curve
+from asphaltfit._src.texture.tone import SLOPE_FLOOR, apply_tone, curve_from_logits, logits_from_curve
 
 # float32 rounds x * (K - 1), t, the Hermite weights and the blend: a few ulp of values <= 1.
 TOL = {"float32": 4e-6, "float64": 1e-12}
@@ -177,7 +177,7 @@ def test_segment_lookup_is_indexing(n):
     """``tone._select`` (the spline's knot look-up: a tree of selects up to ``_SELECT_TREE_MAX`` entries, a
     gather beyond) equals ``table[i]`` bit for bit, for every index, on table lengths on either side of
     powers of two and of the limit."""
-    from asphaltfit._src import tone
+    from asphaltfit._src.texture import tone
 
     table = np.random.default_rng(n).standard_normal(n).astype(np.float32)
     index = np.tile(np.arange(n, dtype=np.int32), 3).reshape(3, n)[:, ::-1]
@@ -189,7 +189,7 @@ def test_gradients_match_finite_differences_and_the_plain_formula():
     against float64 central differences, and against JAX's own transpose of the spline's forward
     formula. Heights away from the knots (where the spline is C1 but the segment switches) and from
     0 and 1 (where the clip has a kink); one below 0 and one above 1 (slope 0 there)."""
-    from asphaltfit._src import tone
+    from asphaltfit._src.texture import tone
 
     rng = np.random.default_rng(21)
     with jax.enable_x64(True):

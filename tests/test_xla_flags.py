@@ -5,7 +5,7 @@ import os
 import subprocess
 import sys
 
-from asphaltfit._src.xla_flags import REPRODUCIBLE_FLAG, make_reproducible, reproducible_xla_flags
+from asphaltfit._src.runtime.xla_flags import REPRODUCIBLE_FLAG, make_reproducible, reproducible_xla_flags
 
 
 def test_the_flag_is_appended_once_and_a_users_setting_kept():

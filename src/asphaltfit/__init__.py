@@ -5,7 +5,7 @@ differentiable JAX function; ``asphaltfit fit CONFIG`` tunes octave coefficients
 
 The public names load on first use (PEP 562 module ``__getattr__``): ``import asphaltfit`` imports
 neither JAX nor NumPy, so the command line takes Ctrl-C before its heavy imports begin
-(``_src/cli.py``: Python's own handler, raising ``KeyboardInterrupt`` inside jaxlib's imports, crashed
+(``_src/cli/main.py``: Python's own handler, raising ``KeyboardInterrupt`` inside jaxlib's imports, crashed
 the interpreter). ``from asphaltfit import make_fit`` works as before; the imports under
 ``TYPE_CHECKING`` are the same names for type checkers and must list what :data:`_PUBLIC` lists
 (``tests/test_layout.py`` checks it).
@@ -17,15 +17,31 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from asphaltfit._src.bases import BASES, NoiseBasis
-    from asphaltfit._src.blender_script import blender_script
-    from asphaltfit._src.config import Config, load_config
-    from asphaltfit._src.errors import UserError
-    from asphaltfit._src.fingerprint import fingerprint_from_image, read_fingerprint, stats_at, write_fingerprint
-    from asphaltfit._src.fit import FitState, make_fit
-    from asphaltfit._src.fit_loop import run_fit
-    from asphaltfit._src.gltf import TEXTURE_ROLES, gltf_document
-    from asphaltfit._src.height import (
+    from asphaltfit._src.config.document import Config, load_config
+    from asphaltfit._src.core.errors import UserError
+    from asphaltfit._src.export.blender_script import blender_script
+    from asphaltfit._src.export.gltf import TEXTURE_ROLES, gltf_document
+    from asphaltfit._src.fit.fit_loop import run_fit
+    from asphaltfit._src.fit.step import FitState, make_fit
+    from asphaltfit._src.io.images import guess_kind, read_image, resample
+    from asphaltfit._src.noise.registry import BASES, NoiseBasis
+    from asphaltfit._src.noise.simplex import simplex2, simplex3, wrap_offset
+    from asphaltfit._src.references.fingerprint import (
+        fingerprint_from_image,
+        read_fingerprint,
+        stats_at,
+        write_fingerprint,
+    )
+    from asphaltfit._src.stats.statistics import (
+        AVAILABLE_STATS,
+        DEFAULT_STATS,
+        STATISTICS,
+        Statistic,
+        image_stats,
+        register_statistic,
+        stat_distance,
+    )
+    from asphaltfit._src.texture.height import (
         ALIAS_FREQUENCY,
         HeightParams,
         HeightSpec,
@@ -40,36 +56,25 @@ if TYPE_CHECKING:
         quantize,
         standardize,
     )
-    from asphaltfit._src.images import guess_kind, read_image, resample
-    from asphaltfit._src.noise import simplex2, simplex3, wrap_offset
-    from asphaltfit._src.normals import STENCILS, decode_normals, encode_normals, normal_map
-    from asphaltfit._src.photo import PHOTO_EFFECTS, Photo, PhotoParams, albedo_ramp, photo_params, render_photo
-    from asphaltfit._src.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
-    from asphaltfit._src.shading import blinn_phong, road_tangent_frame, tangent_to_world
-    from asphaltfit._src.stats import (
-        AVAILABLE_STATS,
-        DEFAULT_STATS,
-        STATISTICS,
-        Statistic,
-        image_stats,
-        register_statistic,
-        stat_distance,
-    )
-    from asphaltfit._src.texture import TextureParams, TextureSpec, target_images, texture_params, texture_spec
+    from asphaltfit._src.texture.normals import STENCILS, decode_normals, encode_normals, normal_map
+    from asphaltfit._src.texture.photo import PHOTO_EFFECTS, Photo, PhotoParams, albedo_ramp, photo_params, render_photo
+    from asphaltfit._src.texture.pipeline import TextureParams, TextureSpec, target_images, texture_params, texture_spec
+    from asphaltfit._src.texture.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
+    from asphaltfit._src.texture.shading import blinn_phong, road_tangent_frame, tangent_to_world
 
 __version__ = "0.1.0"
 
 #: Private module (under ``asphaltfit._src``) -> the public names it defines.
 _PUBLIC: dict[str, tuple[str, ...]] = {
-    "bases": ("BASES", "NoiseBasis"),
-    "blender_script": ("blender_script",),
-    "config": ("Config", "load_config"),
-    "errors": ("UserError",),
-    "fingerprint": ("fingerprint_from_image", "read_fingerprint", "stats_at", "write_fingerprint"),
-    "fit": ("FitState", "make_fit"),
-    "fit_loop": ("run_fit",),
-    "gltf": ("TEXTURE_ROLES", "gltf_document"),
-    "height": (
+    "noise.registry": ("BASES", "NoiseBasis"),
+    "export.blender_script": ("blender_script",),
+    "config.document": ("Config", "load_config"),
+    "core.errors": ("UserError",),
+    "references.fingerprint": ("fingerprint_from_image", "read_fingerprint", "stats_at", "write_fingerprint"),
+    "fit.step": ("FitState", "make_fit"),
+    "fit.fit_loop": ("run_fit",),
+    "export.gltf": ("TEXTURE_ROLES", "gltf_document"),
+    "texture.height": (
         "ALIAS_FREQUENCY",
         "HeightParams",
         "HeightSpec",
@@ -84,13 +89,13 @@ _PUBLIC: dict[str, tuple[str, ...]] = {
         "quantize",
         "standardize",
     ),
-    "images": ("guess_kind", "read_image", "resample"),
-    "noise": ("simplex2", "simplex3", "wrap_offset"),
-    "normals": ("STENCILS", "decode_normals", "encode_normals", "normal_map"),
-    "photo": ("PHOTO_EFFECTS", "Photo", "PhotoParams", "albedo_ramp", "photo_params", "render_photo"),
-    "scene": ("EFFECTS", "Camera", "Light", "Scene", "default_scene", "parse_scene", "render"),
-    "shading": ("blinn_phong", "road_tangent_frame", "tangent_to_world"),
-    "stats": (
+    "io.images": ("guess_kind", "read_image", "resample"),
+    "noise.simplex": ("simplex2", "simplex3", "wrap_offset"),
+    "texture.normals": ("STENCILS", "decode_normals", "encode_normals", "normal_map"),
+    "texture.photo": ("PHOTO_EFFECTS", "Photo", "PhotoParams", "albedo_ramp", "photo_params", "render_photo"),
+    "texture.scene": ("EFFECTS", "Camera", "Light", "Scene", "default_scene", "parse_scene", "render"),
+    "texture.shading": ("blinn_phong", "road_tangent_frame", "tangent_to_world"),
+    "stats.statistics": (
         "AVAILABLE_STATS",
         "DEFAULT_STATS",
         "STATISTICS",
@@ -99,7 +104,7 @@ _PUBLIC: dict[str, tuple[str, ...]] = {
         "register_statistic",
         "stat_distance",
     ),
-    "texture": ("TextureParams", "TextureSpec", "target_images", "texture_params", "texture_spec"),
+    "texture.pipeline": ("TextureParams", "TextureSpec", "target_images", "texture_params", "texture_spec"),
 }
 _MODULE_OF: dict[str, str] = {name: module for module, names in _PUBLIC.items() for name in names}
 

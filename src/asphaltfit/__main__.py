@@ -1,5 +1,5 @@
-"""``python -m asphaltfit``: the command line (``asphaltfit._src.cli``)."""
+"""``python -m asphaltfit``: the command line (``asphaltfit._src.cli.main``)."""
 
-from asphaltfit._src.cli import run
+from asphaltfit._src.cli.main import run
 
 run()
