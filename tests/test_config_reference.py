@@ -13,8 +13,8 @@ import pytest
 from asphaltfit._src.cli.main import main
 from asphaltfit._src.config import document as config_lib
 from asphaltfit._src.config import reference as ref
+from asphaltfit._src.config import tables
 from asphaltfit._src.core.errors import ConfigErrors
-from asphaltfit._src.texture.photo import PHOTO_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,12 +38,12 @@ def test_every_allowed_key_of_every_table_is_documented():
     assert keys["[normal]"] == set(config_lib.NORMAL_KEYS)
     assert keys["[fit]"] == set(config_lib.FIT_KEYS) - {"targets"}
     assert keys["[[fit.targets]]"] == set(config_lib.TARGET_KEYS)
-    assert keys["[scene]"] == {f for f in scene.scene_table(scene.default_scene())} - {"camera", "lights"} | {
+    assert keys["[scene]"] == {f for f in tables.scene_table(scene.default_scene())} - {"camera", "lights"} | {
         "mip_levels"
     }
     assert keys["[scene.camera]"] == {"kind", "position", "look_at", "fov_deg"}
     assert keys["[[scene.lights]]"] == {"direction", "color"}
-    assert keys["[photo]"] == set(PHOTO_KEYS)
+    assert keys["[photo]"] == set(tables.PHOTO_KEYS)
 
 
 def test_stated_defaults_are_what_a_missing_key_gives():

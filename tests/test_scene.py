@@ -11,6 +11,7 @@ import tomli_w
 from helpers import DTYPES, finite, height_image, precision, weights
 from jaxpr_tools import primitive_counts
 
+from asphaltfit._src.config.tables import parse_scene, read_scene, scene_table
 from asphaltfit._src.config.validate import Checker
 from asphaltfit._src.core.errors import ConfigErrors
 from asphaltfit._src.texture.normals import normal_map
@@ -22,10 +23,7 @@ from asphaltfit._src.texture.scene import (
     _bilinear,
     default_scene,
     mip_pyramid,
-    parse_scene,
-    read_scene,
     render,
-    scene_table,
 )
 
 W, H = 64, 48  # output image

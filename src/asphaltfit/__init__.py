@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from asphaltfit._src.config.document import Config, load_config
+    from asphaltfit._src.config.tables import parse_scene
     from asphaltfit._src.core.errors import UserError
     from asphaltfit._src.export.blender_script import blender_script
     from asphaltfit._src.export.gltf import TEXTURE_ROLES, gltf_document
@@ -59,7 +60,7 @@ if TYPE_CHECKING:
     from asphaltfit._src.texture.normals import STENCILS, decode_normals, encode_normals, normal_map
     from asphaltfit._src.texture.photo import PHOTO_EFFECTS, Photo, PhotoParams, albedo_ramp, photo_params, render_photo
     from asphaltfit._src.texture.pipeline import TextureParams, TextureSpec, target_images, texture_params, texture_spec
-    from asphaltfit._src.texture.scene import EFFECTS, Camera, Light, Scene, default_scene, parse_scene, render
+    from asphaltfit._src.texture.scene import EFFECTS, Camera, Light, Scene, default_scene, render
     from asphaltfit._src.texture.shading import blinn_phong, road_tangent_frame, tangent_to_world
 
 __version__ = "0.1.0"
@@ -69,6 +70,7 @@ _PUBLIC: dict[str, tuple[str, ...]] = {
     "noise.registry": ("BASES", "NoiseBasis"),
     "export.blender_script": ("blender_script",),
     "config.document": ("Config", "load_config"),
+    "config.tables": ("parse_scene",),
     "core.errors": ("UserError",),
     "references.fingerprint": ("fingerprint_from_image", "read_fingerprint", "stats_at", "write_fingerprint"),
     "fit.step": ("FitState", "make_fit"),
@@ -93,7 +95,7 @@ _PUBLIC: dict[str, tuple[str, ...]] = {
     "noise.simplex": ("simplex2", "simplex3", "wrap_offset"),
     "texture.normals": ("STENCILS", "decode_normals", "encode_normals", "normal_map"),
     "texture.photo": ("PHOTO_EFFECTS", "Photo", "PhotoParams", "albedo_ramp", "photo_params", "render_photo"),
-    "texture.scene": ("EFFECTS", "Camera", "Light", "Scene", "default_scene", "parse_scene", "render"),
+    "texture.scene": ("EFFECTS", "Camera", "Light", "Scene", "default_scene", "render"),
     "texture.shading": ("blinn_phong", "road_tangent_frame", "tangent_to_world"),
     "stats.statistics": (
         "AVAILABLE_STATS",

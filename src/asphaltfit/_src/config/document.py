@@ -89,6 +89,7 @@ from pathlib import Path
 import tomli_w
 
 from asphaltfit._src.config import validate
+from asphaltfit._src.config.tables import photo_table, read_photo, read_scene, scene_table
 from asphaltfit._src.core import limits
 from asphaltfit._src.core.errors import ConfigErrors, Problem, UserError
 from asphaltfit._src.io import inputs
@@ -96,8 +97,8 @@ from asphaltfit._src.noise.registry import BASES
 from asphaltfit._src.stats.statistics import AVAILABLE_STATS, DEFAULT_STATS
 from asphaltfit._src.texture.height import BLENDS, HeightSpec, Octave, height_spec, whole_cells
 from asphaltfit._src.texture.normals import STENCILS
-from asphaltfit._src.texture.photo import Photo, photo_table, read_photo
-from asphaltfit._src.texture.scene import Scene, default_scene, read_scene, scene_table
+from asphaltfit._src.texture.photo import Photo
+from asphaltfit._src.texture.scene import Scene, default_scene
 
 __all__ = [
     "Config",

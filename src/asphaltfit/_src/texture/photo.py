@@ -58,29 +58,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src.config import validate
 from asphaltfit._src.core.numerics import host_array
 from asphaltfit._src.texture import shading, tone
 from asphaltfit._src.texture.normals import safe_normalize
 
 __all__ = [
     "PHOTO_EFFECTS",
-    "PHOTO_KEYS",
     "Photo",
     "PhotoParams",
     "albedo_ramp",
     "is_photo_material",
     "light_direction",
     "photo_params",
-    "photo_table",
-    "read_photo",
     "render_photo",
 ]
 
 PHOTO_EFFECTS: tuple[str, ...] = ("diffuse", "specular")
 """Static shading terms of the photo render (the normal map is always used): canonical order."""
-
-PHOTO_KEYS = ("effects", "elevation_deg", "azimuth_deg", "diffuse", "ambient", "specular", "shininess", "albedo")
 
 #: The default ramp: dark binder in the pits to light grey aggregate on top (linear reflectances).
 DEFAULT_ALBEDO = ((0.03, 0.03, 0.03), (0.06, 0.06, 0.06), (0.10, 0.10, 0.10), (0.15, 0.15, 0.15), (0.22, 0.22, 0.22))
@@ -203,63 +197,3 @@ def render_photo(
         strength = jnp.asarray(params.specular, dtype) * jnp.asarray(params.diffuse, dtype)  # white light
         color = color + (strength * lobe)[..., None]
     return color
-
-
-# ----------------------------------------------------------------------------------------- TOML
-def _ramp(x):
-    if not isinstance(x, list | tuple) or len(x) < 2:
-        raise validate.Invalid()
-    rows = [validate.vector(3, nonnegative=True)(r) for r in x]
-    if any(v > 1 for r in rows for v in r):
-        raise validate.Invalid()
-    if any(b[c] < a[c] for a, b in zip(rows, rows[1:], strict=False) for c in range(3)):
-        raise validate.Invalid()
-    return tuple(tuple(float(v) for v in r) for r in rows)
-
-
-_RAMP = validate.Check(
-    "a list of at least 2 [r, g, b] knots in [0, 1], each channel non-decreasing (linear RGB at evenly spaced heights)",
-    _ramp,
-)
-
-_CHECKS = {
-    "effects": validate.names(PHOTO_EFFECTS, noun="effect"),
-    "elevation_deg": validate.number(lo=0, hi=90, lo_open=True),
-    "azimuth_deg": validate.number(),
-    "diffuse": validate.number(lo=0),
-    "ambient": validate.number(lo=0),
-    "specular": validate.number(lo=0),
-    "shininess": validate.number(lo=0, hi=1e4, lo_open=True),
-    "albedo": _RAMP,
-}
-
-
-def read_photo(checker: validate.Checker, table, *, at: str = "photo") -> Photo | None:
-    """Reads a ``[photo]`` table, adding each problem to ``checker``; ``None`` when any was found."""
-    start = len(checker.problems)
-    if not isinstance(table, dict):
-        checker.got(at, table, f"a table [{at}]")
-        return None
-    checker.keys(table, PHOTO_KEYS, at)
-    d = Photo()
-    values = {key: checker.value(table, key, at, check, default=getattr(d, key)) for key, check in _CHECKS.items()}
-    if len(checker.problems) > start:
-        return None
-    values["effects"] = tuple(e for e in PHOTO_EFFECTS if e in values["effects"])
-    return Photo(**values)
-
-
-def photo_table(photo: Photo) -> dict:
-    """The ``[photo]`` table that :func:`read_photo` reads back as ``photo`` (``albedo`` when set)."""
-    table: dict = {
-        "effects": list(photo.effects),
-        "elevation_deg": float(photo.elevation_deg),
-        "azimuth_deg": float(photo.azimuth_deg),
-        "diffuse": float(photo.diffuse),
-        "ambient": float(photo.ambient),
-        "specular": float(photo.specular),
-        "shininess": float(photo.shininess),
-    }
-    if photo.albedo is not None:
-        table["albedo"] = [[float(v) for v in knot] for knot in photo.albedo]
-    return table

@@ -37,8 +37,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from asphaltfit._src.config import validate
-from asphaltfit._src.core import limits
 from asphaltfit._src.core.numerics import materialized, sum_last
 from asphaltfit._src.runtime import program_cache
 from asphaltfit._src.texture import shading
@@ -52,10 +50,7 @@ __all__ = [
     "Scene",
     "default_scene",
     "mip_pyramid",
-    "parse_scene",
-    "read_scene",
     "render",
-    "scene_table",
 ]
 
 EFFECTS: tuple[str, ...] = ("normal_map", "diffuse", "specular", "mipmap")
@@ -506,147 +501,3 @@ def _render(scene: Scene, tex, view, *, size, dtype):
         return color
     background = jnp.broadcast_to(_vec(scene.background, dtype)[None, None, :], shape)
     return jnp.where(hit[..., None], color, background)
-
-
-# --------------------------------------------------------------------------------------------------
-# TOML tables
-
-
-_SCENE_KEYS = tuple(f.name for f in dataclasses.fields(Scene))  # a config key per field
-_CAMERA_KEYS = tuple(f.name for f in dataclasses.fields(Camera))
-_LIGHT_KEYS = tuple(f.name for f in dataclasses.fields(Light))
-
-# The check of each key (the defaults are the dataclasses' own).
-_SCENE_CHECKS = {
-    "effects": validate.names(EFFECTS, noun="effect"),
-    "width": validate.integer(lo=1, hi=limits.MAX_SIDE),
-    "height": validate.integer(lo=1, hi=limits.MAX_SIDE),
-    "mip_levels": validate.integer(lo=1, hi=MAX_MIP_LEVELS),
-    "repeat": validate.number(lo=0, lo_open=True),
-    "ambient": validate.number(lo=0),
-    "base_color": validate.vector(3, nonnegative=True),
-    "specular": validate.number(lo=0),
-    "shininess": validate.number(lo=0, hi=1e4, lo_open=True),
-    "background": validate.vector(3, nonnegative=True),
-}
-_CAMERA_CHECKS = {
-    "kind": validate.one_of(CAMERA_KINDS),
-    "position": validate.vector(3),
-    "look_at": validate.vector(3),
-    "fov_deg": validate.number(lo=0, hi=180, lo_open=True, hi_open=True),
-}
-_LIGHT_CHECKS = {
-    "direction": validate.vector(3, nonzero=True),
-    "color": validate.vector(3, nonnegative=True),
-}
-
-
-def read_scene(checker: validate.Checker, table: dict, *, at: str = "scene") -> Scene | None:
-    """Reads a ``[scene]`` table (keys: :func:`parse_scene`), adding each problem to ``checker``.
-
-    Returns:
-      The scene, or ``None`` when any problem was found in this table.
-    """
-    start = len(checker.problems)
-    if not isinstance(table, dict):
-        checker.got(at, table, f"a table [{at}]")
-        return None
-    checker.keys(table, _SCENE_KEYS, at)
-    d = default_scene()
-    fields = {
-        key: checker.value(table, key, at, check, default=getattr(d, key)) for key, check in _SCENE_CHECKS.items()
-    }
-    camera = d.camera
-    camera_table = checker.table(table, "camera", at)
-    if camera_table:
-        where = f"{at}.camera"
-        checker.keys(camera_table, _CAMERA_KEYS, where)
-        camera = Camera(
-            **{
-                key: checker.value(camera_table, key, where, check, default=getattr(d.camera, key))
-                for key, check in _CAMERA_CHECKS.items()
-            }
-        )
-    lights = d.lights
-    if "lights" in table:
-        base = d.lights[0] if d.lights else Light()  # a light's missing keys: the default light's
-        lights = []
-        for where, light_table in checker.tables(table, "lights", at):
-            checker.keys(light_table, _LIGHT_KEYS, where)
-            lights.append(
-                Light(
-                    **{
-                        key: checker.value(light_table, key, where, check, default=getattr(base, key))
-                        for key, check in _LIGHT_CHECKS.items()
-                    }
-                )
-            )
-        lights = tuple(lights)
-    if len(checker.problems) > start:
-        return None
-    return Scene(camera=camera, lights=lights, **fields)
-
-
-def parse_scene(table: dict, *, at: str = "scene", path: str = "<scene>") -> Scene:
-    """Builds a :class:`Scene` from a TOML ``[scene]`` table, reporting every problem at once.
-
-    Keys (all optional, defaults from :func:`default_scene`): ``effects`` (list from
-    :data:`EFFECTS`), ``width``, ``height``, ``mip_levels`` (integers >= 1), ``repeat`` (> 0),
-    ``ambient``, ``specular`` (>= 0), ``shininess`` (in (0, 1e4]), ``base_color``, ``background`` (3
-    numbers >= 0), a ``[scene.camera]`` table (``kind``, ``position``, ``look_at``, ``fov_deg`` in
-    (0, 180)) and ``[[scene.lights]]`` tables (``direction`` toward the light, not all 0; ``color``
-    >= 0; a missing key takes the default light's). An empty ``lights`` list means no lights.
-    :func:`scene_table` writes the table back.
-
-    Args:
-      table: the parsed ``[scene]`` table.
-      at: the table's dotted key for messages.
-      path: the file named in messages.
-
-    Raises:
-      ConfigErrors: every problem, e.g. ``<scene>: scene.camera.fov_deg: got "wide"; expected a number
-        in (0, 180)``.
-
-    Example:
-      >>> parse_scene({"camera": {"fov_deg": 45.0}}).camera.fov_deg
-      45.0
-    """
-    checker = validate.Checker()
-    scene = read_scene(checker, table, at=at)
-    checker.raise_if_any(path)
-    return scene
-
-
-def _float(x) -> float:
-    return float(np.asarray(x))
-
-
-def _floats(x) -> list[float]:
-    return [float(v) for v in np.asarray(x, np.float64).reshape(-1)]
-
-
-def scene_table(scene: Scene) -> dict:
-    """The ``[scene]`` table that :func:`parse_scene` reads back as ``scene`` (numbers as Python floats).
-
-    Every key is written (``mip_levels`` only when set: TOML has no ``None``).
-    """
-    table: dict = {"effects": list(scene.effects), "width": scene.width, "height": scene.height}
-    if scene.mip_levels is not None:
-        table["mip_levels"] = scene.mip_levels
-    table.update(
-        repeat=_float(scene.repeat),
-        ambient=_float(scene.ambient),
-        base_color=_floats(scene.base_color),
-        specular=_float(scene.specular),
-        shininess=_float(scene.shininess),
-        background=_floats(scene.background),
-    )
-    cam = scene.camera
-    table["camera"] = {
-        "kind": cam.kind,
-        "position": _floats(cam.position),
-        "look_at": _floats(cam.look_at),
-        "fov_deg": _float(cam.fov_deg),
-    }
-    table["lights"] = [{"direction": _floats(light.direction), "color": _floats(light.color)} for light in scene.lights]
-    return table
