@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from asphaltfit._src.cli.main import main
+from asphaltfit._src.core.errors import UserError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -258,3 +259,12 @@ def test_a_command_runs_with_fewer_collections_and_restores_the_collector(monkey
     assert seen["threshold"] == (10_000, *before[1:])
     assert seen["frozen"] > 10_000  # the objects of the modules imported so far
     assert gc.get_threshold() == before and gc.get_freeze_count() == 0
+
+
+def test_bench_needs_a_checkout_and_says_so_in_one_line(tmp_path):
+    from asphaltfit._src.cli import main as cli_lib
+
+    assert cli_lib._bench_script([tmp_path, ROOT]) == ROOT / "benchmarks" / "run.py"
+    with pytest.raises(UserError) as e:
+        cli_lib._bench_script([tmp_path])
+    assert "needs a checkout" in str(e.value) and "\n" not in str(e.value)

@@ -567,20 +567,28 @@ def _cmd_preview(a, interrupt) -> int:
     return 0
 
 
+def _bench_script(roots) -> Path:
+    """``benchmarks/run.py`` in the first of ``roots`` that has one. The benchmarks are part of the
+    repository, not of the package (a wheel has no ``benchmarks/``): ``asphaltfit bench`` needs a checkout."""
+    for root in roots:
+        script = Path(root) / "benchmarks" / "run.py"
+        if script.is_file():
+            return script
+    looked = ", ".join(str(r) for r in roots)
+    raise UserError("bench", f"needs a checkout of the repository (benchmarks/ is not installed; looked in {looked})")
+
+
 def _cmd_bench(a, interrupt) -> int:
-    try:
-        from benchmarks.run import main as bench_main  # the repo's benchmarks/ folder
-    except ImportError:
-        root = Path(__file__).resolve().parents[4]
-        sys.path.insert(0, str(root))
-        try:
-            from benchmarks.run import main as bench_main
-        except ImportError:
-            raise UserError("bench", f"benchmarks/ not found beside the package (looked in {root})") from None
+    # the checkout this package runs from (src/asphaltfit/_src/cli/main.py), then the current folder
+    script = _bench_script([Path(__file__).resolve().parents[4], Path.cwd()])
     if a.compare is not None and not Path(a.compare).is_file():
         raise UserError(a.compare, "no such bench.json to compare with")
+    root = str(script.parents[1])  # benchmarks/ is a package of the checkout (run.py imports its siblings)
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    bench = importlib.import_module("benchmarks.run")
     extra = (["--quick"] if a.quick else []) + (["--compare", a.compare] if a.compare else [])
-    return bench_main(["--out", a.out, *extra])
+    return bench.main(["--out", a.out, *extra])
 
 
 def _cmd_config_reference(a, interrupt) -> int:
