@@ -1,6 +1,8 @@
-"""The package's layout rules, checked on the source with ``ast``: no import cycles between modules, and
-no module importing another module's underscore names (a private helper another module needs belongs in
-that module's public surface or in a shared lower module)."""
+"""The package's layout rules, checked on the source with ``ast``: every module lives in a layer folder,
+each layer imports only the layers :data:`MAY_IMPORT` allows (and its ``__init__`` says so), no import
+cycles between modules or layers, nothing in ``src`` imports ``benchmarks``, and no module imports another
+module's underscore names (a private helper another module needs belongs in that module's public surface
+or in a shared lower module)."""
 
 from __future__ import annotations
 
@@ -12,6 +14,22 @@ import sys
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "asphaltfit"
+
+#: layer (a folder of ``src/asphaltfit/_src``) -> the layers its modules may import, besides its own.
+#: The pipeline reads bottom to top; ``fit`` and ``export`` are peers, neither imports the other.
+MAY_IMPORT: dict[str, set[str]] = {
+    "core": set(),
+    "io": {"core"},
+    "runtime": {"core", "io"},
+    "noise": {"core"},
+    "texture": {"core", "runtime", "noise"},
+    "stats": {"core", "runtime"},
+    "references": {"core", "io", "runtime", "stats", "texture"},
+    "config": {"core", "io", "noise", "texture", "stats"},
+    "fit": {"core", "io", "runtime", "noise", "texture", "stats", "references", "config"},
+    "export": {"core", "io", "runtime", "noise", "texture", "stats", "references", "config"},
+    "cli": {"core", "io", "runtime", "noise", "texture", "stats", "references", "config", "fit", "export"},
+}
 
 
 def _module_name(path: Path) -> str:
@@ -137,3 +155,86 @@ def test_the_command_line_imports_nothing_heavy_before_main():
     env = {**os.environ, "PYTHONPATH": str(SRC.parent)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def _layer(module: str) -> str | None:
+    """``asphaltfit._src.LAYER[.module]`` -> LAYER; None for the public face and ``asphaltfit._src``."""
+    parts = module.split(".")
+    return parts[2] if len(parts) > 2 and parts[:2] == ["asphaltfit", "_src"] else None
+
+
+def test_every_module_lives_in_a_layer_folder():
+    private = SRC / "_src"
+    loose = sorted(p.name for p in private.glob("*.py") if p.name != "__init__.py")
+    assert not loose, f"modules outside a layer folder (move them into one of {sorted(MAY_IMPORT)}): {loose}"
+    folders = {p.name for p in private.iterdir() if p.is_dir() and p.name != "__pycache__"}
+    assert folders == set(MAY_IMPORT), f"folders without a rule, or rules without a folder: {folders ^ set(MAY_IMPORT)}"
+    nested = sorted(str(p.relative_to(private)) for p in private.glob("*/*/*.py"))
+    assert not nested, f"one level of layer folders only: {nested}"
+
+
+def _layer_violations(path: Path, layer: str) -> list[str]:
+    """Each import in ``path`` (a module of ``layer``) of a layer that :data:`MAY_IMPORT` does not allow."""
+    bad = []
+    for module, names, line in _imports(path):
+        if module == "asphaltfit" and layer == "cli":
+            continue  # the command line reads __version__ from the public face
+        # ``from asphaltfit._src import LAYER`` names the layers it imports
+        targets = set(names) if module == "asphaltfit._src" else {_layer(module)}
+        for target in targets:
+            if target is None or (target != layer and target not in MAY_IMPORT[layer]):
+                allowed = sorted(MAY_IMPORT[layer])
+                bad.append(f"{path.name}:{line}: layer {layer} imports {module} ({target}); it may import {allowed}")
+    return bad
+
+
+def test_each_layer_imports_only_the_layers_below_it():
+    bad = []
+    for path in sorted((SRC / "_src").rglob("*.py")):
+        layer = _layer(_module_name(path))
+        if layer is not None:
+            bad += [f"{path.parent.name}/{v}" for v in _layer_violations(path, layer)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_layer_rules_have_no_cycle_and_say_what_the_folders_say():
+    assert _cycle({layer: set(deps) for layer, deps in MAY_IMPORT.items()}) is None
+    for layer, deps in MAY_IMPORT.items():
+        doc = ast.get_docstring(ast.parse((SRC / "_src" / layer / "__init__.py").read_text()))
+        assert doc and len(doc.splitlines()) == 3, f"{layer}/__init__.py: a three-line docstring"
+        said = doc.splitlines()[-1]
+        assert said.startswith("May import: "), f"{layer}/__init__.py's last line says what it may import"
+        named = {w.strip(" .,") for w in said.removeprefix("May import: ").split(".")[0].split(",")}
+        if named == {"nothing in asphaltfit"}:
+            named = set()
+        elif named == {"every layer"}:
+            named = set(MAY_IMPORT) - {layer}
+        assert named == deps, f"{layer}/__init__.py says {sorted(named)}, tests/test_layout.py says {sorted(deps)}"
+
+
+def test_the_layer_check_finds_a_planted_violation(tmp_path):
+    planted = tmp_path / "m.py"
+    planted.write_text("from asphaltfit._src.config import validate\nfrom asphaltfit._src.core import errors\n")
+    assert len(_layer_violations(planted, "texture")) == 1 and "layer texture imports" in _layer_violations(
+        planted, "texture"
+    )[0]
+    assert _layer_violations(planted, "fit") == []
+    planted.write_text("import os\nimport benchmarks.run\nfrom benchmarks import commands\n")
+    assert _benchmark_imports(planted) == [2, 3]
+
+
+def _benchmark_imports(path: Path) -> list[int]:
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "benchmarks":
+            lines.append(node.lineno)
+        elif isinstance(node, ast.Import) and any(a.name.split(".")[0] == "benchmarks" for a in node.names):
+            lines.append(node.lineno)
+    return lines
+
+
+def test_nothing_in_src_imports_benchmarks():
+    """``benchmarks/`` is the repository's, not the package's (a wheel has none): no import statement of it in
+    ``src`` (``asphaltfit bench`` loads it from a checkout at run time, or says it needs one)."""
+    bad = [f"{p.relative_to(SRC.parent)}:{n}" for p in sorted(SRC.rglob("*.py")) for n in _benchmark_imports(p)]
+    assert not bad, bad
