@@ -768,7 +768,8 @@ def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
 
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_stats_constant_image_documented_values(dtype):
-    """stats/statistics.py's docstring: a flat image gives -120 dB powers, skew 0 and kurt 0; its quantiles are its value."""
+    """stats/statistics.py's docstring: a flat image gives -120 dB powers, skew 0 and kurt 0; its quantiles are
+    its value."""
     with precision(dtype) as dt:
         s = S.image_stats(_stat_image("constant", dt), kind="height", which=ALL["height"])
         s = {k: np.asarray(v) for k, v in s.items()}
