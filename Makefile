@@ -1,13 +1,15 @@
 # Two commands set everything up on a fresh machine with Python 3.11 and pip:
 #   make demo   -- create .venv, install asphaltfit (no test extras), fit the bundled default config
-#                  (native.toml: structured layers at the scan's 1:1 scale) into out/demo/; then run .venv/bin/asphaltfit, or `. .venv/bin/activate`
+#                  (native.toml: structured layers at the scan's 1:1 scale) into out/demo/;
+#                  then run .venv/bin/asphaltfit, or `. .venv/bin/activate`
 #   make test   -- create .venv, install asphaltfit with its test extras, run the whole suite
+#   make check  -- the same without the tests marked slow (the inner loop; CI runs make test)
 # Each step says what it does before it starts, and pip shows its progress (no -q on the installs).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-blender bench lint clean
+.PHONY: demo test check test-blender bench lint clean
 
 $(BIN)/python:
 	@echo "make: creating the virtual environment $(VENV) with $(PYTHON)"
@@ -40,6 +42,10 @@ demo: $(VENV)/.installed
 TEST_CACHE ?= $(CURDIR)/.cache/jax-tests
 test: $(VENV)/.installed-test
 	ASPHALTFIT_TEST_CACHE_DIR="$${ASPHALTFIT_TEST_CACHE_DIR:-$(TEST_CACHE)}" $(BIN)/python -m pytest -q -n auto --dist loadfile
+
+# the fast tier: everything but the tests marked slow (pyproject.toml's markers)
+check: $(VENV)/.installed-test
+	ASPHALTFIT_TEST_CACHE_DIR="$${ASPHALTFIT_TEST_CACHE_DIR:-$(TEST_CACHE)}" $(BIN)/python -m pytest -q -n auto --dist loadfile -m "not slow"
 
 # Blender as a Python module (~375 MB download, 820 MB installed, CPython 3.11): runs the Cycles checks of
 # export --gltf --blender. bpy 5.0 declares numpy<2 (its Python API runs with the numpy 2 JAX needs): its

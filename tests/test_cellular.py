@@ -227,6 +227,7 @@ def _clear_points(d, n, jitter, margin=0.02, seed=0):
     return pts[:, ok][:, :n]
 
 
+@pytest.mark.slow
 def test_check_grads():
     """f1, f2, f2 - f1 wrt coordinates and jitter (2D to second order, 3D first), the relaxed field
     wrt softness too, ridged wrt n and sharpness, billow through 0, warp wrt amount."""

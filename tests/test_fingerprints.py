@@ -51,6 +51,7 @@ def test_no_scan_is_shipped():
     assert all(p.suffix == ".json" for p in SHIPPED.iterdir())
 
 
+@pytest.mark.slow
 def test_shipped_fingerprints_match_the_scans(references_dir):
     """Recomputes every shipped statistic at 512 px (the fit's default size) from the CC0 scans (the
     script's own provenance table). The other sizes come from the same script run; test_derive ties them to

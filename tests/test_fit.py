@@ -195,6 +195,7 @@ def test_several_realizations_are_each_compared_once_per_cycle():
         assert np.abs(first - float(value)).min() <= 1e-4 * first.max(), (float(value), first)
 
 
+@pytest.mark.slow
 def test_steps_follow_optax_schedule_and_share_one_program_across_rates_and_lengths():
     """The step takes the scheduled learning rate as an argument: its steps are optax's own
     (clip, Adam, cosine schedule in one optax chain, on the loss's gradient), and fits that differ only
@@ -271,6 +272,7 @@ def test_a_traced_step_takes_the_same_realization_and_rate():
         np.testing.assert_allclose(np.asarray(a.params[name]), np.asarray(b.params[name]), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_float32_and_float64_fits_agree():
     # Short, gentle runs follow the same trajectory to float32 rounding. Long runs with a decaying
     # learning rate settle at the same optimum (with a constant rate Adam keeps oscillating around it by
@@ -406,6 +408,7 @@ def _synthetic_ref():
     return {k: np.asarray(v) for k, v in image_stats(img, kind="height", which=FIT_NAMES).items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("amps", "free", "lr"),
     [
@@ -445,6 +448,7 @@ def test_fit_non_finite_step_is_not_taken():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
 def test_fit_float64_degenerate_start_finite():
     with jax.enable_x64():
         cfg = _fit_cfg((1e30, 1.0, 1e-30), learning_rate=10.0, free=["amplitudes", "tone"])

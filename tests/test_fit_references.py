@@ -22,6 +22,7 @@ SIZE = 256
 NAMES = ("hann_band_power_db", "quantiles", "slope_quantiles")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "scan", ["polyhaven_asphalt_02/asphalt_02_disp_1k.jpg", "polyhaven_asphalt_04/asphalt_04_disp_1k.jpg"]
 )

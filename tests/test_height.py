@@ -320,6 +320,7 @@ def _height_case(amps, shape, dtype, *, periodic=False, base=16):
         return np.asarray(af.normalize_minmax(raw)), g, np.asarray(af.standardize(raw)), g_std
 
 
+@pytest.mark.slow
 def test_height_frequency_at_and_above_nyquist_finite_values_and_gradients():
     """0.5 and 8 cycles/pixel, 2D and 3D, plain and periodic (float32): finite values and gradients."""
     size = 8
@@ -354,6 +355,7 @@ TINY_CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_height_tiny_and_non_square_images_finite_values_and_param_gradients(dtype):
     for shape, periodic in TINY_CASES[dtype]:

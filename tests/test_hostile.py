@@ -197,6 +197,7 @@ def test_a_second_writer_is_refused_while_the_first_holds_the_folder(work, capsy
     assert files.LOCK_NAME not in {p.name for p in out.iterdir()}
 
 
+@pytest.mark.slow
 def test_the_lock_is_released_when_its_holder_is_killed(work, capsys, tmp_path):
     out = tmp_path / "killed"
     holder = subprocess.Popen(
@@ -221,6 +222,7 @@ def test_the_lock_is_released_when_its_holder_is_killed(work, capsys, tmp_path):
     assert code == 0, err
 
 
+@pytest.mark.slow
 def test_a_fit_refuses_another_fits_checkpoint_without_force(work, capsys, tmp_path):
     out = tmp_path / "f"
     assert _run(["fit", work / "ok.toml", "--out", out, "--quiet", "--no-export"], capsys)[0] == 0
@@ -311,6 +313,7 @@ def test_a_full_disk_at_the_preview_keeps_the_fit(work, capsys, tmp_path, monkey
 
 
 # ----------------------------------------------------------------------------------------- batch fits
+@pytest.mark.slow
 def test_batch_fit_checkpoints_resumes_and_honours_no_export(work, capsys, tmp_path):
     refs = tmp_path / "refs"
     refs.mkdir()
@@ -644,6 +647,7 @@ def _interrupt_batch(out: Path, *args: str) -> tuple[_Child, int, str]:
     return (child, *child.finish())
 
 
+@pytest.mark.slow
 def test_sigint_in_real_processes_exits_130_without_crashing(work, tmp_path):
     """Real processes, two at a time: Ctrl-C once a 4096-pixel export has begun (its temporaries exist), at a
     random moment up to 1 s later; during start-up, right after a random one of the third-party imports (JAX's,

@@ -178,6 +178,7 @@ def test_blender_script_text(exported):
 
 
 # ------------------------------------------------------------------------------ Blender (optional)
+@pytest.mark.slow
 def test_blender_render_matches_asphaltfit_shading(exported):
     """Cycles CPU renders one tile of the script's plane straight down under a low light from +x; the
     texels whose normal faces the light are brighter, and the luminance correlates with asphaltfit's

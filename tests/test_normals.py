@@ -316,6 +316,7 @@ def _normals_and_grads(groups):
     return jax.jit(grid)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_normal_map_degenerate_heights_unit_length_with_finite_gradients(dtype):
     """Flat, cliff (along x and diagonal), spike, checker and tiny (1x1 to 3x3, 1x5) maps, wrapped and clamped,
@@ -382,6 +383,7 @@ def _normals_and_slope_grads(stencil, wrap):
     return jax.jit(jax.value_and_grad(slopes, argnums=(0, 1), has_aux=True))
 
 
+@pytest.mark.slow
 @HYP
 @given(
     seed=st.integers(0, 2**31 - 1),

@@ -322,6 +322,7 @@ CROSS_SIZE = 128
 CROSS_STEPS = 80
 
 
+@pytest.mark.slow
 def test_photo_fit_recovers_geometry_closer_to_the_scan_normal_map_than_seed(references_dir, tmp_path):
     """Fitting only asphalt_02's photo (from seed's octaves, photo.toml's light and free parameters) at
     128 px, 80 steps: the fitted normal map's tilt quantiles and normal band power are closer to Poly

@@ -407,6 +407,7 @@ def test_normal_texture_unused_without_normal_map():
     assert not [e for e in jaxpr.eqns if jaxpr.invars[0] in e.invars]  # the normal texture feeds nothing
 
 
+@pytest.mark.slow
 def test_render_with_and_without_jit_and_no_retrace_for_numbers():
     from asphaltfit._src.texture.scene import _render
 
@@ -483,6 +484,7 @@ def _stability_scenes():
     yield "shininess 1e4", dataclasses.replace(s, shininess=1e4)
 
 
+@pytest.mark.slow
 def test_degenerate_scenes_give_finite_values_and_gradients():
     tex = _textures()
 
@@ -541,6 +543,7 @@ def _render_and_grads(scene, normal):
     return img, g_scene, g_tex
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_render_grazing_cameras_and_lights_finite_values_and_gradients(dtype):
     shininess = 1e4 if dtype == "float32" else 32.0

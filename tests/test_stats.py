@@ -509,6 +509,7 @@ def test_distances_are_in_their_units():
 
 
 # -------------------------------------------------------------------------------- jit, vmap, no jit
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["height", "normal"])
 def test_same_with_and_without_jit_and_under_vmap(kind):
     rng = np.random.default_rng(6)
@@ -745,6 +746,7 @@ def _stats_and_distance_grads(img, ref_img, *, kind, which):
     return stats, g_other, g_self
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_stats_degenerate_images_finite_values_and_distance_gradients(dtype):
     """Every statistic of the kind: finite, of the input's dtype; distance gradients finite against another
@@ -834,6 +836,7 @@ def test_stat_distance_refuses_mismatched_shapes_and_unknown_names():
         S.stat_distance("median", jnp.zeros(3), jnp.zeros(3))
 
 
+@pytest.mark.slow
 @HYP
 @given(seed=st.integers(0, 2**31 - 1), levels=st.sampled_from([1, 2, 3, 256]), size=st.sampled_from([16, 17, 24]))
 def test_property_stat_distance_gradients_finite_for_quantized_images(seed, levels, size):
