@@ -1,4 +1,4 @@
-"""The README's config reference is the generated one; every key the validator reads is in it, with
+"""docs/config.md's config reference is the generated one; every key the validator reads is in it, with
 the default ``parse_config`` really gives a missing key. Derived configs patch one octave by name or
 index."""
 
@@ -20,9 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_readme_section_is_the_generated_reference():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    text = (ROOT / "docs" / "config.md").read_text(encoding="utf-8")
     start, end = text.index(ref.BEGIN), text.index(ref.END) + len(ref.END)
-    assert text[start:end] + "\n" == ref.reference_markdown(), "run: asphaltfit config-reference --write README.md"
+    assert text[start:end] + "\n" == ref.reference_markdown(), "run: asphaltfit config-reference --write docs/config.md"
 
 
 def test_every_allowed_key_of_every_table_is_documented():

@@ -252,7 +252,7 @@ def test_aliasing_warns_once_naming_the_octave():
 
 
 def test_aliasing_explanation_power_above_nyquist():
-    # The README's claim: simplex noise keeps 99% of its power below ~1.85x its lattice frequency.
+    # docs/noise.md's claim: simplex noise keeps 99% of its power below ~1.85x its lattice frequency.
     n, s = 512, 1 / 16
     c = np.arange(n) * s
     X, Y = np.meshgrid(c, c)

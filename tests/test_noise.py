@@ -41,7 +41,7 @@ def test_simplex3_matches_pyglm_float32(points10):
 
 
 def test_float32_far_from_origin_is_documented():
-    # README: at |x| <= 1000 float32 rounding of the cell position costs up to ~1e-3 against PyGLM.
+    # docs/noise.md: at |x| <= 1000 float32 rounding of the cell position costs up to ~1e-3 against PyGLM.
     pts = RNG.uniform(-1000, 1000, (4000, 3)).astype(np.float32)
     d2 = np.abs(np.asarray(simplex2(pts[:, 0], pts[:, 1])) - _glm_ref(pts, 2)).max()
     d3 = np.abs(np.asarray(simplex3(*pts.T)) - _glm_ref(pts, 3)).max()
@@ -62,7 +62,7 @@ RANGE_CASES = {
     "fixed3": (lambda p: simplex3(*p.T, variant="fixed"), 1.0),
     "periodic2": (lambda p: simplex2(p[:, 0], p[:, 1], period=(16, 16)), 1.0),
     "periodic3": (lambda p: simplex3(*p.T, period=(16, 16, 16)), 1.0),
-    # GLM's own 3D function exceeds 1 (README: 1.034 over 10^6 samples, confirmed against PyGLM).
+    # GLM's own 3D function exceeds 1 (docs/noise.md: 1.034 over 10^6 samples, confirmed against PyGLM).
     "glm3": (lambda p: simplex3(*p.T), 1.04),
 }
 

@@ -61,7 +61,7 @@ EPILOG = {
     " --reference references/asphalt_02_height.json --out preview.pdf",
     "bench": "example:\n  asphaltfit bench --out out/bench          # Markdown tables + a plot, under 10 minutes",
     "config-reference": "example:\n  asphaltfit config-reference\n"
-    "  asphaltfit config-reference --write README.md   # refresh the README's section",
+    "  asphaltfit config-reference --write docs/config.md   # refresh docs/config.md's section",
 }
 
 
@@ -103,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
         "--steps",
         type=int,
         help="optimizer steps (default: fit.steps; 100 is a quick look, a third of the shipped configs' loop:"
-        " README, Fit figures)",
+        " docs/fit.md, Fit figures)",
     )
     f.add_argument("--size", type=int, help="fitting resolution in pixels (default: fit.size)")
     f.add_argument("--out", default="out/fit", help="output folder (default: out/fit)")
@@ -165,7 +165,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--compare", metavar="OLD.json", help="list rows more than 20%% slower than an earlier bench.json")
 
     r = verb("config-reference", "print the config reference (every table and key) generated from the validator")
-    r.add_argument("--write", metavar="README", help="replace the reference section of this Markdown file instead")
+    r.add_argument("--write", metavar="MARKDOWN", help="replace the reference section of this Markdown file instead")
     return p
 
 

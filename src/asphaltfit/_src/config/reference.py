@@ -6,8 +6,8 @@ the validator itself so that it cannot drift from what ``parse_config`` accepts.
 allowed keys and, for each key read, the check's ``expected`` text and the default it falls back to.
 Only the one-line meanings are written by hand, in :data:`MEANINGS`; a key the validator reads without
 a meaning (or a meaning for a key it no longer reads) is an error, so a new key cannot go
-undocumented. The README holds the text between :data:`BEGIN` and :data:`END`
-(``asphaltfit config-reference --write README.md`` rewrites it; ``tests/test_config_reference.py``
+undocumented. ``docs/config.md`` holds the text between :data:`BEGIN` and :data:`END`
+(``asphaltfit config-reference --write docs/config.md`` rewrites it; ``tests/test_config_reference.py``
 fails when it is stale).
 """
 
@@ -230,7 +230,7 @@ def reference_markdown() -> str:
 
 
 def write_reference(path: str | os.PathLike) -> bool:
-    """Replaces the text between :data:`BEGIN` and :data:`END` in ``path`` (a README) with the current
+    """Replaces the text between :data:`BEGIN` and :data:`END` in ``path`` (``docs/config.md``) with the current
     reference; returns whether it changed.
 
     Raises:

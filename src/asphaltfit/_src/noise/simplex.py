@@ -6,7 +6,7 @@ Conventions (stated once for the package):
   elementwise with NumPy broadcasting; the result has the inputs' float dtype (float32 by default,
   float64 under ``jax.enable_x64()`` with float64 inputs).
 * Output range: every variant is designed to lie in [-1, 1]; the largest ``|value|`` measured over 10^6
-  random points is reported in the README (``tests/test_noise.py::test_range`` asserts the bound).
+  random points is reported in docs/noise.md (``tests/test_noise.py::test_range`` asserts the bound).
 * Noise is exactly zero at its lattice vertices.
 * Gradients in the coordinates are analytic (a custom JVP): a corner's ``w^k dot(g, d)`` has
   gradient ``w^k g - 2k w^(k-1) dot(g, d) d``; they equal autodiff's of the same arithmetic to rounding.

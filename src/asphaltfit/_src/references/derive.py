@@ -68,7 +68,7 @@ hann_orientation_db    0.017-0.062 dB (0.077-0.23)          0.14-0.28 dB (0.13-0
 At the other sizes the band powers err most in their lowest bands (a few DFT frequencies, module text above)
 and, without the window, by the seam Pillow's non-periodic resampling leaves in the measured scan; the
 orientation spectrum there is no better than the nearest size's. A fit's own residual is about 1 dB in
-``hann_band_power_db`` (README), and one noise realization's lowest band scatters by about 2 dB
+``hann_band_power_db`` (docs/fit.md), and one noise realization's lowest band scatters by about 2 dB
 (``stats/statistics.py``).
 """
 

@@ -177,7 +177,7 @@ def fingerprint_stats(
     lo, hi = derived.sizes
     warnings.warn(
         f"{where}: statistics at size {size} derived from the measured sizes {lo} and {hi}, not measured"
-        f" ({no_scan}; how and how well: README, Fingerprints at other sizes)",
+        f" ({no_scan}; how and how well: docs/statistics.md, Fingerprints at other sizes)",
         stacklevel=2,
     )
     return derived.stats

@@ -2,8 +2,8 @@
 
 Each step of the default fit at 512^2 asks XLA for about 67 MB of temporary buffers and frees them when
 it ends. glibc's malloc serves a request that large with a fresh ``mmap`` (its threshold is at most 32
-MB) and returns it with ``munmap`` on free, so every step touches 67 MB of new pages: 16,000 page faults a
-step, 2.66 million in a 150-step fit, 8.6 s of system time on two cores (``/usr/bin/time``, 2026-12-18).
+MB) and returns it with ``munmap`` on free, so every step touches 67 MB of new pages (what that cost, and
+what these settings save: ``benchmarks/HISTORY.md``, "Measured in module docstrings").
 
 :func:`keep_freed_memory` keeps them, with three settings for the rest of the process:
 
@@ -15,14 +15,9 @@ step, 2.66 million in a 150-step fit, 8.6 s of system time on two cores (``/usr/
   most 64 MB: the 67 MB request is mapped afresh whatever the ``mallopt`` settings. The fit loop waits for
   each step's metrics anyway, so running inline costs it nothing.
 
-Either part alone leaves the 2.66 million faults (the default fit, warm cache, two runs each, 2026-12-18).
-Both give 0.13 million, 0.5 s of system time and the same loss: the warm command 14.3-14.9 s -> 10.1-10.4
-s, peak memory 581-584 MB -> 631 MB.
-
-Until 2026-12-18 the settings were one arena (``M_ARENA_MAX`` 1) with ``mmap`` off and no trim. That keeps
-the memory too, but XLA's compiler threads then share one heap: the step compiled in 7.6-9.7 s instead of
-6.2-6.3 s. The first run of the default fit (empty cache, three runs alternating) took 20.4-21.2 s with
-one arena and 18.2-19.0 s with these settings, its warm run the same 10.1-10.4 s.
+Either part alone leaves the page faults; both together remove them, with the same loss. One arena
+(``M_ARENA_MAX`` 1) instead would keep the memory too, but XLA's compiler threads would then share one
+heap and compile more slowly.
 
 The CLI calls :func:`keep_freed_memory` for the verbs that loop (fit, batch, and bench, which times the
 fit step and the kernels as a fit runs them) before JAX creates its CPU client (JAX reads the dispatch

@@ -3,14 +3,12 @@
 XLA CPU runs an FFT through DUCC on its Eigen thread pool when ``xla_cpu_multi_thread_eigen`` is on (the
 default). The result then depends on how many of the pool's threads are free when the FFT starts: run
 after another operation, or beside another process, the same ``irfft2(rfft2(x) * 2)`` at 512^2 came out
-different in the last bit in 1 of 200 runs (23,441 pixels, by 2.4e-7), and the gradient of the Hann band
-power in 68 of 300 (2026-12-24, a busy process beside). A fit amplifies that: ``fit configs/asphalt.toml``
-ended at loss 2.8193 in most runs and at 2.8132-2.8247 in others, the first difference at step 2 to 113.
+different in the last bit in some runs, and a fit amplifies that into a different final loss (measured:
+``benchmarks/HISTORY.md``, "Measured in module docstrings").
 
-With the flag off each FFT runs on one thread: the same program gives the same bits every time (0 of 200
-and 0 of 300 above; six 300-step fits, three of them beside a busy process, all the same), and the fit
-step took the same time within this machine's noise (11.6-12.9 ms against 11.8-14.2 ms, three processes
-each). Other operations are unaffected: XLA splits its own loops over the threads, not through Eigen.
+With the flag off each FFT runs on one thread: the same program gives the same bits every time, and the
+fit step takes the same time within the machine's noise. Other operations are unaffected: XLA splits its
+own loops over the threads, not through Eigen.
 
 The command line sets it before JAX starts (``cli._start``); so does the test suite. A program of your own
 gets it by calling :func:`make_reproducible` before its first JAX computation (or by setting

@@ -52,9 +52,8 @@ Statistics (``N = min(H, W)``):
     - S_k) / c_k) (max - min) / B`` for the bin with ``S_k <= t + 1/2 < S_k + c_k`` (``S_k``: the values
     in the bins below; rank ``r`` stands at ``r + 1/2``), the grouped-data quantile. Its gradient is
     shared evenly by the values of bin ``k``, as a tie's is by the tied values. It is a count, a
-    cumulative sum and a look-up, no sort: on every pixel of a 512 image about 1.5 ms for a quantile
-    statistic's value and gradient, against about 17 ms for the exact sort and 4.5 ms for the sort of
-    every second row and column (``benchmarks/run.py``, section 1). With ``B = 16384`` at 512 its W1
+    cumulative sum and a look-up, no sort, several times faster than the exact sort (``benchmarks/run.py``,
+    section 1; ``benchmarks/HISTORY.md``, "Measured in module docstrings"). With ``B = 16384`` at 512 its W1
     from the exact quantiles of every pixel is 1.9-2.2e-5 for the heights and 7e-6 for the slopes of
     the two shipped scans (the strided sort's: 0.7-1.7e-4 and 6-8e-5), and 4e-6 and 3e-7 on
     asphalt.toml's texture (the strided sort's: 2.3e-4 and 8.2e-4, its lattice beating with the finest
@@ -111,8 +110,7 @@ the two are equal: the RMS through a nested-``where`` square root, the absolute 
 
 Sorting: quantiles sort the values as integers. A float's IEEE bits, with the non-sign bits flipped
 where the sign is set, are a signed integer in the floats' order (``_sortable``), and XLA's CPU sort of
-262k int32 keys takes about 13 ms where its float32 sort (a comparator call per comparison) takes about
-80 ms. Only values come out of the sort, so no gradient flows through it; the quantile ``q_j`` then
+262k int32 keys is several times faster than its float32 sort (a comparator call per comparison). Only values come out of the sort, so no gradient flows through it; the quantile ``q_j`` then
 takes its gradient from the pixels equal to it, averaged over ties (``_attach``: each pixel finds its
 candidate rank by ``searchsorted`` among the selected sorted values): where the values are distinct
 that is the exact gradient of the order statistic, the pixel at that rank; on ties (a flat image) every
