@@ -111,7 +111,8 @@ the two are equal: the RMS through a nested-``where`` square root, the absolute 
 Sorting: quantiles sort the values as integers. A float's IEEE bits, with the non-sign bits flipped
 where the sign is set, are a signed integer in the floats' order (``_sortable``), and XLA's CPU sort of
 262k int32 keys is several times faster than its float32 sort (a comparator call per comparison). Only
-values come out of the sort, so no gradient flows through it; the quantile ``q_j`` then takes its gradient from the pixels equal to it, averaged over ties (``_attach``: each pixel finds its
+values come out of the sort, so no gradient flows through it; the quantile ``q_j`` then takes its
+gradient from the pixels equal to it, averaged over ties (``_attach``: each pixel finds its
 candidate rank by ``searchsorted`` among the selected sorted values): where the values are distinct
 that is the exact gradient of the order statistic, the pixel at that rank; on ties (a flat image) every
 tied pixel shares it, the symmetric subgradient. There is no host callback, so every program that uses
