@@ -16,23 +16,23 @@ when ``periodic`` is False); ``shape`` holds the octave's shape parameters (:cla
 
 The kinds, each combined into the height by ``amplitude * field`` (a sum; a field below 0 digs in):
 
-==========  =========================================================================  ===========
-kind        field                                                                      range
-==========  =========================================================================  ===========
-``2d``      GLM simplex(vec2), or the periodic psrdnoise-style lattice (``noise/simplex.py``)   [-1, 1]
-``3d``      a z-slice of simplex(vec3) (GLM, ``fixed`` variant, or periodic)           [-1, 1]
-``ridged``  ``max(1 - |n|_e, 0)^sharpness`` of a 2D simplex ``n``: sharp ridges        [0, 1]
-``billow``  ``|n|_e`` of a 2D simplex: billowy bumps with soft creases                 [0, 1)
-``cracks``  ``-(1 - smoothstep(0, width, F2 - F1))`` of cellular noise: crack lines    [-1, 0]
-            (valleys of half-width ``width`` cells) on the edges of the cells
-``plates``  the cell value of cellular noise's nearest point: flat plates at random    [-1, 1]
-            heights, bounded by steps where cracks would run
-``spots``   ``1 - smoothstep(0, width, F1)``: round bumps of radius ``width`` cells at    [0, 1]
-            the feature points (pebbles, aggregate tops)
-``patches`` ``smoothstep(-width, width, n)`` of a 2D simplex ``n``: flat raised patches    [0, 1]
-            (1) on a flat base (0), about half the area each, their rounded edges
-            ``2 width`` wide in noise units (repairs, worn and raised areas of a road)
-==========  =========================================================================  ===========
+===========  ==================================================================================  =======
+kind         field                                                                               range
+===========  ==================================================================================  =======
+``2d``       GLM simplex(vec2), or the periodic psrdnoise-style lattice (``noise/simplex.py``)   [-1, 1]
+``3d``       a z-slice of simplex(vec3) (GLM, ``fixed`` variant, or periodic)                    [-1, 1]
+``ridged``   ``max(1 - |n|_e, 0)^sharpness`` of a 2D simplex ``n``: sharp ridges                 [0, 1]
+``billow``   ``|n|_e`` of a 2D simplex: billowy bumps with soft creases                          [0, 1)
+``cracks``   ``-(1 - smoothstep(0, width, F2 - F1))`` of cellular noise: crack lines             [-1, 0]
+             (valleys of half-width ``width`` cells) on the edges of the cells
+``plates``   the cell value of cellular noise's nearest point: flat plates at random             [-1, 1]
+             heights, bounded by steps where cracks would run
+``spots``    ``1 - smoothstep(0, width, F1)``: round bumps of radius ``width`` cells at          [0, 1]
+             the feature points (pebbles, aggregate tops)
+``patches``  ``smoothstep(-width, width, n)`` of a 2D simplex ``n``: flat raised patches         [0, 1]
+             (1) on a flat base (0), about half the area each, their rounded edges
+             ``2 width`` wide in noise units (repairs, worn and raised areas of a road)
+===========  ==================================================================================  =======
 
 ``|n|_e = sqrt(n^2 + 1e-6) - 1e-3`` and the cellular field are ``cellular.py``'s (F1, F2: distances to
 the nearest and second-nearest feature point, ``jitter`` their displacement in the cell). Any kind may
