@@ -251,8 +251,8 @@ def test_a_photo_config_with_a_height_scan_says_what_is_wrong_and_what_to_run(tm
     (line,) = [x for x in err.splitlines() if "error" in x]
     assert line.startswith("asphaltfit: error: configs/photo.toml: fit.free frees")
     assert "height_scan.png is a height map" in line and "this config fits photos" in line
-    assert "try configs/structured.toml" in line and "--kind photo" in line
-    assert (ROOT / "configs" / "structured.toml").is_file()  # the config it names exists where it says
+    assert "try configs/native.toml" in line and "--kind photo" in line
+    assert (ROOT / "configs" / "native.toml").is_file()  # the config it names exists where it says
 
 
 @pytest.mark.filterwarnings("ignore:octave .* aliases")
@@ -318,3 +318,22 @@ def test_make_demo_installs_only_what_it_needs_and_make_test_adds_the_extras(tmp
     log.write_text("")
     make("test")
     assert log.read_text().splitlines()[0].startswith("python -m pytest")  # the extras' stamp holds
+
+
+def test_a_fit_without_a_config_fits_the_shipped_one_for_the_references_kind(tmp_path, capsys, monkeypatch):
+    """``asphaltfit fit --reference R``: the shipped config for R's kind (KIND_CONFIGS), said in one line,
+    and a fitted.toml that is that config's; with neither a config nor a reference, one line and exit 2."""
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "default"
+    reference = "references/asphalt_04_height.json"
+    argv = ["fit", "--reference", reference, "--steps", "1", "--size", "256", "--no-export", "--quiet"]
+    assert cli.main([*argv, "--out", str(out)]) == 0
+    said = [line for line in capsys.readouterr().err.splitlines() if "no config given" in line]
+    assert said == [f"asphaltfit: {reference}: a height map (its fingerprint says so); no config given, so fitting"
+                    " configs/native.toml"]
+    fitted = (out / "fitted.toml").read_text()
+    assert 'name = "native"' in fitted and "asphalt_04_height.json" in fitted
+
+    assert cli.main(["fit", "--out", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["asphaltfit: error: fit: give a CONFIG, or --reference IMAGE to fit the shipped config for its kind"]

@@ -48,6 +48,8 @@ from asphaltfit._src.runtime.xla_flags import make_reproducible
 # warning): every path they read is in the repository or written by an earlier example.
 EPILOG = {
     "fit": "example:\n  asphaltfit fit configs/asphalt.toml --out out/fit\n"
+    "  asphaltfit fit --reference references/asphalt_04_height.json --steps 20 --out out/default"
+    "   # the shipped config for its kind\n"
     "  asphaltfit fit configs/asphalt.toml --reference references/asphalt_04_height.json --steps 100"
     " --out out/asphalt_04\n"
     "  asphaltfit fit configs/asphalt.toml --out out/fit --resume   # continue after a kill\n"
@@ -88,7 +90,12 @@ def _parser() -> argparse.ArgumentParser:
         )
 
     f = verb("fit", "fit a config's octave coefficients to a reference's statistics")
-    f.add_argument("config")
+    f.add_argument(
+        "config",
+        nargs="?",
+        help="the config to fit (default, with --reference: the shipped config for the reference's kind,"
+        " configs/native.toml for a height map, configs/photo.toml for a photo)",
+    )
     f.add_argument(
         "--reference",
         help="an image or fingerprint JSON (overrides the config's first target); a folder or glob fits each"
@@ -186,6 +193,8 @@ def _load_config(path: str, verb: str, flag: str = "CONFIG"):
 
 
 def _cmd_fit(a, interrupt) -> int:
+    if a.config is None:
+        a.config, a.kind = _default_config(a)
     cfg = _load_config(a.config, "fit")
     if a.steps is not None and a.steps < 1:
         raise UserError("--steps", f"expected a positive integer, got {a.steps}")
@@ -197,6 +206,38 @@ def _cmd_fit(a, interrupt) -> int:
         if a.reference is not None and (Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")):
             return _batch_fit(cfg, a, interrupt)
         return _single_fit(cfg, a, interrupt)
+
+
+def _default_config(a) -> tuple[str, str]:
+    """The shipped config (and the reference's kind) for ``fit --reference R`` without a config, said in one
+    line."""
+    from asphaltfit._src.fit.step import KIND_CONFIGS, default_config
+    from asphaltfit._src.io.images import guess_kind
+    from asphaltfit._src.references.reference import fingerprint_kind, is_fingerprint
+
+    if a.reference is None:
+        raise UserError("fit", "give a CONFIG, or --reference IMAGE to fit the shipped config for its kind")
+    batch = Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")
+    if not batch and not Path(a.reference).exists():
+        raise UserError(a.reference, "reference not found")
+    kind, why = a.kind, "--kind"
+    if kind is None and batch:
+        kind, why = "height", "a folder or pattern: --kind says otherwise"
+    elif kind is None and is_fingerprint(a.reference):
+        kind, why = fingerprint_kind(a.reference, "height"), "its fingerprint says so"
+    elif kind is None:
+        kind, why = guess_kind(a.reference)
+    path = default_config(kind)
+    try:
+        shown = str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        shown = str(path)
+    print(
+        f"asphaltfit: {terminal_text(a.reference)}: a {KIND_CONFIGS[kind][0]} ({why}); no config given, so"
+        f" fitting {terminal_text(shown)}",
+        file=sys.stderr,
+    )
+    return shown, kind
 
 
 def _check_fit_outputs(out: Path, *, export: bool) -> None:

@@ -153,13 +153,30 @@ def fit_targets(
     ]
 
 
-#: Target kind -> what it is called and the shipped config that fits it (``configs/`` of the repository).
+#: Target kind -> what it is called and the shipped config that fits it (``configs/`` of the repository);
+#: ``asphaltfit fit --reference R`` without a config fits this one.
 KIND_CONFIGS: dict[str, tuple[str, str]] = {
-    "height": ("height map", "structured.toml"),
+    "height": ("height map", "native.toml"),
     "normal": ("normal map", "asphalt.toml"),
     "photo": ("photo", "photo.toml"),
 }
 _CONFIGS = Path(__file__).resolve().parents[4] / "configs"  # beside src/ in a checkout
+
+
+def default_config(kind: str) -> Path:
+    """The shipped config that fits a reference of ``kind`` (:data:`KIND_CONFIGS`), in the checkout's
+    ``configs/``.
+
+    Raises:
+      UserError: no such file (an installed wheel has no ``configs/``): give a config.
+    """
+    what, name = KIND_CONFIGS[kind]
+    path = _CONFIGS / name
+    if not path.is_file():
+        raise UserError(
+            "fit", f"no CONFIG given, and the shipped {name} (for a {what}) is not at {_CONFIGS}: give a config"
+        )
+    return path
 
 
 def _shipped_config(name: str) -> str:
