@@ -298,7 +298,10 @@ def test_make_demo_installs_only_what_it_needs_and_make_test_adds_the_extras(tmp
         (bin_dir / name).write_text(_FAKE_PYTHON.replace("python $*", f"{name} $*"))
         (bin_dir / name).chmod(0o755)
     log = tmp_path / "log"
-    env = {**os.environ, "LOG": str(log)}
+    # as a user's top-level make: under `make test` the outer make's variables would make this one a
+    # sub-make, which prints "make[1]: Entering directory ..." first
+    outer = ("MAKELEVEL", "MAKEFLAGS", "MFLAGS", "MAKEOVERRIDES")
+    env = {**{k: v for k, v in os.environ.items() if k not in outer}, "LOG": str(log)}
 
     def make(target: str) -> str:
         done = subprocess.run(["make", target], cwd=tmp_path, env=env, capture_output=True, text=True)
