@@ -63,3 +63,15 @@ def height_image(case: str, dt):
         "3x3": jnp.asarray(np.arange(9.0).reshape(3, 3) % 2, dt),
         "1x5": jnp.asarray([[0.0, 1.0, 0.0, 1.0, 1.0]], dt),
     }[case]
+
+
+def smooth_height(rng: np.random.Generator, size: int = 64) -> np.ndarray:
+    """A smooth [0, 1] test height (a twice-integrated white noise from ``rng``, min/max normalized), ``size``
+    square."""
+    smooth = np.cumsum(np.cumsum(rng.standard_normal((size, size)), 0), 1)
+    return (smooth - smooth.min()) / (smooth.max() - smooth.min())
+
+
+def height_u8(height: np.ndarray) -> np.ndarray:
+    """A [0, 1] height as 8-bit grey levels."""
+    return np.round(np.asarray(height) * 255).astype(np.uint8)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import height_u8, smooth_height
 from PIL import Image
 
 from asphaltfit._src.cli import main as cli
@@ -73,10 +74,9 @@ def work(tmp_path_factory) -> Path:
     """A folder with reference images and configs (``*.toml``) of a 32-pixel texture."""
     d = tmp_path_factory.mktemp("hostile")
     rng = np.random.default_rng(16)
-    smooth = np.cumsum(np.cumsum(rng.standard_normal((64, 64)), 0), 1)
-    smooth = (smooth - smooth.min()) / (smooth.max() - smooth.min())
-    Image.fromarray(np.round(smooth * 255).astype(np.uint8)).save(d / "ref.png")
-    Image.fromarray(np.round(smooth[::-1] * 255).astype(np.uint8)).save(d / "ref2.png")
+    smooth = smooth_height(rng)
+    Image.fromarray(height_u8(smooth)).save(d / "ref.png")
+    Image.fromarray(height_u8(smooth[::-1])).save(d / "ref2.png")
     Image.fromarray(np.full((64, 64), 128, np.uint8)).save(d / "const.png")
     Image.fromarray(rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)).save(d / "rgb.png")
     _write(d / "ok.toml", _doc())

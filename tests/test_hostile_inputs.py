@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import height_u8, smooth_height
 from PIL import Image
 
 from asphaltfit._src.cli import main as cli
@@ -71,10 +72,9 @@ def work(tmp_path_factory) -> Path:
     """A folder with a reference image (``ref.png``, also as ``scan.jpg``) and a valid config (``ok.toml``)."""
     d = tmp_path_factory.mktemp("hostile_inputs")
     rng = np.random.default_rng(41)
-    smooth = np.cumsum(np.cumsum(rng.standard_normal((64, 64)), 0), 1)
-    smooth = (smooth - smooth.min()) / (smooth.max() - smooth.min())
-    Image.fromarray(np.round(smooth * 255).astype(np.uint8)).save(d / "ref.png")
-    Image.fromarray(np.round(smooth * 255).astype(np.uint8)).save(d / "scan.jpg")
+    smooth = smooth_height(rng)
+    Image.fromarray(height_u8(smooth)).save(d / "ref.png")
+    Image.fromarray(height_u8(smooth)).save(d / "scan.jpg")
     _write(d / "ok.toml", _doc())
     return d
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import height_u8, smooth_height
 from PIL import Image
 
 from asphaltfit._src.cli import main as cli
@@ -59,9 +60,8 @@ def work(tmp_path_factory) -> Path:
     """A folder with a 64-pixel height image ``ref.png`` and a config ``ok.toml`` of a 32-pixel texture."""
     d = tmp_path_factory.mktemp("hostile_outputs")
     rng = np.random.default_rng(41)
-    smooth = np.cumsum(np.cumsum(rng.standard_normal((64, 64)), 0), 1)
-    smooth = (smooth - smooth.min()) / (smooth.max() - smooth.min())
-    Image.fromarray(np.round(smooth * 255).astype(np.uint8)).save(d / "ref.png")
+    smooth = smooth_height(rng)
+    Image.fromarray(height_u8(smooth)).save(d / "ref.png")
     (d / "ok.toml").write_text(config_lib.dump_config(_doc(reference=str(d / "ref.png"))))
     return d
 
