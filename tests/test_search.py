@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import tomllib
 
 import jax
@@ -172,3 +173,14 @@ def test_search_without_layers_changes_nothing(tmp_path):
     plain = dataclasses.replace(cfg, octaves=cfg.octaves[:2], octave_names=cfg.octave_names[:2])
     result = search.search_structure(plain)
     assert result.config is plain and result.tried == 0
+
+
+def test_reference_pattern_of_a_fifo_is_one_error_not_a_hang(tmp_path):
+    """The pattern's hash reads the reference through the one input seam (regular files only): a FIFO is
+    refused at once instead of blocking the fit."""
+    from asphaltfit._src.core.errors import UserError
+
+    fifo = tmp_path / "ref.png"
+    os.mkfifo(fifo)
+    with pytest.raises(UserError, match="ref.png"):
+        search.reference_pattern(_config(tmp_path, fit_extra='pattern = "reference"'), str(fifo))

@@ -203,9 +203,14 @@ def _cmd_fit(a, interrupt) -> int:
     seed = Path(a.config).resolve().parent / "seed.toml"  # the preview's "before" (_export_after_fit)
     targets = [t.reference for t in cfg.fit.targets] if cfg.fit else []
     with files.reading(a.config, a.reference, seed if seed.exists() else None, *targets):
-        if a.reference is not None and (Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")):
+        if a.reference is not None and _is_batch(a.reference):
             return _batch_fit(cfg, a, interrupt)
         return _single_fit(cfg, a, interrupt)
+
+
+def _is_batch(reference: str) -> bool:
+    """Whether ``--reference`` names many references (a folder or a glob pattern): a batch fit."""
+    return Path(reference).is_dir() or any(c in reference for c in "*?[")
 
 
 def _default_config(a) -> tuple[str, str]:
@@ -217,7 +222,7 @@ def _default_config(a) -> tuple[str, str]:
 
     if a.reference is None:
         raise UserError("fit", "give a CONFIG, or --reference IMAGE to fit the shipped config for its kind")
-    batch = Path(a.reference).is_dir() or any(c in a.reference for c in "*?[")
+    batch = _is_batch(a.reference)
     if not batch and not Path(a.reference).exists():
         raise UserError(a.reference, "reference not found")
     kind, why = a.kind, "--kind"

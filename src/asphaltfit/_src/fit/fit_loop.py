@@ -184,11 +184,9 @@ def _run_fit(cfg, out, steps, size, reference, kind, resume, force, progress, in
     bar = Progress(total_steps, "fit", enabled=progress, lines=True)
     ckpt = out / "checkpoint.npz"
     try:
-        searched = None
         if fc.search:
             bar.phase("structure search", usually=SEARCHING_USUALLY)
-        if fc.pattern == "reference" or fc.search:
-            cfg, searched = search.prepare_start(cfg, reference=reference, kind=kind)
+        cfg, searched = search.prepare_start(cfg, reference=reference, kind=kind)  # as written where asked nothing
         bar.phase("measuring the reference, evaluating the noise", usually=MEASURING_USUALLY)
         fit = make_fit(cfg, size=size, steps=total_steps, reference=reference, kind=kind)
         state = fit.init()

@@ -42,19 +42,17 @@ realizations and seed; FFTs are bit-repeatable, ``xla_flags.py``).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import time
 import warnings
 from collections.abc import Callable
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from asphaltfit._src.config import document as config_lib
-from asphaltfit._src.core.errors import UserError
 from asphaltfit._src.fit.step import fit_targets, make_fit
+from asphaltfit._src.references.fingerprint import file_sha256
 from asphaltfit._src.references.reference import reference_stats
 from asphaltfit._src.stats.statistics import image_stats, measurable, stat_distance
 
@@ -246,12 +244,9 @@ def reference_pattern(cfg: config_lib.Config, reference: str) -> config_lib.Conf
     docstring) and ``fit.pattern = "config"`` (the offsets are now the config's own).
 
     Raises:
-      UserError: the reference cannot be read.
+      UserError: the reference is not a regular file that can be read (``fingerprint.file_sha256``).
     """
-    try:
-        digest = hashlib.sha256(Path(reference).read_bytes()).digest()
-    except OSError as e:
-        raise UserError(reference, f"cannot read the reference ({e.strerror or e})") from None
+    digest = bytes.fromhex(file_sha256(reference))
     rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
     periods = np.asarray(cfg.spec.periods, np.float64).reshape(-1, 2)
     span = np.where(periods > 0, periods, _NONPERIODIC_SPAN)
